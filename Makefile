@@ -1,0 +1,67 @@
+# Visual sense-and-avoid workbench. `make` (or `make help`) lists the targets.
+SHELL := /bin/bash
+.DEFAULT_GOAL := help
+
+VENV        ?= .venv
+PY          := $(VENV)/bin/python
+VSAA        := $(VENV)/bin/vsaa
+STAMP       := $(VENV)/.installed
+# The first Python 3.11 found (bpy==5.0.1 exists only for CPython 3.11).
+PYTHON311   ?= $(shell for p in python3.11 python3 python; do \
+                 command -v $$p >/dev/null 2>&1 && $$p -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' 2>/dev/null \
+                 && { command -v $$p; break; }; done)
+CHROMIUM    ?= /usr/bin/chromium
+PYTEST_ARGS ?=
+SCENARIO    ?= datasets/tiny-encounter.toml
+DATASET     ?=
+ANNOTATOR   ?= $(USER)
+OUT         ?=
+
+.PHONY: help venv test test-fast demo dataset fixtures check label bench notebooks reproduce clean lint chromium
+
+help: ## Show this help
+	@echo "Visual sense-and-avoid workbench. Targets:"
+	@grep -hE '^[a-zA-Z0-9_-]+:.*## ' $(MAKEFILE_LIST) | sort | \
+	  awk 'BEGIN {FS = ":.*## "}; {printf "  \033[36m%-16s\033[0m %s\n", $$1, $$2}'
+	@echo "Variables: SCENARIO=$(SCENARIO) DATASET=<dir> ANNOTATOR=<name> PYTEST_ARGS=..."
+
+$(STAMP): pyproject.toml constraints.txt
+	@if [ -z "$(PYTHON311)" ]; then \
+	  echo "error: Python 3.11 is required (bpy==5.0.1 is built for CPython 3.11 only) and none was found."; \
+	  echo "       Install it, e.g. 'apt-get install python3.11 python3.11-venv' or 'pyenv install 3.11',"; \
+	  echo "       or pass PYTHON311=/path/to/python3.11."; exit 1; fi
+	@test -x $(PY) || $(PYTHON311) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -c constraints.txt -e ".[test]"
+	@touch $@
+
+venv: $(STAMP) ## Create the virtual environment (.venv) with pinned versions
+
+chromium: ## Install Debian's chromium for the browser tests (when missing)
+	@if [ ! -x "$(CHROMIUM)" ]; then \
+	  if [ "$$(id -u)" = 0 ]; then apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; \
+	  else echo "note: $(CHROMIUM) missing; run 'sudo apt-get install chromium' for the browser tests"; fi; fi
+
+test: $(STAMP) chromium ## Run the whole test suite (renders tiny scenes, drives chromium, runs notebooks)
+	$(PY) -m pytest $(PYTEST_ARGS)
+
+test-fast: $(STAMP) ## Tests without Blender renders, browser or notebooks
+	$(PY) -m pytest -m "not render and not browser and not notebook" $(PYTEST_ARGS)
+
+lint: $(STAMP) ## ruff
+	$(VENV)/bin/ruff check vsaa render evaluation labeltool assets tests
+
+demo: $(STAMP) ## The main job on small defaults: paths, renders, evaluations -> reports/demo/index.html
+	$(VSAA) demo --out reports/demo
+
+dataset: $(STAMP) ## Render SCENARIO into datasets/rendered/<name> (or OUT=dir)
+	$(VSAA) render $(SCENARIO) --out $(if $(OUT),$(OUT),datasets/rendered/$(basename $(notdir $(SCENARIO))))
+
+check: $(STAMP) ## Verify DATASET (checksums and ground-truth fidelity)
+	$(VSAA) check $(DATASET)
+
+label: $(STAMP) ## Label wingtips of DATASET in the browser as ANNOTATOR
+	$(VSAA) label $(DATASET) --annotator $(ANNOTATOR)
+
+clean: ## Remove reports and caches (keeps .venv and datasets)
+	rm -rf reports .pytest_cache .hypothesis

@@ -1,0 +1,13 @@
+"""Camera relative-rotation solvers and the thesis 2 error study (SPEC §7.4, §8).
+
+Public entry points: :func:`solve` with :data:`SOLVER_NAMES`, :class:`RotationResult`,
+:func:`body_from_cam_relative`, :func:`euler_errors_deg`; the study lives in :mod:`.study` and the
+``vsaa rotation-study`` subcommand in :mod:`.cli`.
+"""
+
+from .geometry import body_from_cam_relative, euler_errors_deg, rotation_angle_rad
+from .result import RotationResult
+from .solvers import SOLVER_NAMES, SOLVERS, options_for, solve
+
+__all__ = ["solve", "SOLVERS", "SOLVER_NAMES", "options_for", "RotationResult", "body_from_cam_relative",
+           "euler_errors_deg", "rotation_angle_rad"]

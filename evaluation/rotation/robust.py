@@ -1,0 +1,299 @@
+"""MLESAC (Torr & Zisserman 2000) and MSAC over 7-point fundamental-matrix samples, implemented here.
+
+No common library ships MLESAC. Both scorers share the sampler, the minimal solver and the final
+refinement, so with the same seed they see the same hypotheses and differ only in the score:
+
+* MLESAC: negative log-likelihood of the Sampson errors ``e`` (pixels) under a mixture of Gaussian
+  inliers and uniform outliers, ``p(e) = gamma N(e; 0, sigma^2) + (1 - gamma) / v``, where the mixing
+  weight ``gamma`` is estimated by EM for each hypothesis;
+* MSAC: truncated quadratic ``sum min(e^2, T^2)`` with ``T^2 = 3.84 sigma^2`` (chi-square, 1 dof, 95 %).
+
+[reconstructed] The booklet does not name the MLESAC variant of the thesis; this one follows the
+original paper (7-point samples, EM for gamma, fixed sigma) with an adaptive number of samples and an
+8-point refinement on the inliers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .geometry import hartley_normalisation
+from .result import RotationResult, failure, success, validate_inputs
+from .solvers import fit_fundamental_8point, rotation_from_essential
+
+__all__ = ["RobustOptions", "robust_rotation", "robust_fundamental", "seven_point_batch",
+           "sampson_sq_px", "mixture_nll", "RobustFit"]
+
+_CHI2_1DOF_95 = 3.841458820694124
+# Inverse of the Vandermonde matrix at a = 0, 1, -1, 2 (cubic coefficients from four samples).
+_VAND_INV = np.linalg.inv(np.vander(np.array([0.0, 1.0, -1.0, 2.0]), 4, increasing=True))
+
+
+@dataclass(frozen=True, kw_only=True)
+class RobustOptions:
+    """Options of MLESAC / MSAC.
+
+    Attributes
+    ----------
+    scoring : {'mlesac', 'msac'}
+    sigma_px : float
+        Inlier noise standard deviation of the Sampson error, pixels.
+    outlier_range_px : float or None
+        Width ``v`` of the uniform outlier density; None uses the diagonal of the points' bounding box.
+    confidence : float
+        Stop when a clean sample has been drawn with this probability (adaptive count).
+    min_samples, max_samples : int
+        Bounds on the number of 7-point samples.
+    batch_size : int
+        Samples solved and scored together (vectorised).
+    em_iterations : int
+        Maximum EM iterations for gamma per hypothesis (stops earlier at ``em_tol``).
+    em_tol : float
+    refine_iterations : int
+        8-point re-fits on the inliers of the best hypothesis (inliers recomputed each time).
+    min_conditioning : float
+        Reject as degenerate when the 8-point system on the inliers has s[-2]/s[0] below this.
+    seed : int
+        Seed of the sampler: the same seed gives the same samples for both scorers.
+    """
+
+    scoring: str = "mlesac"
+    sigma_px: float = 0.5
+    outlier_range_px: float | None = None
+    confidence: float = 0.99
+    min_samples: int = 16
+    max_samples: int = 500
+    batch_size: int = 16
+    em_iterations: int = 10
+    em_tol: float = 1e-4
+    refine_iterations: int = 2
+    min_conditioning: float = 1e-12
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.scoring not in ("mlesac", "msac"):
+            raise ValueError(f"scoring: {self.scoring!r} is not allowed; expected 'mlesac' or 'msac'")
+        if not self.sigma_px > 0:
+            raise ValueError(f"sigma_px: {self.sigma_px!r} is not allowed; expected > 0")
+        if self.outlier_range_px is not None and not self.outlier_range_px > 0:
+            raise ValueError(f"outlier_range_px: {self.outlier_range_px!r} is not allowed; expected > 0 or None")
+        if not 0 < self.confidence < 1:
+            raise ValueError(f"confidence: {self.confidence!r} is not allowed; expected 0 < confidence < 1")
+        if not 1 <= self.min_samples <= self.max_samples:
+            raise ValueError(f"min_samples/max_samples: {self.min_samples}/{self.max_samples} not allowed; "
+                             "expected 1 <= min_samples <= max_samples")
+        if self.batch_size < 1 or self.em_iterations < 1 or self.refine_iterations < 0:
+            raise ValueError("batch_size, em_iterations: expected >= 1; refine_iterations: expected >= 0")
+
+
+def seven_point_batch(p, q):
+    """Seven-point fundamental matrices for a batch of samples (normalised coordinates).
+
+    Parameters
+    ----------
+    p, q : (M, 7, 2) ndarray
+        Sample points in image 1 and image 2.
+
+    Returns
+    -------
+    F : (M, 3, 3, 3) ndarray
+        Up to three solutions per sample, ``q^T F p = 0``.
+    valid : (M, 3) bool ndarray
+        Which solutions are real roots of the cubic.
+    """
+    M = p.shape[0]
+    x, y = p[..., 0], p[..., 1]
+    u, v = q[..., 0], q[..., 1]
+    A = np.stack([u * x, u * y, u, v * x, v * y, v, x, y, np.ones_like(x)], -1)  # (M, 7, 9)
+    _, _, Vt = np.linalg.svd(A, full_matrices=True)
+    F1 = Vt[:, -1].reshape(M, 3, 3)
+    F2 = Vt[:, -2].reshape(M, 3, 3)
+    D = F1 - F2
+    a_s = np.array([0.0, 1.0, -1.0, 2.0])
+    dets = np.linalg.det(F2[:, None] + a_s[None, :, None, None] * D[:, None])  # (M, 4)
+    c = dets @ _VAND_INV.T  # (M, 4): c0 + c1 a + c2 a^2 + c3 a^3
+    # Companion matrices of the monic cubic; a degenerate leading coefficient gives no valid root.
+    c3 = c[:, 3]
+    ok = np.abs(c3) > 1e-12 * np.abs(c).max(axis=1)
+    c3s = np.where(ok, c3, 1.0)
+    comp = np.zeros((M, 3, 3))
+    comp[:, 0, :] = -(c[:, [2, 1, 0]] / c3s[:, None])
+    comp[:, 1, 0] = 1.0
+    comp[:, 2, 1] = 1.0
+    roots = np.linalg.eigvals(comp)  # (M, 3)
+    real = np.abs(roots.imag) <= 1e-8 * np.maximum(1.0, np.abs(roots.real))
+    valid = real & ok[:, None]
+    a = roots.real
+    F = F2[:, None] + a[:, :, None, None] * D[:, None]
+    F = F / np.maximum(np.linalg.norm(F, axis=(-2, -1), keepdims=True), 1e-300)
+    return F, valid
+
+
+def sampson_sq_px(F, x1h, x2h):
+    """Squared Sampson distances of homogeneous pixels to fundamental matrices.
+
+    Parameters
+    ----------
+    F : (H, 3, 3) ndarray
+        In pixel coordinates.
+    x1h, x2h : (N, 3) ndarray
+        Homogeneous pixels ``[u, v, 1]``.
+
+    Returns
+    -------
+    (H, N) ndarray, px^2
+    """
+    Fx1 = np.einsum("hij,nj->hni", F, x1h)
+    Ftx2 = np.einsum("hji,nj->hni", F, x2h)
+    num = np.einsum("ni,hni->hn", x2h, Fx1) ** 2
+    den = Fx1[..., 0] ** 2 + Fx1[..., 1] ** 2 + Ftx2[..., 0] ** 2 + Ftx2[..., 1] ** 2
+    return num / np.maximum(den, 1e-300)
+
+
+def mixture_nll(e2, sigma_px, v_px, *, iterations=10, tol=1e-4):
+    """MLESAC score: EM for the mixing weight and the negative log-likelihood, per hypothesis.
+
+    Parameters
+    ----------
+    e2 : (H, N) ndarray
+        Squared residuals, px^2.
+    sigma_px : float
+        Inlier standard deviation.
+    v_px : float
+        Width of the uniform outlier density.
+    iterations, tol : int, float
+        EM stopping rule (all hypotheses are iterated together).
+
+    Returns
+    -------
+    nll : (H,) ndarray
+    gamma : (H,) ndarray
+        Estimated inlier fraction.
+    """
+    g = np.exp(-0.5 * e2 / sigma_px ** 2) / (np.sqrt(2.0 * np.pi) * sigma_px)
+    p_out = 1.0 / v_px
+    gamma = np.full(e2.shape[0], 0.5)
+    for _ in range(iterations):
+        pin = gamma[:, None] * g
+        z = pin / (pin + (1.0 - gamma[:, None]) * p_out)
+        new = z.mean(axis=1)
+        done = np.max(np.abs(new - gamma)) < tol
+        gamma = new
+        if done:
+            break
+    nll = -np.log(gamma[:, None] * g + (1.0 - gamma[:, None]) * p_out).sum(axis=1)
+    return nll, gamma
+
+
+@dataclass(frozen=True)
+class RobustFit:
+    """Output of :func:`robust_fundamental` (pixel-coordinate F, inlier mask and counters)."""
+
+    F: np.ndarray
+    inliers: np.ndarray
+    gamma: float
+    score: float
+    n_samples: int
+    n_hypotheses: int
+    best_sample: np.ndarray
+    conditioning: float = 0.0
+
+
+def robust_fundamental(uv1, uv2, opts: RobustOptions) -> RobustFit | str:
+    """Sample, score, keep the best hypothesis, refine. Returns a RobustFit or a failure reason (str)."""
+    n = len(uv1)
+    rng = np.random.default_rng(opts.seed)
+    T1, p = hartley_normalisation(uv1)
+    T2, q = hartley_normalisation(uv2)
+    x1h = np.column_stack([uv1, np.ones(n)])
+    x2h = np.column_stack([uv2, np.ones(n)])
+    if opts.outlier_range_px is None:
+        ext = np.ptp(np.vstack([uv1, uv2]), axis=0)
+        v = float(max(np.hypot(*ext), 10.0 * opts.sigma_px))
+    else:
+        v = float(opts.outlier_range_px)
+    s2 = opts.sigma_px ** 2
+    t2 = _CHI2_1DOF_95 * s2
+    best = (np.inf, None, 0.0, None)
+    needed, drawn, n_hyp = opts.max_samples, 0, 0
+    log_fail = np.log(1.0 - opts.confidence)
+    while drawn < min(needed, opts.max_samples):
+        m = min(opts.batch_size, opts.max_samples - drawn)
+        # Seven distinct indices per sample: argpartition of uniform keys (vectorised, seeded).
+        idx = np.argpartition(rng.random((m, n)), 7, axis=1)[:, :7]
+        drawn += m
+        Fn, valid = seven_point_batch(p[idx], q[idx])
+        Fp = np.einsum("ji,mkjl,ln->mkin", T2, Fn, T1)  # T2^T F T1, (m, 3, 3, 3)
+        Fh = Fp[valid]
+        if len(Fh) == 0:
+            continue
+        sample_of = np.nonzero(valid)[0]
+        n_hyp += len(Fh)
+        e2 = sampson_sq_px(Fh, x1h, x2h)
+        if opts.scoring == "mlesac":
+            score, gamma = mixture_nll(e2, opts.sigma_px, v, iterations=opts.em_iterations, tol=opts.em_tol)
+        else:
+            score = np.minimum(e2, t2).sum(axis=1)
+            gamma = (e2 < t2).mean(axis=1)
+        i = int(np.argmin(score))
+        if score[i] < best[0]:
+            best = (float(score[i]), Fh[i], float(gamma[i]), idx[sample_of[i]])
+            # Adaptive count from the inlier fraction of the best hypothesis so far.
+            w7 = min(max(best[2], 1e-9), 1.0) ** 7
+            needed = opts.min_samples if w7 >= 1.0 - 1e-15 else int(np.ceil(log_fail / np.log1p(-w7)))
+            needed = max(needed, opts.min_samples)
+    if best[1] is None:
+        return "no valid 7-point hypothesis (degenerate configuration)"
+    score, F, gamma, sample = best
+    inl = sampson_sq_px(F[None], x1h, x2h)[0] < t2
+    cond = None
+    for _ in range(opts.refine_iterations):
+        if inl.sum() < 8:
+            break
+        F, cond = fit_fundamental_8point(uv1[inl], uv2[inl])
+        inl_new = sampson_sq_px(F[None], x1h, x2h)[0] < t2
+        if inl_new.sum() < 8:
+            break
+        inl = inl_new
+    if cond is None and inl.sum() >= 8:
+        cond = fit_fundamental_8point(uv1[inl], uv2[inl])[1]
+    return RobustFit(F=F, inliers=inl, gamma=gamma, score=score, n_samples=drawn, n_hypotheses=n_hyp,
+                     best_sample=sample, conditioning=float(cond or 0.0))
+
+
+def robust_rotation(uv1, uv2, K, options: RobustOptions | None = None) -> RotationResult:
+    """MLESAC or MSAC fundamental matrix, ``E = K^T F K``, rotation closest to identity [reconstructed].
+
+    Parameters
+    ----------
+    uv1, uv2 : (N, 2) array_like
+        Matched pixels, N >= 8 (7 for a sample, 8 for the refinement).
+    K : (3, 3) array_like
+    options : RobustOptions or None
+
+    Returns
+    -------
+    RotationResult
+        Diagnostics: ``gamma`` (MLESAC mixing weight or MSAC inlier fraction of the best hypothesis),
+        ``score``, ``n_samples``, ``n_hypotheses``, ``candidate_angles_deg``, ``inlier_mask`` (N,) bool.
+    """
+    opts = options or RobustOptions()
+    if not isinstance(opts, RobustOptions):
+        raise ValueError(f"options: {type(opts).__name__} is not allowed; expected RobustOptions")
+    name = opts.scoring
+    uv1, uv2, K = validate_inputs(uv1, uv2, K)
+    if len(uv1) < 8:
+        return failure(name, f"too few points: {len(uv1)} < 8")
+    fit = robust_fundamental(uv1, uv2, opts)
+    if isinstance(fit, str):
+        return failure(name, fit)
+    if fit.inliers.sum() < 8:
+        return failure(name, f"too few inliers: {int(fit.inliers.sum())} < 8", gamma=fit.gamma)
+    if not fit.conditioning > opts.min_conditioning:
+        return failure(name, f"degenerate configuration: inlier 8-point conditioning {fit.conditioning:.3g}")
+    R, angles = rotation_from_essential(K.T @ fit.F @ K)
+    return success(name, R, int(fit.inliers.sum()), gamma=fit.gamma, score=fit.score,
+                   n_samples=fit.n_samples, n_hypotheses=fit.n_hypotheses, candidate_angles_deg=angles,
+                   inlier_mask=fit.inliers.copy())

@@ -1,0 +1,175 @@
+"""Run the intruder EKF and the risk assessment over a measurement sequence [reconstructed].
+
+:func:`run_tracker` is the one loop used by the ``vsaa track`` command and by the Monte Carlo study.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vsaa.camera import Camera
+
+from .ekf import IntruderEKF, TrackerOptions
+from .risk import RiskAssessor, RiskOptions, closest_approach
+
+__all__ = ["TrackOutput", "run_tracker", "own_acceleration_inputs"]
+
+
+@dataclass(frozen=True)
+class TrackOutput:
+    """Per-step filter output (N steps).
+
+    Attributes
+    ----------
+    t_s : (N,) ndarray
+    x : (N, dim_x) ndarray
+        Posterior state (NaN rows before initialisation; see ``reason``).
+    P : (N, dim_x, dim_x) ndarray
+    nis : (N,) ndarray
+        NIS of the applied (or gated) update, NaN when there was none.
+    updated : (N,) bool ndarray
+        A measurement was applied (the initialising one counts).
+    reason : list[str]
+        ``"init"``, ``"ok"``, ``"missed"``, ``"gated"``, ``"behind_camera"``, ``"bad_measurement"``,
+        ``"not_initialised"``.
+    range_m, range_sigma_m, tcpa_s, miss_m, p_nmac : (N,) ndarray
+    alert : (N,) bool ndarray
+    """
+
+    t_s: np.ndarray
+    x: np.ndarray
+    P: np.ndarray
+    nis: np.ndarray
+    updated: np.ndarray
+    reason: list
+    range_m: np.ndarray
+    range_sigma_m: np.ndarray
+    tcpa_s: np.ndarray
+    miss_m: np.ndarray
+    p_nmac: np.ndarray
+    alert: np.ndarray
+
+    @property
+    def initialised(self) -> np.ndarray:
+        return np.array([r != "not_initialised" for r in self.reason])
+
+
+def own_acceleration_inputs(t_s, own_vel_ned_mps=None, own_acc_ned_mps2=None) -> np.ndarray:
+    """Own acceleration input of each interval k -> k+1, (N, 3) (the last row is unused).
+
+    With velocities the input is ``(v[k+1] - v[k]) / dt`` (exact for the velocity change); otherwise the
+    mean of the sampled accelerations at both ends; otherwise zero.
+    """
+    t = np.asarray(t_s, dtype=np.float64)
+    n = len(t)
+    u = np.zeros((n, 3))
+    if n < 2:
+        return u
+    dt = np.diff(t)[:, None]
+    if own_vel_ned_mps is not None:
+        v = np.asarray(own_vel_ned_mps, dtype=np.float64)
+        u[:-1] = np.diff(v, axis=0) / dt
+    elif own_acc_ned_mps2 is not None:
+        a = np.asarray(own_acc_ned_mps2, dtype=np.float64)
+        u[:-1] = 0.5 * (a[1:] + a[:-1])
+    return u
+
+
+def _check_inputs(t, z, R):
+    if t.ndim != 1 or len(t) == 0:
+        raise ValueError(f"t_s: expected a non-empty 1-D array, got shape {t.shape}")
+    if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise ValueError("t_s: times must be finite and strictly increasing")
+    if z.shape != (len(t), 3):
+        raise ValueError(f"z: expected shape ({len(t)}, 3) [u_px, v_px, size_px], got {z.shape}")
+    if R.shape != (len(t), 3, 3):
+        raise ValueError(f"R_cam_from_world: expected shape ({len(t)}, 3, 3), got {R.shape}")
+    bad = np.isfinite(z[:, 2]) & (z[:, 2] <= 0)
+    if np.any(bad):
+        raise ValueError(f"z: size_px must be > 0 (row {int(np.argmax(bad))} has {z[np.argmax(bad), 2]!r})")
+
+
+def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=None, own_acc_ned_mps2=None,
+                alpha_rad=None, use_alpha_init: bool = False, use_alpha_update: bool = False,
+                options: TrackerOptions | None = None, risk_options: RiskOptions | None = None,
+                compute_risk: bool = True) -> TrackOutput:
+    """Filter a whole sequence.
+
+    Parameters
+    ----------
+    t_s : (N,) ndarray
+        Measurement times, strictly increasing.
+    z : (N, 3) ndarray
+        ``[u_px, v_px, size_px]`` per step; a NaN in a row = missed detection.
+    R_cam_from_world : (N, 3, 3) ndarray
+        Own camera attitude per step.
+    camera : Camera
+    own_vel_ned_mps, own_acc_ned_mps2 : (N, 3) ndarray or None
+        Own (camera) motion: the input of the prediction (see :func:`own_acceleration_inputs`); the
+        velocity also converts the intruder's velocity prior and alpha.
+    alpha_rad : (N,) ndarray or None
+        Relative direction angle per step (NaN = none).
+    use_alpha_init, use_alpha_update : bool
+        Use alpha for the velocity-direction prior at initialisation / as a measurement.
+    options, risk_options : TrackerOptions, RiskOptions
+    compute_risk : bool
+        False skips the Monte Carlo p_nmac (NaN; alert False) -- faster for consistency studies.
+
+    Returns
+    -------
+    TrackOutput
+    """
+    t = np.asarray(t_s, dtype=np.float64).reshape(-1)
+    z = np.asarray(z, dtype=np.float64)
+    R = np.asarray(R_cam_from_world, dtype=np.float64)
+    _check_inputs(t, z, R)
+    n = len(t)
+    v_own = np.zeros((n, 3)) if own_vel_ned_mps is None else np.asarray(own_vel_ned_mps, dtype=np.float64)
+    if v_own.shape != (n, 3):
+        raise ValueError(f"own_vel_ned_mps: expected shape ({n}, 3), got {v_own.shape}")
+    if own_acc_ned_mps2 is not None and np.shape(own_acc_ned_mps2) != (n, 3):
+        raise ValueError(f"own_acc_ned_mps2: expected shape ({n}, 3), got {np.shape(own_acc_ned_mps2)}")
+    alpha = None if alpha_rad is None else np.asarray(alpha_rad, dtype=np.float64).reshape(-1)
+    if alpha is not None and alpha.shape != (n,):
+        raise ValueError(f"alpha_rad: expected shape ({n},), got {alpha.shape}")
+    if (use_alpha_init or use_alpha_update) and alpha is None:
+        raise ValueError("alpha_rad: needed when use_alpha_init or use_alpha_update is set")
+    u_in = own_acceleration_inputs(t, own_vel_ned_mps, own_acc_ned_mps2)
+
+    ekf = IntruderEKF(camera, options)
+    risk = RiskAssessor(risk_options or RiskOptions(), ekf.dim_x)
+    d = ekf.dim_x
+    X = np.full((n, d), np.nan)
+    P = np.full((n, d, d), np.nan)
+    nis = np.full(n, np.nan)
+    updated = np.zeros(n, bool)
+    reason = ["not_initialised"] * n
+    rng_m, rsd, tcpa, miss, pn = (np.full(n, np.nan) for _ in range(5))
+    alert = np.zeros(n, bool)
+    for k in range(n):
+        if not ekf.initialised:
+            a0 = alpha[k] if (use_alpha_init and alpha is not None and np.isfinite(alpha[k])) else None
+            res = ekf.initialise(z[k], R[k], own_vel_ned_mps=v_own[k], alpha_rad=a0)
+            if not res.ok:
+                continue
+            reason[k] = "init"
+            updated[k] = True
+        else:
+            ekf.predict(t[k] - t[k - 1], u_in[k - 1])
+            res = ekf.update(z[k], R[k])
+            reason[k] = res.reason
+            updated[k] = res.ok
+            nis[k] = res.nis if res.reason in ("ok", "gated") else np.nan
+            if use_alpha_update and np.isfinite(alpha[k]):
+                ekf.update_alpha(alpha[k], R[k], v_own[k])
+        X[k], P[k] = ekf.x, ekf.P
+        rng_m[k], rsd[k] = ekf.range_m(), ekf.range_sigma_m()
+        if compute_risk:
+            rr = risk.assess(ekf.x, ekf.P)
+            tcpa[k], miss[k], pn[k], alert[k] = rr.tcpa_s, rr.miss_m, rr.p_nmac, rr.alert
+        else:
+            tc, ms = closest_approach(ekf.x[:3], ekf.x[3:6])
+            tcpa[k], miss[k] = float(tc), float(ms)
+    return TrackOutput(t, X, P, nis, updated, reason, rng_m, rsd, tcpa, miss, pn, alert)

@@ -1,0 +1,213 @@
+"""Intruder EKF: Jacobians, process model, initialisation, missed detections, filterpy agreement."""
+
+import numpy as np
+import pytest
+
+from evaluation.tracking.ekf import (IntruderEKF, TrackerOptions, alpha_function, alpha_jacobian,
+                                     camera_yaw_rad, measurement_function, measurement_jacobian,
+                                     process_matrices)
+from evaluation.tracking.track import run_tracker
+from vsaa.camera import preset
+from vsaa.conventions import world_from_body_rotation, BODY_FROM_CAM_FORWARD
+
+CAM = preset("hd1080_50")
+
+
+def _R_cw(roll_deg=5.0, pitch_deg=-3.0, yaw_deg=20.0):
+    R_wb = world_from_body_rotation(*np.radians([roll_deg, pitch_deg, yaw_deg]))
+    return (R_wb @ BODY_FROM_CAM_FORWARD).T
+
+
+def _num_jac(f, x, eps):
+    x = np.asarray(x, float)
+    cols = []
+    for i in range(len(x)):
+        d = np.zeros_like(x)
+        d[i] = eps[i]
+        cols.append((np.atleast_1d(f(x + d)) - np.atleast_1d(f(x - d))) / (2 * eps[i]))
+    return np.stack(cols, -1)
+
+
+@pytest.mark.parametrize("dim", [6, 7])
+@pytest.mark.parametrize("seed", range(5))
+def test_measurement_jacobian_matches_finite_differences(dim, seed):
+    rng = np.random.default_rng(seed)
+    R = _R_cw(*rng.uniform(-30, 30, 3))
+    # a point in front of the camera, 200-2000 m away
+    d_cam = np.array([rng.uniform(-0.3, 0.3), rng.uniform(-0.2, 0.2), 1.0])
+    p = R.T @ (d_cam / np.linalg.norm(d_cam) * rng.uniform(200, 2000))
+    x = np.concatenate([p, rng.normal(0, 30, 3)] + ([[rng.uniform(8, 14)]] if dim == 7 else []))
+    H = measurement_jacobian(x, R, CAM, 11.0)
+    Hn = _num_jac(lambda xx: measurement_function(xx, R, CAM, 11.0), x, np.full(dim, 1e-3))
+    assert H.shape == (3, dim)
+    np.testing.assert_allclose(H, Hn, rtol=1e-6, atol=1e-9)
+
+
+def test_alpha_jacobian_matches_finite_differences():
+    rng = np.random.default_rng(3)
+    for _ in range(10):
+        x = np.concatenate([rng.normal(0, 500, 3), rng.normal(0, 30, 3)])
+        v_own = np.array([25.0, 3.0, 0.0])
+        yaw = rng.uniform(-np.pi, np.pi)
+        f = lambda xx: alpha_function(xx, yaw, v_own)
+        # stay away from the fold discontinuity
+        if abs(abs(f(x)) - np.pi / 2) < 0.05:
+            continue
+        np.testing.assert_allclose(alpha_jacobian(x, yaw, v_own), _num_jac(f, x, np.full(6, 1e-4)),
+                                   rtol=1e-6, atol=1e-10)
+
+
+def test_measurement_function_is_the_pinhole_projection():
+    R = _R_cw()
+    p = R.T @ np.array([30.0, -12.0, 900.0])
+    z = measurement_function(np.concatenate([p, np.zeros(3)]), R, CAM, 11.0)
+    uv = CAM.project(np.array([30.0, -12.0, 900.0])).uv[0]
+    np.testing.assert_allclose(z[:2], uv, atol=1e-9)
+    assert z[2] == pytest.approx(CAM.fx_px * 11.0 / np.linalg.norm(p))
+
+
+def test_process_matrices():
+    F, Q, B = process_matrices(0.1, 2.0)
+    T, q = 0.1, 2.0
+    assert Q[0, 0] == pytest.approx(q * T**3 / 3)
+    assert Q[0, 3] == pytest.approx(q * T**2 / 2)
+    assert Q[3, 3] == pytest.approx(q * T)
+    assert F[1, 4] == pytest.approx(T)
+    np.testing.assert_allclose(Q, Q.T)
+    assert np.all(np.linalg.eigvalsh(Q) > 0)
+    # own acceleration of +1 m/s^2 north makes the relative velocity decrease by T
+    assert (B @ np.array([1.0, 0, 0]))[3] == pytest.approx(-T)
+    with pytest.raises(ValueError, match="dt_s"):
+        process_matrices(0.0, 1.0)
+
+
+def test_initialise_range_from_size_and_direction_from_centroid():
+    R = _R_cw()
+    p_true = R.T @ np.array([40.0, 10.0, 1200.0])
+    z = measurement_function(np.concatenate([p_true, np.zeros(3)]), R, CAM, 11.0)
+    ekf = IntruderEKF(CAM, TrackerOptions())
+    assert ekf.initialise(z, R, own_vel_ned_mps=[25, 0, 0]).ok
+    np.testing.assert_allclose(ekf.x[:3], p_true, rtol=1e-9)
+    np.testing.assert_allclose(ekf.x[3:6], [-25, 0, 0])
+    # range standard deviation = r * sigma_s / s
+    assert ekf.range_sigma_m() == pytest.approx(np.linalg.norm(p_true) * 0.5 / z[2], rel=1e-6)
+
+
+def test_initialise_velocity_from_alpha_picks_the_closing_heading():
+    R = _R_cw(0, 0, 0)  # camera looks north
+    p_true = np.array([1000.0, 0.0, 0.0])
+    z = measurement_function(np.concatenate([p_true, np.zeros(3)]), R, CAM, 11.0)
+    ekf = IntruderEKF(CAM, TrackerOptions(intruder_speed_prior_mps=40.0))
+    ekf.initialise(z, R, own_vel_ned_mps=[25, 0, 0], alpha_rad=0.0)
+    # head-on: intruder flies south at the prior speed
+    np.testing.assert_allclose(ekf.x[3:6], [-65.0, 0.0, 0.0], atol=1e-9)
+    assert camera_yaw_rad(R) == pytest.approx(0.0)
+
+
+def test_bad_and_missing_measurements():
+    ekf = IntruderEKF(CAM)
+    R = _R_cw()
+    assert ekf.initialise([np.nan, 1, 2], R).reason == "missed"
+    assert ekf.initialise([1, 1, -2], R).reason == "bad_measurement"
+    with pytest.raises(ValueError, match="not initialised"):
+        ekf.predict(0.1)
+    with pytest.raises(ValueError, match="z"):
+        ekf.initialise([1, 2], R)
+    with pytest.raises(ValueError, match="camera"):
+        IntruderEKF("hd1080_50")
+    with pytest.raises(ValueError, match="accel_psd_m2ps3"):
+        TrackerOptions(accel_psd_m2ps3=-1.0)
+
+
+def test_missed_detection_predicts_only():
+    ekf = IntruderEKF(CAM)
+    R = _R_cw(0, 0, 0)
+    ekf.initialise([959.5, 539.5, 22.0], R)
+    P0 = ekf.P.copy()
+    ekf.predict(0.1)
+    x1 = ekf.x.copy()
+    res = ekf.update([np.nan, np.nan, np.nan], R)
+    assert not res.ok and res.reason == "missed" and np.isnan(res.nis)
+    np.testing.assert_array_equal(ekf.x, x1)
+    assert np.trace(ekf.P) > np.trace(P0)
+
+
+def test_one_step_agrees_with_filterpy():
+    from filterpy.kalman import ExtendedKalmanFilter
+
+    R = _R_cw()
+    ekf = IntruderEKF(CAM)
+    ekf.initialise([1000.0, 500.0, 25.0], R, own_vel_ned_mps=[25, 0, 0])
+    fp = ExtendedKalmanFilter(dim_x=6, dim_z=3)
+    fp.x = ekf.x.reshape(6, 1).copy()
+    fp.P = ekf.P.copy()
+    ekf.predict(0.1, u=[0.5, -0.2, 0.0])
+    F, Q, B = process_matrices(0.1, ekf.options.accel_psd_m2ps3)
+    fp.F, fp.Q, fp.B = F, Q, B
+    fp.predict(u=np.array([[0.5], [-0.2], [0.0]]))
+    np.testing.assert_allclose(fp.x[:, 0], ekf.x, rtol=1e-12)
+    z = np.array([1001.0, 499.2, 25.3])
+    res = ekf.update(z, R)
+    fp.update(z.reshape(3, 1), lambda x: measurement_jacobian(x[:, 0], R, CAM),
+              lambda x: measurement_function(x[:, 0], R, CAM).reshape(3, 1), R=ekf.R)
+    np.testing.assert_allclose(fp.x[:, 0], ekf.x, rtol=1e-9)
+    np.testing.assert_allclose(fp.P, ekf.P, rtol=1e-7, atol=1e-9)
+    y = fp.y[:, 0]
+    assert res.nis == pytest.approx(float(y @ np.linalg.solve(fp.S, y)), rel=1e-9)
+
+
+def _head_on(seed, n=100, rate=10.0, q=0.2, wingspan=11.0, own_acc=None):
+    """Level own flight north at 25 m/s, intruder head-on at 20 m/s from 1 km.
+
+    ``own_acc(t)`` -> (3,) own acceleration (NED); returns t, z, R, X, v_own, a_own.
+    """
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / rate
+    R = np.repeat(_R_cw(0, 0, 0)[None], n, 0)
+    T = 1 / rate
+    F, Q, B = process_matrices(T, q)
+    a_own = np.array([own_acc(tt) if own_acc else np.zeros(3) for tt in t])
+    v_own = np.zeros((n, 3))
+    v_own[0] = [25.0, 0.0, 0.0]
+    X = np.zeros((n, 6))
+    X[0] = np.array([1000.0, 5.0, -20.0, -45.0, 0.0, 0.0])
+    for k in range(1, n):
+        v_own[k] = v_own[k - 1] + a_own[k - 1] * T
+        X[k] = F @ X[k - 1] + B @ a_own[k - 1] + rng.multivariate_normal(np.zeros(6), Q)
+    z = np.array([measurement_function(x, R[0], CAM, wingspan) for x in X])
+    z += rng.normal(0, 0.5, z.shape)
+    return t, z, R, X, v_own
+
+
+def test_filter_is_consistent_on_a_linear_head_on_closure():
+    nees, nis = [], []
+    for seed in range(20):
+        t, z, R, X, v_own = _head_on(seed)
+        out = run_tracker(t, z, R, CAM, own_vel_ned_mps=v_own,
+                          options=TrackerOptions(accel_psd_m2ps3=0.2), compute_risk=False)
+        e = out.x - X
+        nees.append(np.einsum("ni,nij,nj->n", e, np.linalg.inv(out.P), e))
+        nis.append(out.nis[1:])
+    nees, nis = np.array(nees), np.array(nis)
+    # 20 runs x 100 steps: the mean NEES of a consistent filter is 6 (dof); NIS 3.
+    assert 5.0 < nees[:, 10:].mean() < 7.0
+    assert 2.6 < nis.mean() < 3.4
+    # range error at the end, in percent of range
+    assert np.median(np.abs(out.range_m - np.linalg.norm(X[:, :3], axis=1))[-10:] /
+                     np.linalg.norm(X[-10:, :3], axis=1)) < 0.03
+
+
+def test_wingspan_state_becomes_observable_with_an_own_manoeuvre():
+    # With constant own velocity the scene scale (hence b) is nearly unobservable from bearings and size
+    # (only the intruder's velocity prior constrains it); a known own lateral manoeuvre makes it observable.
+    opts = TrackerOptions(accel_psd_m2ps3=0.01, wingspan_sigma_m=2.0)
+    weave = lambda tt: np.array([0.0, 4.0 * np.sin(2 * np.pi * tt / 4.0), 0.0])
+    sd, est = {}, {}
+    for name, acc in (("straight", None), ("weave", weave)):
+        t, z, R, X, v_own = _head_on(1, n=150, q=0.01, own_acc=acc, wingspan=9.0)
+        out = run_tracker(t, z, R, CAM, options=opts, own_vel_ned_mps=v_own, compute_risk=False)
+        assert out.x.shape[1] == 7
+        sd[name], est[name] = np.sqrt(out.P[-1, 6, 6]), out.x[-1, 6]
+    assert sd["weave"] < 0.5 * sd["straight"]
+    assert abs(est["weave"] - 9.0) < 3 * sd["weave"]
+    assert abs(est["weave"] - 9.0) < 1.0
