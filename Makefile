@@ -17,7 +17,7 @@ DATASET     ?=
 ANNOTATOR   ?= $(USER)
 OUT         ?=
 
-.PHONY: help venv test test-fast demo dataset fixtures check label bench notebooks reproduce clean lint chromium
+.PHONY: help venv test test-fast demo dataset fixtures check label label-export label-report bench bench-label notebooks reproduce clean lint chromium
 
 help: ## Show this help
 	@echo "Visual sense-and-avoid workbench. Targets:"
@@ -65,3 +65,16 @@ label: $(STAMP) ## Label wingtips of DATASET in the browser as ANNOTATOR
 
 clean: ## Remove reports and caches (keeps .venv and datasets)
 	rm -rf reports .pytest_cache .hypothesis
+
+label-export: $(STAMP) ## COCO keypoints of ANNOTATOR's labels of DATASET
+	$(VSAA) label-export $(DATASET) --annotator $(ANNOTATOR) $(if $(OUT),--out $(OUT),)
+
+label-report: $(STAMP) ## Wingtip label error vs ground truth and between annotators for DATASET
+	$(VSAA) label-report $(DATASET) $(if $(OUT),--out $(OUT),)
+
+bench-label: $(STAMP) chromium ## Labelling tool: scripted-expert click precision and save latency
+	$(PY) bench/bench_label.py --dataset tests/fixtures/tiny-sweep
+
+docs/labeltool.png: $(STAMP) chromium ## Screenshot of the labelling page (on a temporary copy of the fixture)
+	d=$$(mktemp -d) && cp -r tests/fixtures/tiny-sweep $$d/ && rm -rf $$d/tiny-sweep/labels && \
+	  $(PY) -m labeltool.screenshot $$d/tiny-sweep $@ --frame 2 && rm -rf $$d

@@ -17,7 +17,7 @@ import numpy as np
 
 from vsaa.aircraft import CESSNA172, AircraftGeometry
 
-__all__ = ["CessnaDimensions", "Mesh", "MATERIALS", "build_cessna172", "wingtip_points_body_m"]
+__all__ = ["MATERIALS", "CessnaDimensions", "Mesh", "build_cessna172", "wingtip_points_body_m"]
 
 # Material ids of the faces.
 MATERIALS = ("white_paint", "livery_stripe", "glass", "metal_prop", "rubber_dark")
@@ -34,7 +34,7 @@ class CessnaDimensions:
 
     def __post_init__(self):
         if not isinstance(self.geometry, AircraftGeometry):
-            raise ValueError(f"geometry: {self.geometry!r} is not allowed; expected an AircraftGeometry")
+            raise ValueError(f"geometry: {self.geometry!r} is not allowed; expected an AircraftGeometry")  # noqa: TRY004
         for name in ("wing_thickness_root_m", "wing_thickness_tip_m"):
             val = getattr(self, name)
             if not (isinstance(val, (int, float)) and 0 < val < 1):
@@ -95,7 +95,8 @@ def _airfoil_ring(chord_m, thickness_m, n=16):
     return np.stack([x, half], -1)
 
 
-def _box(centre, size, R=np.eye(3)):
+def _box(centre, size, R=None):
+    R = np.eye(3) if R is None else R
     c = np.asarray(centre, float)
     h = np.asarray(size, float) / 2
     corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h
@@ -147,7 +148,7 @@ def wingtip_points_body_m(dim: CessnaDimensions | None = None) -> np.ndarray:
     The outermost point of each tip at mid-chord (and mid-thickness): the centre of the tip cap.
     """
     dim = dim or CessnaDimensions()
-    y, chord, thick, x_mid, z_mid = _wing_geometry(dim)
+    y, _, _, x_mid, z_mid = _wing_geometry(dim)
     right = np.array([x_mid[-1], y[-1], z_mid[-1]])
     left = right * np.array([1.0, -1.0, 1.0])
     return np.stack([left, right])
@@ -218,7 +219,7 @@ def build_cessna172(dim: CessnaDimensions | None = None) -> Mesh:
             af = _airfoil_ring(ch, th)
             rings.append(np.stack([xm + af[:, 0], np.full(len(af), sign * yy), zm + af[:, 1]], -1))
         rings = np.array(rings)
-        verts, faces = _loft(rings if sign > 0 else rings)
+        verts, faces = _loft(rings)
         if sign < 0:
             faces = [tuple(reversed(f)) for f in faces]
         B.add(verts, faces, WHITE, "wing")
@@ -257,7 +258,6 @@ def build_cessna172(dim: CessnaDimensions | None = None) -> Mesh:
     B.add(*_rod([x_nose - 0.35, 0, 0], [x_nose, 0, 0], 0.12, n=12), METAL, "spinner")
     for sign in (-1.0, 1.0):
         tw = np.radians(20.0)
-        R = np.array([[np.cos(tw), 0, np.sin(tw)], [0, 1, 0], [-np.sin(tw), 0, np.cos(tw)]])
         # blade along z (vertical), diameter 1.9 m
         Rb = np.array([[1, 0, 0], [0, np.cos(tw), -np.sin(tw)], [0, np.sin(tw), np.cos(tw)]])
         B.add(*_box([x_nose - 0.28, 0, sign * 0.52], [0.03, 0.13, 0.84], Rb), METAL, "propeller")

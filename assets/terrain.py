@@ -14,8 +14,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["TerrainOptions", "Heightfield", "load_dem", "build_heightfield", "build_landcover_texture",
-           "build_detail_textures", "Scatter", "scatter_objects"]
+__all__ = [
+    "Heightfield",
+    "Scatter",
+    "TerrainOptions",
+    "build_detail_textures",
+    "build_heightfield",
+    "build_landcover_texture",
+    "load_dem",
+    "scatter_objects",
+]
 
 _M_PER_DEG_LAT = 111_320.0
 
@@ -29,6 +37,7 @@ class TerrainOptions:
     relief_scale : factor on the DEM relief (1 = real).
     micro_relief_m : amplitude of the procedural micro-relief.
     texture_px : edge of the land-cover texture.
+    offset_n_m, offset_e_m : shift of the crop window from the gentlest window of the DEM.
     """
 
     size_m: float = 6000.0
@@ -36,6 +45,8 @@ class TerrainOptions:
     relief_scale: float = 1.0
     micro_relief_m: float = 2.0
     texture_px: int = 2048
+    offset_n_m: float = 0.0
+    offset_e_m: float = 0.0
 
     def __post_init__(self):
         if not 200.0 <= self.size_m <= 25_000.0:
@@ -53,17 +64,19 @@ class TerrainOptions:
 @dataclass(frozen=True)
 class Heightfield:
     """Regular grid: ``north_m`` (R,), ``east_m`` (C,), ``height_m`` (R, C) up-positive metres
-    (NED d = -height), origin at the world origin; ``dem_window`` the crop used (row0, col0, rows, cols)."""
+    (NED d = -height), origin at the world origin; ``dem_window`` the crop used (row0, col0, rows, cols);
+    ``edge_height_m`` the constant height the border is blended to (a far ground plane continues it)."""
 
     north_m: np.ndarray
     east_m: np.ndarray
     height_m: np.ndarray
     dem_window: tuple
+    edge_height_m: float = 0.0
 
 
 def load_dem():
     """The Jacksboro DEM: (elevation (R, C) metres, north-first rows, post spacing north/east metres)."""
-    import matplotlib.cbook as cbook
+    from matplotlib import cbook
 
     d = cbook.get_sample_data("jacksboro_fault_dem.npz")
     elev = np.asarray(d["elevation"], dtype=np.float64)
@@ -111,7 +124,8 @@ def build_heightfield(opts: TerrainOptions | None = None, seed: int = 0) -> Heig
     c0min, c0max = cols // 2, elev.shape[1] - cols + cols // 2
     sub = sd[r0min:r0max + 1, c0min:c0max + 1]
     rc, cc = np.unravel_index(np.argmin(sub), sub.shape)
-    r0, c0 = rc, cc  # top-left of the window
+    r0 = int(np.clip(rc - round(opts.offset_n_m / dn), 0, elev.shape[0] - rows))
+    c0 = int(np.clip(cc + round(opts.offset_e_m / de), 0, elev.shape[1] - cols))
     win = elev[r0:r0 + rows, c0:c0 + cols]
     # grid in metres: north decreases with row (row 0 = north edge)
     north_src = (rows // 2 - np.arange(rows)) * dn
@@ -125,8 +139,16 @@ def build_heightfield(opts: TerrainOptions | None = None, seed: int = 0) -> Heig
     rng = np.random.default_rng(seed)
     if opts.micro_relief_m > 0:
         h = h + opts.micro_relief_m * (0.7 * _value_noise(h.shape, 6, rng) + 0.3 * _value_noise(h.shape, 2, rng))
+    # blend the outer 15 % into the median border height, so a flat far plane continues the terrain
+    border = np.concatenate([h[0], h[-1], h[:, 0], h[:, -1]])
+    h_edge = float(np.median(border))
+    dist = np.minimum(np.minimum(NN - n[0], n[-1] - NN), np.minimum(EE - e[0], e[-1] - EE)) / (0.15 * opts.size_m)
+    w = np.clip(dist, 0, 1)
+    w = w * w * (3 - 2 * w)
+    h = h * w + h_edge * (1 - w)
     h0 = RegularGridInterpolator((n, e), h)([[0.0, 0.0]])[0]
-    return Heightfield(north_m=n, east_m=e, height_m=h - h0, dem_window=(int(r0), int(c0), rows, cols))
+    return Heightfield(north_m=n, east_m=e, height_m=h - h0, dem_window=(int(r0), int(c0), rows, cols),
+                       edge_height_m=h_edge - h0)
 
 
 def build_landcover_texture(hf: Heightfield, opts: TerrainOptions | None = None, seed: int = 0) -> np.ndarray:
@@ -151,16 +173,17 @@ def build_landcover_texture(hf: Heightfield, opts: TerrainOptions | None = None,
         return np.tile(small, (reps + 1, reps + 1))[:T, :T]
 
     g_det, s_det = tile(grass), tile(gravel)
-    # fields: Voronoi-like patchwork of rectangles
-    nf = 90
+    # fields: patchwork of rectangles (nearest seed in the Chebyshev metric, rows stretched 1.3x)
+    from scipy.spatial import cKDTree
+
+    nf = 400
     cy, cx = rng.uniform(0, T, nf), rng.uniform(0, T, nf)
     yy, xx = np.mgrid[0:T, 0:T].astype(np.float32)
-    lab = np.zeros((T, T), np.int32)
-    best = np.full((T, T), np.inf, np.float32)
-    for k in range(nf):
-        d = np.maximum(np.abs(yy - cy[k]) * 1.3, np.abs(xx - cx[k]))  # Chebyshev: rectangular fields
-        m = d < best
-        best[m], lab[m] = d[m], k
+    tree = cKDTree(np.stack([cy * 1.3, cx], -1))
+    Th = (T + 1) // 2  # labels on a half-resolution grid, repeated (fast; field edges at 2 texels)
+    gy, gx = np.mgrid[0:Th, 0:Th].astype(np.float32) * 2 + 0.5
+    _, lab = tree.query(np.stack([gy.ravel() * 1.3, gx.ravel()], -1), p=np.inf)
+    lab = np.repeat(np.repeat(lab.reshape(Th, Th), 2, 0), 2, 1)[:T, :T].astype(np.int32)
     palette = np.array([[0.36, 0.45, 0.20], [0.55, 0.52, 0.28], [0.45, 0.40, 0.25], [0.30, 0.42, 0.18],
                         [0.62, 0.58, 0.36], [0.40, 0.33, 0.22], [0.50, 0.55, 0.30]], np.float32)
     col = palette[rng.integers(0, len(palette), nf)][lab]
@@ -186,6 +209,16 @@ def build_landcover_texture(hf: Heightfield, opts: TerrainOptions | None = None,
     edge[1:, :] |= lab[1:, :] != lab[:-1, :]
     edge[:, 1:] |= lab[:, 1:] != lab[:, :-1]
     col = np.where(edge[..., None] & ~road[..., None], col * 0.45, col)
+    # bushes and rocks: many small dark/bright specks (stable corners for feature detectors)
+    ns = T * T // 200
+    sy, sx = rng.integers(0, T, ns), rng.integers(0, T, ns)
+    size = rng.integers(1, 3, ns)
+    tone = np.where(rng.random(ns) < 0.8, 0.35, 1.5).astype(np.float32)
+    for k in (1, 2):
+        sel = size >= k
+        yk, xk = np.clip(sy[sel] + k - 1, 0, T - 1), np.clip(sx[sel] + k - 1, 0, T - 1)
+        col[sy[sel], sx[sel]] *= tone[sel, None]
+        col[yk, xk] *= tone[sel, None]
     return np.clip(col, 0, 1).astype(np.float32)
 
 
@@ -224,6 +257,8 @@ def scatter_objects(hf: Heightfield, n_trees: int = 400, n_buildings: int = 80, 
     half = 0.45 * (hf.north_m[-1] - hf.north_m[0])
     groves = rng.uniform(-half, half, (12, 2))
     t_c = groves[rng.integers(0, len(groves), n_trees)] + rng.normal(0, 80, (n_trees, 2))
+    singles = rng.random(n_trees) < 0.5  # half the trees stand alone, spread over the whole patch
+    t_c[singles] = rng.uniform(-half, half, (int(singles.sum()), 2))
     villages = rng.uniform(-half, half, (6, 2))
     b_c = villages[rng.integers(0, len(villages), n_buildings)] + rng.normal(0, 60, (n_buildings, 2))
     ne = np.clip(np.concatenate([t_c, b_c]), -half, half)

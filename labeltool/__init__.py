@@ -8,4 +8,4 @@ standard library's ``ThreadingHTTPServer`` bound to 127.0.0.1; the page is plain
 :mod:`labeltool.report` exports COCO keypoints and reports annotator error and agreement.
 """
 
-__all__ = ["data", "store", "server", "report", "cli"]
+__all__ = ["cli", "data", "report", "server", "store"]

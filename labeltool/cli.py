@@ -12,7 +12,7 @@ from pathlib import Path
 
 log = logging.getLogger("vsaa.labeltool")
 
-__all__ = ["register", "run_label", "run_export", "run_report", "main"]
+__all__ = ["main", "register", "run_export", "run_label", "run_report"]
 
 
 def register(subparsers, parents):
@@ -28,6 +28,9 @@ def register(subparsers, parents):
     p.add_argument("--host", default="127.0.0.1",
                    help="address to bind (default 127.0.0.1; anything else exposes the dataset)")
     p.add_argument("--no-browser", action="store_true", help="do not open a browser, only print the address")
+    p.add_argument("--automatic", action="append", default=[], metavar="FILE.csv",
+                   help="automatic tips (`vsaa wingtips` output or a label CSV) to show in review mode only "
+                        "(repeatable; DIR/labels/auto*.csv are shown too)")
     p.set_defaults(func=run_label)
 
     p = subparsers.add_parser(
@@ -51,7 +54,8 @@ def register(subparsers, parents):
 
 def run_label(args) -> int:
     from .server import LOOPBACK_HOSTS, make_server
-    server = make_server(args.dataset, args.annotator, host=args.host, port=args.port)
+    server = make_server(args.dataset, args.annotator, host=args.host, port=args.port,
+                         automatic=args.automatic)
     if args.host not in LOOPBACK_HOSTS:
         log.warning("binding %s: anyone who can reach this address can read the frames and write labels",
                     args.host)

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["FRAME_NAME_RE", "CropWindow", "CropOptions", "LabelDataset", "frame_file_name"]
+__all__ = ["FRAME_NAME_RE", "CropOptions", "CropWindow", "LabelDataset", "frame_file_name"]
 
 FRAME_NAME_RE = re.compile(r"^(\d{6})\.png$")
 
@@ -256,8 +256,8 @@ class LabelDataset:
         side = int(math.ceil(side / 16.0) * 16)
         w = min(side, self.width_px)
         h = min(side, self.height_px)
-        x0 = int(round(cu - (w - 1) / 2.0))
-        y0 = int(round(cv - (h - 1) / 2.0))
+        x0 = round(cu - (w - 1) / 2.0)
+        y0 = round(cv - (h - 1) / 2.0)
         x0 = min(max(x0, 0), self.width_px - w)
         y0 = min(max(y0, 0), self.height_px - h)
         mag = max(1, min(opts.max_magnification, opts.view_px // max(w, h)))

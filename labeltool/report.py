@@ -21,8 +21,14 @@ import numpy as np
 from .data import LabelDataset, frame_file_name
 from .store import ANNOTATOR_RE, FrameLabel, labels_dir, read_labels, validate_annotator
 
-__all__ = ["match_unordered", "coco_keypoints", "AgreementReport", "agreement_report", "alpha_deg",
-           "format_report"]
+__all__ = [
+    "AgreementReport",
+    "agreement_report",
+    "alpha_deg",
+    "coco_keypoints",
+    "format_report",
+    "match_unordered",
+]
 
 
 # ------------------------------------------------------------------------------------------- tips
@@ -66,7 +72,7 @@ def _alpha_deg_local(tip_a_uv, tip_b_uv, K):
     """
     a, b = np.atleast_2d(tip_a_uv).astype(float), np.atleast_2d(tip_b_uv).astype(float)
     Kinv = np.linalg.inv(np.asarray(K, dtype=float))
-    h = lambda uv: np.concatenate([uv, np.ones((len(uv), 1))], 1) @ Kinv.T  # noqa: E731
+    h = lambda uv: np.concatenate([uv, np.ones((len(uv), 1))], 1) @ Kinv.T
     ra, rb, rc = h(a), h(b), h(0.5 * (a + b))
     C = rc / np.linalg.norm(rc, axis=1, keepdims=True)
     elev = np.degrees(np.arctan2(-rc[:, 1], np.hypot(rc[:, 0], rc[:, 2])))
@@ -137,7 +143,7 @@ def coco_keypoints(dataset: LabelDataset, labels: dict[int, FrameLabel], annotat
                                     "seconds_spent": lab.seconds_spent, "labelled_at": lab.labelled_at}})
     return {
         "info": {"description": f"vsaa wingtip labels of {dataset.name} by {annotator}",
-                 "date_created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+                 "date_created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
                  "pixel_convention": "keypoint (u, v): integer = pixel centre, top-left pixel centre (0, 0); "
                                      "bbox [x, y, w, h] in edge coordinates (x = u_min - 0.5)",
                  "annotator": annotator, "version": "1"},
@@ -189,9 +195,9 @@ def _both(lab: FrameLabel):
 def _stats(x):
     x = np.asarray(x, dtype=float)
     if x.size == 0:
-        return dict(mean=None, median=None, rms=None, max=None)
-    return dict(mean=float(np.mean(x)), median=float(np.median(x)), rms=float(np.sqrt(np.mean(x ** 2))),
-                max=float(np.max(x)))
+        return {"mean": None, "median": None, "rms": None, "max": None}
+    return {"mean": float(np.mean(x)), "median": float(np.median(x)),
+            "rms": float(np.sqrt(np.mean(x ** 2))), "max": float(np.max(x))}
 
 
 def _mean_abs(x):
@@ -306,11 +312,11 @@ def _f(x, nd=3):
 def format_report(rep: AgreementReport) -> str:
     """Plain-text (Markdown) tables of :class:`AgreementReport`."""
     out = [f"# Wingtip label agreement: {rep.dataset}", "",
-           f"alpha from: {rep.alpha_source}; camera derotation: {rep.rotation_source}. Tips matched as an "
-           "unordered pair (smaller total distance).", "",
+           (f"alpha from: {rep.alpha_source}; camera derotation: {rep.rotation_source}. Tips matched as an "
+            "unordered pair (smaller total distance)."), "",
            "## Against ground truth", "",
-           "| annotator | labelled | done | compared | tip err mean px | median px | rms px | max px | swapped "
-           "| abs alpha err vs alpha_true deg | vs alpha(gt tips) deg | s/frame |",
+           ("| annotator | labelled | done | compared | tip err mean px | median px | rms px | max px | swapped "
+            "| abs alpha err vs alpha_true deg | vs alpha(gt tips) deg | s/frame |"),
            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rep.annotators:
         out.append(f"| {r['annotator']} | {r['n_frames_labelled']} | {r['n_done']} | {r['n_compared']} | "

@@ -34,9 +34,9 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
 from .data import LabelDataset
-from .store import LabelStore, parse_label_payload, read_labels, validate_annotator
+from .store import LabelStore, parse_label_payload, validate_annotator
 
-__all__ = ["STATIC_DIR", "LabelServer", "make_server", "LOOPBACK_HOSTS"]
+__all__ = ["LOOPBACK_HOSTS", "STATIC_DIR", "LabelServer", "make_server"]
 
 log = logging.getLogger("vsaa.labeltool")
 
@@ -65,9 +65,10 @@ class LabelServer(ThreadingHTTPServer):
     daemon_threads = True
     allow_reuse_address = True
 
-    def __init__(self, address, dataset: LabelDataset, store: LabelStore):
+    def __init__(self, address, dataset: LabelDataset, store: LabelStore, automatic_files=()):
         self.dataset = dataset
         self.store = store
+        self.automatic_files = [Path(p) for p in automatic_files]
         self.static_files = {p.name: p.read_bytes() for p in sorted(STATIC_DIR.iterdir())
                              if p.is_file() and p.suffix in _CONTENT_TYPES}
         super().__init__(address, _Handler)
@@ -92,7 +93,7 @@ class _Handler(BaseHTTPRequestHandler):
     sys_version = ""
     protocol_version = "HTTP/1.1"
 
-    def log_message(self, format, *args):  # noqa: A002 - signature of the base class
+    def log_message(self, format, *args):
         log.debug("%s %s", self.address_string(), format % args)
 
     # -- plumbing ---------------------------------------------------------------------------------
@@ -239,13 +240,11 @@ class _Handler(BaseHTTPRequestHandler):
                            f"frame {frame}: review shows ground truth only after you mark the frame done")
         gt = srv.dataset.groundtruth_tips(frame)
         automatic = []
-        for p in sorted(srv.store.dir.glob(f"{_AUTO_PREFIX}*.csv")):
-            try:
-                other = read_labels(p).get(frame)
-            except (OSError, ValueError, KeyError):
-                continue
-            if other is not None:
-                automatic.append({"source": p.stem, "left": other.left.to_dict(), "right": other.right.to_dict()})
+        sources = list(srv.automatic_files) + sorted(srv.store.dir.glob(f"{_AUTO_PREFIX}*.csv"))
+        for p in sources:
+            tips = _automatic_tips(p, frame)
+            if tips is not None:
+                automatic.append({"source": p.stem, "left": tips[0], "right": tips[1]})
         return {"ok": True, "frame": frame,
                 "groundtruth": None if gt is None else {"left": {"u": gt[0][0], "v": gt[0][1]},
                                                         "right": {"u": gt[1][0], "v": gt[1][1]},
@@ -287,12 +286,41 @@ class _Handler(BaseHTTPRequestHandler):
         self._json(HTTPStatus.OK, {"ok": True, "label": saved.to_dict()})
 
 
+def _automatic_tips(path: Path, frame: int):
+    """Tips of ``frame`` from a ``vsaa wingtips`` CSV (``ok`` column) or a label CSV; None if absent."""
+    import csv
+    import math
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            for row in csv.DictReader(fh):
+                if str(row.get("frame", "")).strip() != str(frame):
+                    continue
+                if "ok" in row and str(row["ok"]).strip().lower() not in ("true", "1"):
+                    return None
+                tips = []
+                for side in ("left", "right"):
+                    try:
+                        u, v = float(row[f"{side}_u"]), float(row[f"{side}_v"])
+                    except (KeyError, TypeError, ValueError):
+                        u = v = math.nan
+                    ok = math.isfinite(u) and math.isfinite(v)
+                    tips.append({"u": u if ok else None, "v": v if ok else None, "state": "visible"})
+                return tips
+    except OSError:
+        return None
+    return None
+
+
 def _reject_constant(name):
     raise ValueError(f"{name} is not allowed; expected a finite number")
 
 
-def make_server(dataset_root, annotator: str, *, host: str = "127.0.0.1", port: int = 0) -> LabelServer:
+def make_server(dataset_root, annotator: str, *, host: str = "127.0.0.1", port: int = 0,
+                automatic=()) -> LabelServer:
     """Open ``dataset_root`` for ``annotator`` and bind the server (``port=0`` picks a free port).
+
+    ``automatic``: CSV files of automatic tips (``vsaa wingtips`` output or label CSVs) shown in review
+    mode only; ``DIR/labels/auto*.csv`` are shown too.
 
     Raises
     ------
@@ -302,10 +330,13 @@ def make_server(dataset_root, annotator: str, *, host: str = "127.0.0.1", port: 
     validate_annotator(annotator)
     if not isinstance(port, int) or isinstance(port, bool) or not (0 <= port <= 65535):
         raise ValueError(f"--port: {port!r} is not allowed; expected 0-65535")
+    for p in automatic:
+        if not Path(p).is_file():
+            raise ValueError(f"--automatic: {str(p)!r} is not a file")
     dataset = LabelDataset(dataset_root)
     store = LabelStore(dataset.root, annotator)
     try:
-        return LabelServer((host, port), dataset, store)
+        return LabelServer((host, port), dataset, store, automatic)
     except OSError as exc:
         store.close()
         raise ValueError(f"--host/--port: cannot bind {host}:{port} ({exc.strerror})") from None
@@ -313,6 +344,7 @@ def make_server(dataset_root, annotator: str, *, host: str = "127.0.0.1", port: 
 
 def serve_in_thread(server: LabelServer) -> threading.Thread:
     """Run ``server.serve_forever`` in a daemon thread (tests, notebooks)."""
-    t = threading.Thread(target=server.serve_forever, name="labeltool", daemon=True)
+    t = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.05}, name="labeltool",
+                         daemon=True)
     t.start()
     return t

@@ -30,8 +30,19 @@ import threading
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-__all__ = ["COLUMNS", "SPEC_COLUMNS", "TIP_STATES", "ANNOTATOR_RE", "validate_annotator", "Tip",
-           "FrameLabel", "parse_label_payload", "LabelStore", "read_labels", "labels_dir"]
+__all__ = [
+    "ANNOTATOR_RE",
+    "COLUMNS",
+    "SPEC_COLUMNS",
+    "TIP_STATES",
+    "FrameLabel",
+    "LabelStore",
+    "Tip",
+    "labels_dir",
+    "parse_label_payload",
+    "read_labels",
+    "validate_annotator",
+]
 
 SPEC_COLUMNS = ["frame", "left_u", "left_v", "right_u", "right_v", "left_visible", "right_visible",
                 "annotator", "seconds_spent", "labelled_at"]
@@ -172,7 +183,7 @@ def parse_label_payload(obj, *, frame: int, width_px: int, height_px: int, annot
     secs = 0.0 if secs is None else secs
     if not (0.0 <= secs <= MAX_SECONDS):
         raise _Bad(f"body.seconds_spent: {secs!r} is not allowed; expected 0 <= seconds_spent <= {MAX_SECONDS:g}")
-    now = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+    now = _dt.datetime.now(_dt.UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
     return FrameLabel(frame=frame, left=left, right=right, done=done, seconds_spent=secs,
                       labelled_at=now, annotator=annotator)
 
@@ -215,6 +226,15 @@ def read_labels(path) -> dict[int, FrameLabel]:
                                     seconds_spent=secs, labelled_at=row.get("labelled_at") or "",
                                     annotator=row.get("annotator") or "")
     return out
+
+
+def _csv_line(label: FrameLabel) -> str:
+    buf = io.StringIO()
+    csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n").writerow(label.to_row())
+    return buf.getvalue()
+
+
+_HEADER = ",".join(COLUMNS) + "\n"
 
 
 def _atomic_write_text(path: Path, text: str) -> None:
@@ -261,7 +281,7 @@ class LabelStore:
         self._mutex = threading.Lock()
         self._lock_fh = None
         if lock:
-            fh = open(self.dir / f".{annotator}.lock", "a+")
+            fh = open(self.dir / f".{annotator}.lock", "a+")  # noqa: SIM115 - held for the session
             try:
                 fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError:
@@ -269,7 +289,13 @@ class LabelStore:
                 raise ValueError(f"--annotator: {annotator!r} already has a labelling session open on this "
                                  "dataset (another process holds its lock); close it or pick another name")
             self._lock_fh = fh
+            for stale in self.dir.glob(f".{annotator}.csv.*.tmp"):  # a write killed mid-way; we hold the lock
+                try:
+                    stale.unlink()
+                except OSError:
+                    pass
         self.labels: dict[int, FrameLabel] = read_labels(self.path) if self.path.exists() else {}
+        self._lines: dict[int, str] = {f: _csv_line(lab) for f, lab in self.labels.items()}
 
     def close(self) -> None:
         if self._lock_fh is not None:
@@ -286,20 +312,17 @@ class LabelStore:
     def put(self, label: FrameLabel) -> FrameLabel:
         """Store ``label`` (annotator forced to this store's) and rewrite the file atomically."""
         label = replace(label, annotator=self.annotator)
+        line = _csv_line(label)
         with self._mutex:
-            new = dict(self.labels)
-            new[label.frame] = label
-            self._write(new)
-            self.labels = new
+            for f, lab in self.labels.items():  # rows added behind the store's back (tests, tools)
+                if f not in self._lines:
+                    self._lines[f] = _csv_line(lab)
+            lines = dict(self._lines)
+            lines[label.frame] = line
+            _atomic_write_text(self.path, _HEADER + "".join(lines[f] for f in sorted(lines)))
+            self._lines = lines
+            self.labels = {**self.labels, label.frame: label}
         return label
-
-    def _write(self, labels: dict[int, FrameLabel]) -> None:
-        buf = io.StringIO()
-        w = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
-        w.writeheader()
-        for frame in sorted(labels):
-            w.writerow(labels[frame].to_row())
-        _atomic_write_text(self.path, buf.getvalue())
 
     def snapshot(self) -> dict[int, FrameLabel]:
         with self._mutex:

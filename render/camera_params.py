@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 from vsaa.camera import Camera
 
-__all__ = ["BlenderCameraParams", "blender_camera_params", "SENSOR_WIDTH_MM"]
+__all__ = ["SENSOR_WIDTH_MM", "BlenderCameraParams", "blender_camera_params"]
 
 SENSOR_WIDTH_MM = 36.0
 
@@ -52,7 +52,7 @@ def blender_camera_params(camera: Camera) -> BlenderCameraParams:
     BlenderCameraParams
     """
     if not isinstance(camera, Camera):
-        raise ValueError(f"camera: {camera!r} is not allowed; expected a vsaa.camera.Camera")
+        raise ValueError(f"camera: {camera!r} is not allowed; expected a vsaa.camera.Camera")  # noqa: TRY004
     if abs(camera.fy - camera.fx_px) > 1e-9 * camera.fx_px:
         raise ValueError(f"camera.fy_px: {camera.fy_px!r} is not allowed; the renderer supports square "
                          f"pixels only (fy == fx == {camera.fx_px})")

@@ -10,18 +10,17 @@ from __future__ import annotations
 
 import os
 import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
+import bpy
 import numpy as np
-
-import bpy  # noqa: E402  (this module is the bpy adapter)
 
 from vsaa.camera import Camera
 from vsaa.conventions import ENU_FROM_NED, RigidTransform, blender_matrix_world_from_cam_from_world
 
 from .camera_params import blender_camera_params
 
-__all__ = ["RenderSettings", "SkyOptions", "BlenderScene", "INTRUDER_PASS_INDEX", "gpu_devices"]
+__all__ = ["INTRUDER_PASS_INDEX", "BlenderScene", "RenderSettings", "SkyOptions", "gpu_devices"]
 
 INTRUDER_PASS_INDEX = 1
 
@@ -49,7 +48,7 @@ class RenderSettings:
     threads: int = 0
     persistent_data: bool = True
     max_bounces: int = 4
-    exposure: float = 0.0
+    exposure: float = -3.0
     filter_width_px: float = 1.5
 
     def __post_init__(self):
@@ -81,7 +80,7 @@ class SkyOptions:
     aerosol_density: float = 1.0
     ozone_density: float = 1.0
     sky_strength: float = 1.0
-    sun_strength: float = 4.0
+    sun_strength: float = 80.0
     sun_angle_deg: float = 0.545
 
     def __post_init__(self):
@@ -251,8 +250,14 @@ class BlenderScene:
         self.scene.render.use_compositing = True
 
     # -- content -------------------------------------------------------------------------------
-    def add_sky(self, sky: SkyOptions, camera_altitude_m: float = 100.0, mist_depth_m: float = 8000.0):
-        """Nishita sky (sun disc off) plus a sun lamp in the same direction."""
+    def add_sky(self, sky: SkyOptions, camera_altitude_m: float = 100.0, mist_depth_m: float = 8000.0,
+                clouds: bool = False, seed: int = 0):
+        """Nishita sky (sun disc off) plus a sun lamp in the same direction; optional cloud layer.
+
+        The clouds are a procedural layer in the world shader: fractal noise on the plane one unit
+        above the eye (``direction / direction.z``), fading out towards the horizon, tinted from the
+        sky's own brightness. They do not cast shadows.
+        """
         w = self.scene.world
         nt = w.node_tree
         nt.nodes.clear()
@@ -268,7 +273,53 @@ class BlenderScene:
         bg = nt.nodes.new("ShaderNodeBackground")
         bg.inputs["Strength"].default_value = sky.sky_strength
         out = nt.nodes.new("ShaderNodeOutputWorld")
-        nt.links.new(sk.outputs[0], bg.inputs[0])
+        sky_col = sk.outputs[0]
+        if clouds:
+            tc = nt.nodes.new("ShaderNodeTexCoord")
+            sep = nt.nodes.new("ShaderNodeSeparateXYZ")
+            nt.links.new(tc.outputs["Generated"], sep.inputs[0])
+            zz = nt.nodes.new("ShaderNodeCombineXYZ")
+            for k in ("X", "Y", "Z"):
+                nt.links.new(sep.outputs["Z"], zz.inputs[k])
+            dv = nt.nodes.new("ShaderNodeVectorMath")
+            dv.operation = "DIVIDE"
+            nt.links.new(tc.outputs["Generated"], dv.inputs[0])
+            nt.links.new(zz.outputs[0], dv.inputs[1])
+            noise = nt.nodes.new("ShaderNodeTexNoise")
+            noise.inputs["Scale"].default_value = 1.2
+            noise.inputs["Detail"].default_value = 6.0
+            noise.inputs["Roughness"].default_value = 0.55
+            noise.inputs["W"].default_value = float(seed % 1000)
+            noise.noise_dimensions = "4D"
+            nt.links.new(dv.outputs[0], noise.inputs["Vector"])
+            cover = nt.nodes.new("ShaderNodeMapRange")
+            cover.inputs["From Min"].default_value = 0.52
+            cover.inputs["From Max"].default_value = 0.68
+            nt.links.new(noise.outputs["Fac"], cover.inputs["Value"])
+            fade = nt.nodes.new("ShaderNodeMapRange")
+            fade.inputs["From Min"].default_value = 0.02
+            fade.inputs["From Max"].default_value = 0.25
+            nt.links.new(sep.outputs["Z"], fade.inputs["Value"])
+            mul = nt.nodes.new("ShaderNodeMath")
+            mul.operation = "MULTIPLY"
+            nt.links.new(cover.outputs["Result"], mul.inputs[0])
+            nt.links.new(fade.outputs["Result"], mul.inputs[1])
+            bw = nt.nodes.new("ShaderNodeRGBToBW")
+            nt.links.new(sky_col, bw.inputs[0])
+            gain = nt.nodes.new("ShaderNodeMath")
+            gain.operation = "MULTIPLY"
+            gain.inputs[1].default_value = 1.8
+            nt.links.new(bw.outputs[0], gain.inputs[0])
+            cc = nt.nodes.new("ShaderNodeCombineColor")
+            for k in ("Red", "Green", "Blue"):
+                nt.links.new(gain.outputs[0], cc.inputs[k])
+            mix = nt.nodes.new("ShaderNodeMix")
+            mix.data_type = "RGBA"
+            nt.links.new(mul.outputs[0], mix.inputs["Factor"])
+            nt.links.new(sky_col, mix.inputs["A"])
+            nt.links.new(cc.outputs[0], mix.inputs["B"])
+            sky_col = mix.outputs["Result"]
+        nt.links.new(sky_col, bg.inputs[0])
         nt.links.new(bg.outputs[0], out.inputs[0])
         w.mist_settings.start = 0.0
         w.mist_settings.depth = mist_depth_m
@@ -277,6 +328,7 @@ class BlenderScene:
         sun.energy = sky.sun_strength
         sun.angle = float(np.radians(sky.sun_angle_deg))
         sun.color = (1.0, 0.96, 0.90)
+        self.sun_light = sun
         obj = bpy.data.objects.new("sun", sun)
         self.scene.collection.objects.link(obj)
         from mathutils import Vector
@@ -410,11 +462,27 @@ class BlenderScene:
             nt.links.new(mp.outputs["Vector"], dt.inputs["Vector"])
             sep = nt.nodes.new("ShaderNodeSeparateColor")
             nt.links.new(dt.outputs["Color"], sep.inputs["Color"])
-            # detail factor 0.6 .. 1.4 around the land-cover colour
+            # second, finer octave of the photographs (every detail_scale_m / 6, rotated by the UV scale)
+            dt2 = nt.nodes.new("ShaderNodeTexImage")
+            dt2.image = dimg
+            mp2 = nt.nodes.new("ShaderNodeMapping")
+            mp2.inputs["Scale"].default_value = (sx * 6.1, sy * 5.9, 1.0)
+            mp2.inputs["Rotation"].default_value = (0.0, 0.0, 0.7)
+            nt.links.new(tc.outputs["UV"], mp2.inputs["Vector"])
+            nt.links.new(mp2.outputs["Vector"], dt2.inputs["Vector"])
+            sep2 = nt.nodes.new("ShaderNodeSeparateColor")
+            nt.links.new(dt2.outputs["Color"], sep2.inputs["Color"])
+            avg = nt.nodes.new("ShaderNodeMath")
+            avg.operation = "MULTIPLY_ADD"
+            avg.inputs[1].default_value = 1.0
+            nt.links.new(sep.outputs["Red"], avg.inputs[0])
+            nt.links.new(sep2.outputs["Blue"], avg.inputs[2])
+            # detail factor 0.5 .. 1.5 around the land-cover colour (sum of the two octaves, 0..2)
             mr = nt.nodes.new("ShaderNodeMapRange")
-            mr.inputs["To Min"].default_value = 0.6
-            mr.inputs["To Max"].default_value = 1.4
-            nt.links.new(sep.outputs["Red"], mr.inputs["Value"])
+            mr.inputs["From Max"].default_value = 2.0
+            mr.inputs["To Min"].default_value = 0.5
+            mr.inputs["To Max"].default_value = 1.5
+            nt.links.new(avg.outputs[0], mr.inputs["Value"])
             mix = nt.nodes.new("ShaderNodeMix")
             mix.data_type = "RGBA"
             mix.blend_type = "MULTIPLY"
@@ -434,6 +502,21 @@ class BlenderScene:
         obj = bpy.data.objects.new("terrain", me)
         self.scene.collection.objects.link(obj)
         self._movable.append((obj, RigidTransform(np.eye(3), np.zeros(3)), "enu"))
+        # far ground: a flat plane continuing the terrain's blended border, the land cover repeated
+        far = 40_000.0
+        z = float(hf.edge_height_m) - 0.3
+        span_e, span_n = e[-1] - e[0], n[-1] - n[0]
+        pv = [[-far, -far, z], [far, -far, z], [far, far, z], [-far, far, z]]
+        pme = bpy.data.meshes.new("far_ground")
+        pme.from_pydata(pv, [], [[0, 1, 2, 3]])
+        puv = pme.uv_layers.new(name="uv")
+        uvs = [((x - e[0]) / span_e, (y - n[0]) / span_n) for x, y, _ in pv]
+        puv.data.foreach_set("uv", np.asarray(uvs, np.float32).ravel())
+        pme.materials.append(mat)
+        pme.update()
+        pobj = bpy.data.objects.new("far_ground", pme)
+        self.scene.collection.objects.link(pobj)
+        self._movable.append((pobj, RigidTransform(np.eye(3), np.zeros(3)), "enu"))
         if scatter is not None:
             self._add_scatter(scatter)
         return obj
@@ -523,7 +606,8 @@ class BlenderScene:
         for f in os.listdir(self._tmp):
             os.remove(os.path.join(self._tmp, f))
         self.scene.render.filepath = os.path.join(self._tmp, "rgb.png")
-        bpy.ops.render.render(write_still=True)
+        with _quiet_stdout():
+            bpy.ops.render.render(write_still=True)
         bgr = cv2.imread(os.path.join(self._tmp, "rgb.png"), cv2.IMREAD_UNCHANGED)
         if bgr is None:
             raise RuntimeError(f"render: Blender wrote no image into {self._tmp}")
@@ -539,6 +623,32 @@ class BlenderScene:
         import shutil
 
         shutil.rmtree(self._tmp, ignore_errors=True)
+
+
+class _quiet_stdout:
+    """Silence Blender's per-frame log lines on fd 1 (VSAA_BLENDER_LOG=1 keeps them)."""
+
+    def __enter__(self):
+        self.fd = None
+        if os.environ.get("VSAA_BLENDER_LOG") == "1":
+            return self
+        try:
+            import sys
+
+            sys.stdout.flush()
+            self.fd = os.dup(1)
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, 1)
+            os.close(devnull)
+        except OSError:
+            self.fd = None
+        return self
+
+    def __exit__(self, *exc):
+        if self.fd is not None:
+            os.dup2(self.fd, 1)
+            os.close(self.fd)
+        return False
 
 
 def _read_exr_channel(path):

@@ -3,11 +3,15 @@
 import numpy as np
 import pytest
 
-from vsaa.camera import Camera, preset
-from vsaa.conventions import (BODY_FROM_CAM_FORWARD, RigidTransform, fold_line_angle_deg,
-                              world_from_body_rotation)
 from evaluation.direction.alpha import DirectionOptions, estimate_alpha, level_from_cam_rotation
 from evaluation.direction.geometry import project_wing, wing_points_cam
+from vsaa.camera import Camera, preset
+from vsaa.conventions import (
+    BODY_FROM_CAM_FORWARD,
+    RigidTransform,
+    fold_line_angle_deg,
+    world_from_body_rotation,
+)
 
 CAM = preset("hd1080_50")
 # The SPEC §7.1 vectors were computed on a pixel grid whose centres sit half a pixel off ours
@@ -33,7 +37,7 @@ def test_spec_vectors_rounded(alpha, dist, el, expected, tol):
 
 
 def test_spec_vector_collapse_is_one_row():
-    r, l, c, _ = project_wing(CAM_SPEC_GRID, 30.0, 1000.0, 2.0, 10.0)
+    r, l, _c, _ = project_wing(CAM_SPEC_GRID, 30.0, 1000.0, 2.0, 10.0)
     assert np.round(r)[0, 1] == np.round(l)[0, 1]
     assert np.round(r)[0, 0] != np.round(l)[0, 0]
 
@@ -62,7 +66,7 @@ def test_randomised_exact_grid():
     dist = rng.uniform(50, 5000, n)
     el = rng.choice([-1, 1], n) * rng.uniform(0.5, 20, n)
     az = rng.uniform(-20, 20, n)
-    r, l, c, ok = project_wing(CAM, alpha, dist, el, az)
+    r, l, c, _ok = project_wing(CAM, alpha, dist, el, az)
     res = estimate_alpha(r, l, c, CAM.K)
     assert res.estimable.all()
     err = fold_line_angle_deg(res.alpha_deg - alpha)
@@ -114,7 +118,7 @@ def test_derotation_with_attitude():
     pr, pl, pm = wing_points_cam(alpha, 1000.0, rng.uniform(3, 8, n), rng.uniform(-5, 5, n))
     # points are in the level frame; bring them into the tilted camera frame
     R_cl = np.swapaxes(R_lc, 1, 2)
-    to_cam = lambda p: np.einsum("nij,nj->ni", R_cl, p)  # noqa: E731
+    to_cam = lambda p: np.einsum("nij,nj->ni", R_cl, p)
     uv = [CAM.project(to_cam(p)).uv for p in (pr, pl, pm)]
     res = estimate_alpha(*uv, CAM.K, R_level_from_cam=R_lc)
     assert res.estimable.all()
@@ -166,3 +170,14 @@ def test_strict_and_bad_arguments():
         DirectionOptions(min_elevation_deg=-1.0)
     with pytest.raises(TypeError):
         DirectionOptions(bogus=1)  # unknown keys rejected
+
+
+def test_level_rotation_matches_groundtruth_module():
+    from vsaa.groundtruth import level_from_cam_rotation as lead_level
+
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        R_wc = world_from_body_rotation(*np.radians(rng.uniform([-40, -20, -180], [40, 20, 180]))) @ BODY_FROM_CAM_FORWARD
+        np.testing.assert_allclose(level_from_cam_rotation(R_wc), lead_level(R_wc), atol=1e-12)
+    with pytest.raises(ValueError, match="vertical"):
+        level_from_cam_rotation(np.eye(3))  # optical axis straight down

@@ -5,16 +5,25 @@ import numpy as np
 import pycolmap
 import pytest
 
+from evaluation.rotation import (
+    SOLVER_NAMES,
+    body_from_cam_relative,
+    euler_errors_deg,
+    rotation_angle_rad,
+    solve,
+)
+from evaluation.rotation.geometry import closest_to_identity, essential_rotation_candidates, skew
+from evaluation.rotation.robust import RobustOptions, robust_fundamental, sampson_sq_px, seven_point_batch
+from evaluation.rotation.solvers import (
+    FivePointOptions,
+    _pycolmap_camera,
+    recover_pose_rotation,
+    rotation_from_essential,
+)
 from vsaa.camera import measure, preset
 from vsaa.conventions import BODY_FROM_CAM_FORWARD, rot_x, rot_y, rot_z, world_from_body_rotation
 from vsaa.features import prism_points, project_along
 from vsaa.paths import CameraMount, OwnPathOptions, own_trajectory
-
-from evaluation.rotation import SOLVER_NAMES, body_from_cam_relative, euler_errors_deg, rotation_angle_rad, solve
-from evaluation.rotation.geometry import closest_to_identity, essential_rotation_candidates, skew
-from evaluation.rotation.robust import RobustOptions, robust_fundamental, sampson_sq_px, seven_point_batch
-from evaluation.rotation.solvers import (FivePointOptions, _pycolmap_camera, recover_pose_rotation,
-                                         rotation_from_essential)
 
 CAM = preset("wvga_70")
 CPAR = CAM.cpar_deg_per_px
@@ -128,7 +137,7 @@ def reference_rotations(uv1, uv2, threshold_px):
 
 @pytest.mark.parametrize("i,step", [(50, 1), (200, 20)])
 def test_mlesac_with_30_percent_outliers(scene, i, step):
-    uv1, uv2, R_true, Rw1, Rw2 = pair(scene, i, step)
+    uv1, uv2, _R_true, Rw1, Rw2 = pair(scene, i, step)
     bad, out = with_outliers(uv2, 0.3, seed=i)
     assert 0.2 < out.mean() < 0.4
     assert max_axis_error_deg(solve("eight_point", uv1, bad, CAM.K), Rw1, Rw2) > 10 * CPAR  # plain 8-point fails
@@ -156,7 +165,7 @@ def test_mlesac_agrees_with_pycolmap_and_opencv(scene, i, step):
 def test_mlesac_and_msac_see_the_same_samples(scene):
     uv1, uv2, *_ = pair(scene, 30, 2, "rounded")
     bad, _ = with_outliers(uv2, 0.3, seed=3)
-    o = dict(sigma_px=0.4, min_samples=64, max_samples=64, seed=11)
+    o = {"sigma_px": 0.4, "min_samples": 64, "max_samples": 64, "seed": 11}
     a = robust_fundamental(uv1, bad, RobustOptions(scoring="mlesac", **o))
     b = robust_fundamental(uv1, bad, RobustOptions(scoring="msac", **o))
     assert a.n_samples == b.n_samples == 64 and a.n_hypotheses == b.n_hypotheses
@@ -227,3 +236,15 @@ def test_body_frame_conversion_and_euler_errors():
     # A small extra roll shows up on the roll axis only.
     e = euler_errors_deg(rot_x(-np.radians(0.1)) @ R21, Rw1, Rw2, mode="attitude")
     assert abs(abs(e[0]) - 0.1) < 1e-9 and np.abs(e[1:]).max() < 1e-9
+
+
+def test_pure_translation_pair_on_a_straight_leg():
+    """Zero rotation (zigzag straight leg): the case where a short LO-RANSAC picked a 0.13 deg model."""
+    own = own_trajectory(OwnPathOptions(kind="zigzag"))
+    sc = project_along(prism_points(), own, CAM, frames=[3120, 3121])
+    assert np.allclose(own.body_rates_radps[3120], 0.0)
+    v = sc.visible[0] & sc.visible[1]
+    R_true = sc.R_cam_from_world[1] @ sc.R_cam_from_world[0].T
+    for name in ("five_point", "eight_point", "mlesac"):
+        r = solve(name, sc.uv[0][v], sc.uv[1][v], CAM.K)
+        assert np.degrees(rotation_angle_rad(r.R_cam2_from_cam1 @ R_true.T)) <= 1e-8, name

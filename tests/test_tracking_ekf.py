@@ -3,12 +3,19 @@
 import numpy as np
 import pytest
 
-from evaluation.tracking.ekf import (IntruderEKF, TrackerOptions, alpha_function, alpha_jacobian,
-                                     camera_yaw_rad, measurement_function, measurement_jacobian,
-                                     process_matrices)
+from evaluation.tracking.ekf import (
+    IntruderEKF,
+    TrackerOptions,
+    alpha_function,
+    alpha_jacobian,
+    camera_yaw_rad,
+    measurement_function,
+    measurement_jacobian,
+    process_matrices,
+)
 from evaluation.tracking.track import run_tracker
 from vsaa.camera import preset
-from vsaa.conventions import world_from_body_rotation, BODY_FROM_CAM_FORWARD
+from vsaa.conventions import BODY_FROM_CAM_FORWARD, world_from_body_rotation
 
 CAM = preset("hd1080_50")
 
@@ -49,7 +56,7 @@ def test_alpha_jacobian_matches_finite_differences():
         x = np.concatenate([rng.normal(0, 500, 3), rng.normal(0, 30, 3)])
         v_own = np.array([25.0, 3.0, 0.0])
         yaw = rng.uniform(-np.pi, np.pi)
-        f = lambda xx: alpha_function(xx, yaw, v_own)
+        f = lambda xx, yaw=yaw, v_own=v_own: alpha_function(xx, yaw, v_own)
         # stay away from the fold discontinuity
         if abs(abs(f(x)) - np.pi / 2) < 0.05:
             continue
@@ -136,7 +143,7 @@ def test_one_step_agrees_with_filterpy():
     from filterpy.kalman import ExtendedKalmanFilter
 
     R = _R_cw()
-    ekf = IntruderEKF(CAM)
+    ekf = IntruderEKF(CAM, TrackerOptions(iterations=1))
     ekf.initialise([1000.0, 500.0, 25.0], R, own_vel_ned_mps=[25, 0, 0])
     fp = ExtendedKalmanFilter(dim_x=6, dim_z=3)
     fp.x = ekf.x.reshape(6, 1).copy()
@@ -204,10 +211,90 @@ def test_wingspan_state_becomes_observable_with_an_own_manoeuvre():
     weave = lambda tt: np.array([0.0, 4.0 * np.sin(2 * np.pi * tt / 4.0), 0.0])
     sd, est = {}, {}
     for name, acc in (("straight", None), ("weave", weave)):
-        t, z, R, X, v_own = _head_on(1, n=150, q=0.01, own_acc=acc, wingspan=9.0)
+        t, z, R, _, v_own = _head_on(1, n=150, q=0.01, own_acc=acc, wingspan=9.0)
         out = run_tracker(t, z, R, CAM, options=opts, own_vel_ned_mps=v_own, compute_risk=False)
         assert out.x.shape[1] == 7
         sd[name], est[name] = np.sqrt(out.P[-1, 6, 6]), out.x[-1, 6]
     assert sd["weave"] < 0.5 * sd["straight"]
     assert abs(est["weave"] - 9.0) < 3 * sd["weave"]
     assert abs(est["weave"] - 9.0) < 1.0
+
+
+def test_alpha_at_initialisation_and_as_a_measurement_speeds_up_velocity_convergence():
+    from evaluation.tracking.simulate import STANDARD_ENCOUNTERS, simulate_encounter
+
+    spec = next(s for s in STANDARD_ENCOUNTERS if s.name == "crossing_hit")
+    err = {False: [], True: []}
+    nees = []
+    for seed in range(8):
+        sim = simulate_encounter(spec, seed=seed)
+        for use in (False, True):
+            out = run_tracker(sim.t_s, sim.z, sim.R_cam_from_world, sim.camera,
+                              own_vel_ned_mps=sim.own_vel_ned_mps, alpha_rad=sim.alpha_meas_rad,
+                              use_alpha_init=use, use_alpha_update=use,
+                              options=TrackerOptions(accel_psd_m2ps3=spec.accel_psd_m2ps3), compute_risk=False)
+            err[use].append(np.linalg.norm(out.x[:30, 3:6] - sim.x_true[:30, 3:6], axis=1))
+            if use:
+                e = out.x - sim.x_true
+                nees.append(np.einsum("ni,nij,nj->n", e, np.linalg.inv(out.P), e))
+    e0, e1 = np.mean(err[False], axis=0), np.mean(err[True], axis=0)
+    # first 3 s: the velocity error with alpha is at most half of the one without
+    assert np.mean(e1) < 0.5 * np.mean(e0)
+    assert 3.0 < np.mean(nees) < 9.0
+
+
+def test_iterated_update_stays_consistent_after_a_long_gap():
+    # 13.5 s without detections, then re-acquisition at ~400 m: the plain EKF's update linearised about
+    # the poor prediction overshoots (NEES in the thousands); the damped iterated EKF does not.
+    worst = {}
+    for it in (1, 5):
+        peaks = []
+        for seed in range(6):
+            t, z, R, X, v_own = _head_on(seed, n=200, q=0.5)
+            z[15:150] = np.nan
+            out = run_tracker(t, z, R, CAM, options=TrackerOptions(accel_psd_m2ps3=0.5, iterations=it),
+                              own_vel_ned_mps=v_own, compute_risk=False)
+            assert all(r == "missed" for r in out.reason[15:150])
+            e = out.x - X
+            peaks.append(np.einsum("ni,nij,nj->n", e, np.linalg.inv(out.P), e)[150:160].max())
+        worst[it] = np.median(peaks)
+    assert worst[5] < 25.0
+    assert worst[1] > 10 * worst[5]
+
+
+@pytest.mark.parametrize("dim", [6, 7])
+def test_wing_size_model_jacobian_and_projection(dim):
+    from evaluation.tracking.ekf import wing_direction_from_alpha
+
+    rng = np.random.default_rng(11)
+    R = _R_cw(4.0, -2.0, 30.0)
+    p = R.T @ np.array([60.0, -25.0, 700.0])
+    x = np.concatenate([p, rng.normal(0, 20, 3)] + ([[11.0]] if dim == 7 else []))
+    w = wing_direction_from_alpha(np.radians(35.0), R)
+    H = measurement_jacobian(x, R, CAM, 11.0, wing_dir_world=w)
+    Hn = _num_jac(lambda xx: measurement_function(xx, R, CAM, 11.0, wing_dir_world=w), x, np.full(dim, 1e-3))
+    np.testing.assert_allclose(H, Hn, rtol=1e-6, atol=1e-9)
+    # against the projected tips of an 11 m wing at that point
+    tips = CAM.project((R @ (p[None] + np.outer([-5.5, 5.5], w)).T).T).uv
+    s = measurement_function(x, R, CAM, 11.0, wing_dir_world=w)[2]
+    assert s == pytest.approx(np.linalg.norm(tips[1] - tips[0]), rel=2e-3)
+
+
+def test_wing_size_model_removes_the_foreshortening_bias():
+    from evaluation.tracking.simulate import STANDARD_ENCOUNTERS, simulate_encounter
+
+    spec = next(s for s in STANDARD_ENCOUNTERS if s.name == "crossing_near_miss")
+    bias = {}
+    for model in ("range", "wing"):
+        errs = []
+        for seed in range(4):
+            sim = simulate_encounter(spec, size_source="wingtips", seed=seed)
+            out = run_tracker(sim.t_s, sim.z, sim.R_cam_from_world, sim.camera, own_vel_ned_mps=sim.own_vel_ned_mps,
+                              alpha_rad=sim.alpha_meas_rad, size_model=model,
+                              options=TrackerOptions(accel_psd_m2ps3=spec.accel_psd_m2ps3), compute_risk=False)
+            tr = np.linalg.norm(sim.x_true[:, :3], axis=1)
+            errs.append(((out.range_m - tr) / tr)[:50])
+        bias[model] = abs(np.nanmean(errs))
+    # the wing of a crossing intruder is seen obliquely (span 10-27 % short): range 'range' is biased
+    assert bias["range"] > 0.08
+    assert bias["wing"] < 0.03

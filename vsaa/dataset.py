@@ -36,6 +36,10 @@ LABEL_COLUMNS = ["frame", "left_u", "left_v", "right_u", "right_v", "left_visibl
                  "annotator", "seconds_spent", "labelled_at"]
 
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
+
 class DatasetError(ValueError):
     """A dataset folder that is incomplete or inconsistent."""
 
@@ -56,6 +60,7 @@ def atomic_write_bytes(path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600 files; datasets are meant to be shared
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()

@@ -17,7 +17,7 @@ import numpy as np
 
 from vsaa.conventions import fold_line_angle_deg
 
-__all__ = ["DirectionOptions", "DirectionResult", "estimate_alpha", "level_from_cam_rotation", "REASONS"]
+__all__ = ["REASONS", "DirectionOptions", "DirectionResult", "estimate_alpha", "level_from_cam_rotation"]
 
 REASONS = {
     "ok": "estimated",
@@ -152,7 +152,7 @@ def estimate_alpha(tip_a_uv, tip_b_uv, centroid_uv, K, *, R_level_from_cam=None,
     """
     opts = options or DirectionOptions()
     if not isinstance(opts, DirectionOptions):
-        raise ValueError(f"options: expected DirectionOptions, got {type(opts).__name__}")
+        raise TypeError(f"options: expected DirectionOptions, got {type(opts).__name__}")
     a = _as_uv("tip_a_uv", tip_a_uv)
     b = _as_uv("tip_b_uv", tip_b_uv)
     c = None if centroid_uv is None else _as_uv("centroid_uv", centroid_uv)

@@ -11,7 +11,7 @@ import numpy as np
 
 from vsaa.camera import Camera
 
-__all__ = ["wing_points_cam", "project_wing", "CESSNA_SPAN_M"]
+__all__ = ["CESSNA_SPAN_M", "project_wing", "wing_points_cam"]
 
 CESSNA_SPAN_M = 11.0
 _DISTANCE_KINDS = ("forward", "range")

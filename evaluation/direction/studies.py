@@ -16,11 +16,19 @@ import pandas as pd
 from vsaa.camera import Camera, preset
 from vsaa.conventions import fold_line_angle_deg
 
-from .alpha import DirectionOptions, estimate_alpha
+from .alpha import estimate_alpha
 from .geometry import CESSNA_SPAN_M, project_wing
 
-__all__ = ["StudyOptions", "study_exact", "study_rounded", "rounding_bound", "spec_vectors",
-           "run_geometry_studies", "BOOKLET", "write_csv"]
+__all__ = [
+    "BOOKLET",
+    "StudyOptions",
+    "rounding_bound",
+    "run_geometry_studies",
+    "spec_vectors",
+    "study_exact",
+    "study_rounded",
+    "write_csv",
+]
 
 log = logging.getLogger(__name__)
 
@@ -129,10 +137,10 @@ def _rounded_cells(cam, opts, alpha, dist, el, az, rng):
     with np.errstate(invalid="ignore"):
         mean = np.nanmean(np.where(est, err, np.nan), 1)
         p90 = np.nanpercentile(np.where(est, err, np.nan), 90, axis=1)
-    return dict(mean_abs_error_deg=mean, p90_abs_error_deg=p90,
-                max_abs_error_deg=np.nanmax(np.where(est, err, np.nan), 1),
-                estimable_fraction=est.mean(1), span_px_min=span.min(1), span_px_max=span.max(1),
-                in_image_fraction=inim.reshape(M, NA * P).mean(1))
+    return {"mean_abs_error_deg": mean, "p90_abs_error_deg": p90,
+            "max_abs_error_deg": np.nanmax(np.where(est, err, np.nan), 1),
+            "estimable_fraction": est.mean(1), "span_px_min": span.min(1), "span_px_max": span.max(1),
+            "in_image_fraction": inim.reshape(M, NA * P).mean(1)}
 
 
 def study_rounded(opts: StudyOptions):
@@ -312,8 +320,8 @@ def run_geometry_studies(out_dir, opts: StudyOptions | None = None, *, plots: bo
                          f"at {d_hi:g} m", "value": float(g_near[d_hi] / g_near[d_lo]), "unit": "ratio",
                  "agrees": None})
     ae = az_el.pivot(index="elevation_deg", columns="azimuth_deg", values="mean_abs_error_deg")
-    spread_az = float(np.median((ae.max(1) - ae.min(1)) / ae.mean(1)))
-    spread_el = float((ae.mean(1).max() - ae.mean(1).min()) / ae.mean(1).mean())
+    spread_az = float(np.median((ae.max(axis=1) - ae.min(axis=1)) / ae.mean(axis=1)))
+    spread_el = float((ae.mean(axis=1).max() - ae.mean(axis=1).min()) / ae.mean(axis=1).mean())
     rows.append({"claim": "1.2 azimuth", "booklet": BOOKLET["1.2_azimuth"],
                  "ours": f"at 1 km the relative spread of the error across azimuth is {100 * spread_az:.0f}% "
                          f"(median over elevations) vs {100 * spread_el:.0f}% across elevation",
@@ -338,6 +346,11 @@ def run_geometry_studies(out_dir, opts: StudyOptions | None = None, *, plots: bo
                  "value": np.nan, "unit": "deg", "agrees": None})
     summary = pd.DataFrame(rows)
     tables["summary_1_1_1_2"] = summary
+    # the small tables carry the booklet's statement beside our numbers
+    dist_el["booklet"] = BOOKLET["1.2_elevation"] + "; " + BOOKLET["1.2_distance"]
+    az_el["booklet"] = BOOKLET["1.2_azimuth"]
+    bound["booklet"] = BOOKLET["1.2_bound"]
+    vec["booklet"] = "SPEC 7.1 test vectors"
     for name, df in tables.items():
         write_csv(df, out / f"{name}.csv")
     if plots:

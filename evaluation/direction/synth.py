@@ -53,6 +53,24 @@ def aircraft_boxes_body(ac: AircraftGeometry = CESSNA172):
     return boxes
 
 
+_MESH_CACHE = {}
+
+
+def _silhouette_parts(ac: AircraftGeometry):
+    """Faces of the renderer's Cessna mesh (``assets.cessna172``) when available, else box hulls."""
+    if ac is CESSNA172:
+        if "mesh" not in _MESH_CACHE:
+            try:
+                from assets.cessna172 import build_cessna172
+                m = build_cessna172()
+                _MESH_CACHE["mesh"] = [m.vertices[list(f)] for f in m.faces]
+            except ImportError:  # pragma: no cover - renderer's asset not present
+                _MESH_CACHE["mesh"] = None
+        if _MESH_CACHE["mesh"] is not None:
+            return _MESH_CACHE["mesh"]
+    return None
+
+
 def render_intruder(camera: Camera, cam_from_body_R, cam_from_body_t, *, supersample: int = 8,
                     ac: AircraftGeometry = CESSNA172):
     """Anti-aliased coverage (H, W) float32 in [0, 1] and the bounding pixel box.
@@ -66,12 +84,15 @@ def render_intruder(camera: Camera, cam_from_body_R, cam_from_body_t, *, supersa
     R = np.asarray(cam_from_body_R, dtype=np.float64)
     t = np.asarray(cam_from_body_t, dtype=np.float64)
     H, W = camera.height_px, camera.width_px
+    parts = _silhouette_parts(ac)
+    hull = parts is None  # boxes: the silhouette of a convex box is the hull of its corners
     polys = []
-    for b in aircraft_boxes_body(ac):
+    for b in (aircraft_boxes_body(ac) if hull else parts):
         pc = b @ R.T + t
         if np.any(pc[:, 2] <= 0.1):
             continue
-        polys.append(camera.project(pc).uv)
+        uv = camera.project(pc).uv
+        polys.append(uv[cv2.convexHull(uv.astype(np.float32), returnPoints=False).ravel()] if hull else uv)
     cov = np.zeros((H, W), np.float32)
     if polys:
         allp = np.vstack(polys)
@@ -86,8 +107,8 @@ def render_intruder(camera: Camera, cam_from_body_R, cam_from_body_t, *, supersa
             for p in polys:
                 # pixel (u, v) covers [u-0.5, u+0.5]; hi-res sample j of column u sits at u-0.5+(j+0.5)/s
                 q = ((p - [u0 - 0.5, v0 - 0.5]) * s - 0.5) * (1 << shift)
-                hull = cv2.convexHull(np.round(q).astype(np.int32))
-                cv2.fillConvexPoly(canvas, hull, 255, lineType=cv2.LINE_8, shift=shift)
+                cv2.fillPoly(canvas, [np.round(q).astype(np.int32).reshape(-1, 1, 2)], 255,
+                             lineType=cv2.LINE_8, shift=shift)
             small = canvas.reshape(v1 - v0, s, u1 - u0, s).mean(axis=(1, 3)) / 255.0
             cov[v0:v1, u0:u1] = small
     tips = camera.project(ac.wingtips_body_m() @ R.T + t).uv
@@ -166,3 +187,68 @@ def synth_frame(camera: Camera, alpha_deg: float, distance_m: float, elevation_d
     img = np.clip(np.round(img), 0, 255).astype(np.uint8)
     return SynthFrame(image=img, mask=((cov >= 0.5) * 255).astype(np.uint8), coverage=cov,
                       left_uv=tips[0], right_uv=tips[1], centroid_uv=mid, alpha_true_deg=float(alpha_deg))
+
+
+def write_synthetic_dataset(root, camera: Camera, cases, *, noise_sigma: float = 2.0, name: str = "synthetic"):
+    """Write a SPEC §5 dataset of synthetic frames (for tests and development, not a render).
+
+    Parameters
+    ----------
+    root : str or Path
+    camera : Camera
+    cases : sequence of dict
+        Keys ``alpha_deg, distance_m, elevation_deg`` and optional ``azimuth_deg`` (0),
+        ``background`` ('sky'), ``seed`` (frame index).
+    noise_sigma : float
+
+    Returns
+    -------
+    Path of the dataset. The ground truth comes from :func:`vsaa.groundtruth.intruder_geometry` (the
+    lead's definitions), so the estimator is checked against the project's alpha, not against itself.
+    """
+    from pathlib import Path
+
+    import pandas as pd
+
+    from vsaa.conventions import BODY_FROM_CAM_FORWARD, RigidTransform
+    from vsaa.dataset import frame_name, poses_to_json, write_metadata
+    from vsaa.groundtruth import intruder_geometry
+
+    root = Path(root)
+    (root / "frames").mkdir(parents=True, exist_ok=True)
+    (root / "masks").mkdir(parents=True, exist_ok=True)
+    R_wc = BODY_FROM_CAM_FORWARD  # own aircraft level, heading north, camera at the origin 120 m up
+    C = np.array([0.0, 0.0, -120.0])
+    cam_from_world = RigidTransform(R_wc, C).inverse()
+    rows, poses = [], []
+    for i, cs in enumerate(cases):
+        f = synth_frame(camera, cs["alpha_deg"], cs["distance_m"], cs["elevation_deg"], cs.get("azimuth_deg", 0.0),
+                        background=cs.get("background", "sky"), noise_sigma=noise_sigma, seed=cs.get("seed", i))
+        cv2.imwrite(str(root / "frames" / frame_name(i)), f.image[..., ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 1])
+        cv2.imwrite(str(root / "masks" / frame_name(i)), f.mask, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+        R_cb, t_cb = _pose_level(cs["alpha_deg"], cs["distance_m"], cs["elevation_deg"], cs.get("azimuth_deg", 0.0))
+        wb = RigidTransform(R_wc @ R_cb, R_wc @ t_cb + C)
+        g = intruder_geometry(cam_from_world, wb, camera)
+        g.update({"frame": i, "t_s": i * 0.01, "own_n_m": 0.0, "own_e_m": 0.0, "own_d_m": -120.0,
+                  "own_roll_deg": 0.0, "own_pitch_deg": 0.0, "own_yaw_deg": 0.0, "intr_n_m": wb.t[0],
+                  "intr_e_m": wb.t[1], "intr_d_m": wb.t[2], "background": cs.get("background", "sky")})
+        rows.append(g)
+        poses.append(cam_from_world)
+    gt = pd.DataFrame(rows)
+    gt = gt[["frame"] + [c for c in gt.columns if c != "frame"]]
+    gt.to_csv(root / "groundtruth.csv", index=False)
+    write_metadata(root, {"kind": "intruder", "dataset_id": f"{name}-{len(cases)}", "camera": camera.to_dict(),
+                          "renderer": {"engine": "evaluation.direction.synth (boxes, not Blender)"},
+                          "cam_from_world": poses_to_json(poses)})
+    return root
+
+
+def _pose_level(alpha_deg, distance_m, elevation_deg, azimuth_deg):
+    """Intruder ``cam_from_body`` (R, t) in a level camera, as in :func:`synth_frame` (no roll)."""
+    al, el, az = np.radians([alpha_deg, elevation_deg, azimuth_deg])
+    los = np.array([np.cos(el) * np.sin(az), -np.sin(el), np.cos(el) * np.cos(az)])
+    mid_target = los * distance_m / (np.cos(el) * np.cos(az))
+    y_b = np.array([np.cos(al), 0.0, np.sin(al)])
+    z_b = np.array([0.0, 1.0, 0.0])
+    R_cb = np.stack([np.cross(y_b, z_b), y_b, z_b], 1)
+    return R_cb, mid_target - R_cb @ CESSNA172.wing_midpoint_body_m()

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-__all__ = ["ExtractOptions", "WingtipResult", "extract_wingtips", "find_candidate", "FAILURE_REASONS"]
+__all__ = ["FAILURE_REASONS", "ExtractOptions", "WingtipResult", "extract_wingtips", "find_candidate"]
 
 FAILURE_REASONS = {
     "ok": "tips extracted",
@@ -62,6 +62,15 @@ class ExtractOptions:
     terrain_texture_ratio : float
         A border ring whose residual spread after a plane fit exceeds this multiple of the pixel noise
         is terrain (median background) rather than sky (plane background).
+    clutter_px, k_candidate : int, float
+        Candidate pass: window (downsampled pixels) of the local clutter level and the minimum ratio of
+        residual to clutter.
+    extend_along_line : bool
+        Extend each end along the tip-to-tip line while a matched filter (the residual summed across the
+        line, averaged over 2 columns) stays above ``k_extend`` times its noise: recovers the faint,
+        sub-pixel-thick outer wing that the per-pixel threshold misses [reconstructed]. Sky windows only:
+        on terrain texture it over-extends.
+    k_extend : float
     """
 
     roi_half_px: int = 48
@@ -74,6 +83,10 @@ class ExtractOptions:
     min_area_px: int = 3
     downsample: int = 4
     terrain_texture_ratio: float = 2.0
+    clutter_px: int = 31
+    k_candidate: float = 4.0
+    extend_along_line: bool = True
+    k_extend: float = 3.0
 
     def __post_init__(self):
         for name in ("roi_half_px", "max_roi_half_px", "gap_px", "min_area_px", "downsample"):
@@ -128,7 +141,8 @@ class WingtipResult:
     background: str = ""
 
 
-def _as_float_image(image):
+def _as_image(image):
+    """Validate; return (H, W, C) uint8 or float32 (0-255 scale) without copying uint8 input."""
     a = np.asarray(image)
     if a.ndim == 2:
         a = a[..., None]
@@ -136,13 +150,13 @@ def _as_float_image(image):
         raise ValueError(f"image: expected (H, W), (H, W, 3) or (H, W, 4) with H, W >= 8, got {np.shape(image)}")
     if a.shape[2] == 4:
         a = a[..., :3]
+    if a.dtype == np.uint8:
+        return a
     if a.dtype == np.uint16:
-        a = a.astype(np.float32) / 257.0
-    elif np.issubdtype(a.dtype, np.floating):
-        a = a.astype(np.float32) * (255.0 if np.nanmax(a) <= 1.0 else 1.0)
-    else:
-        a = a.astype(np.float32)
-    return a
+        return a.astype(np.float32) / 257.0
+    if np.issubdtype(a.dtype, np.floating):
+        return a.astype(np.float32) * (255.0 if np.nanmax(a) <= 1.0 else 1.0)
+    raise ValueError(f"image: dtype {a.dtype} is not allowed; expected uint8, uint16 or float")
 
 
 def find_candidate(image, options: ExtractOptions | None = None):
@@ -157,23 +171,33 @@ def find_candidate(image, options: ExtractOptions | None = None):
     (2,) float ndarray (u, v) or None when nothing stands out.
     """
     o = options or ExtractOptions()
-    img = _as_float_image(image)
-    gray = img.mean(axis=2)
+    img = _as_image(image)
     s = o.downsample
-    H, W = gray.shape
+    H, W = img.shape[:2]
+    if img.shape[2] == 3:
+        gray = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+    else:
+        gray = np.ascontiguousarray(img[..., 0])
+    if gray.dtype != np.uint8:
+        gray = np.clip(gray, 0, 255).astype(np.uint8)
     small = cv2.resize(gray, (max(1, W // s), max(1, H // s)), interpolation=cv2.INTER_AREA)
-    bg = cv2.medianBlur(small.astype(np.float32), 5)
-    bg = cv2.medianBlur(bg, 5)
-    res = np.abs(small - bg)
-    sigma = 1.4826 * np.median(np.abs(res - np.median(res))) + 1e-3
+    bg = cv2.blur(small, (9, 9))  # a box background: 20x cheaper than a median, good enough to rank
+    res = cv2.absdiff(small, bg).astype(np.float32)
+    # noise level from a subsample (the median of a full frame is the slow part)
+    sub = res[::4, ::4]
+    sigma = 1.4826 * float(np.median(sub)) + 0.5
+    # sky/terrain awareness: divide by the local clutter (mean residual over a wide neighbourhood), so
+    # that a lone blob in smooth sky outranks the texture of the terrain
+    clutter = cv2.blur(res, (o.clutter_px, o.clutter_px))
+    score = res / (clutter + sigma)
     thr = max(o.k_high * sigma, o.min_contrast / np.sqrt(s))
-    m = (res > thr).astype(np.uint8)
+    m = ((res > thr) & (score > o.k_candidate)).astype(np.uint8)
     if not m.any():
         return None
-    n, lab, stats, cents = cv2.connectedComponentsWithStats(m, connectivity=8)
-    mass = np.bincount(lab.ravel(), weights=res.ravel(), minlength=n)
-    mass[0] = 0
-    best = int(np.argmax(mass))
+    _n, lab, _stats, cents = cv2.connectedComponentsWithStats(m, connectivity=8)
+    # the component with the highest peak contrast-to-clutter (a big textured field has a large mass,
+    # the intruder in the sky the highest peak)
+    best = int(lab.ravel()[int(np.argmax(np.where(m > 0, score, 0.0)))])
     return np.array([(cents[best, 0] + 0.5) * s - 0.5, (cents[best, 1] + 0.5) * s - 0.5])
 
 
@@ -191,7 +215,7 @@ def _fit_plane(ring_uv, ring_val):
 
 def _segment_window(img, u0, v0, u1, v1, o: ExtractOptions):
     """Residual and hysteresis mask of the window img[v0:v1, u0:u1]."""
-    win = img[v0:v1, u0:u1]
+    win = img[v0:v1, u0:u1].astype(np.float32)
     h, w = win.shape[:2]
     yy, xx = np.mgrid[0:h, 0:w]
     ring = (yy < 3) | (yy >= h - 3) | (xx < 3) | (xx >= w - 3)
@@ -208,7 +232,7 @@ def _segment_window(img, u0, v0, u1, v1, o: ExtractOptions):
     if ring_sigma > o.terrain_texture_ratio * pix_sigma:
         kind = "terrain"
         k = int(min(31, max(11, (min(h, w) // 4) | 1)))
-        bg = np.stack([cv2.medianBlur(np.ascontiguousarray(win[..., c]).astype(np.uint8), k)
+        bg = np.stack([cv2.medianBlur(np.ascontiguousarray(np.clip(win[..., c], 0, 255)).astype(np.uint8), k)
                        for c in range(win.shape[2])], -1).astype(np.float32)
         res = np.abs(win - bg).sum(axis=2)
         rr = res[ring]
@@ -277,6 +301,59 @@ def _subpixel_end(us, vs, wts, end_uv, axis, direction):
     return out
 
 
+def _extend_along_line(res, sigma, left, right, axis, k):
+    """Extend both ends along the left-right line through the residual image (window coordinates).
+
+    The profile at column u is the residual summed over the 4 rows nearest the line; a column is taken
+    while the mean of the next two exceeds ``base + k noise / sqrt(2)`` (the next one at least half way),
+    or the next one alone exceeds it; base and noise are measured on the line's continuation far
+    beyond the ends.
+    """
+    L = res if axis == 0 else res.T  # along = columns of L
+    a, b = (left, right) if axis == 0 else (left[::-1], right[::-1])
+    da = b[0] - a[0]
+    if da <= 0:
+        return left, right, 0.0, 0.0
+    slope = (b[1] - a[1]) / da
+
+    def prof(u):
+        c = a[1] + slope * (u - a[0])
+        r0 = int(np.floor(c)) - 1
+        rows = [r for r in range(r0, r0 + 4) if 0 <= r < L.shape[0]]
+        if not (0 <= u < L.shape[1]) or not rows:
+            return 0.0
+        return float(L[rows, u].sum())
+
+    # noise of the profile itself, measured on the line's continuation well beyond both ends (adapts
+    # to terrain texture and to correlated render noise)
+    span = b[0] - a[0]
+    far = [prof(int(a[0]) - j) for j in range(6, 6 + max(8, int(span)))] + \
+          [prof(int(b[0]) + j) for j in range(6, 6 + max(8, int(span)))]
+    far = np.asarray([x for x in far if x > 0] or [sigma * 4.0])
+    base = float(np.median(far))
+    noise = 1.4826 * float(np.median(np.abs(far - base))) + 1e-3
+    thr = base + k * noise / np.sqrt(2.0)
+    ends = []
+    for start, step in ((int(a[0]), -1), (int(b[0]), +1)):
+        u = start
+        while True:
+            nxt = [prof(u + step), prof(u + 2 * step)]
+            pair = 0.5 * (nxt[0] + nxt[1]) > thr and nxt[0] > base + 0.5 * (thr - base)
+            if pair or nxt[0] > thr:
+                u += step
+            else:
+                break
+            if not (0 < u < L.shape[1] - 1):
+                break
+        ends.append(u)
+    na = np.array([ends[0], a[1] + slope * (ends[0] - a[0])])
+    nb = np.array([ends[1], a[1] + slope * (ends[1] - a[0])])
+    ext = (abs(ends[0] - a[0]), abs(ends[1] - b[0]))
+    if axis == 1:
+        na, nb = na[::-1], nb[::-1]
+    return na, nb, ext[0], ext[1]
+
+
 def extract_wingtips(image, *, roi_centre_uv=None, options: ExtractOptions | None = None) -> WingtipResult:
     """Extract the two wingtips of the intruder in one frame (SPEC §7.2) [reconstructed].
 
@@ -296,8 +373,8 @@ def extract_wingtips(image, *, roi_centre_uv=None, options: ExtractOptions | Non
     """
     o = options or ExtractOptions()
     if not isinstance(o, ExtractOptions):
-        raise ValueError(f"options: expected ExtractOptions, got {type(o).__name__}")
-    img = _as_float_image(image)
+        raise TypeError(f"options: expected ExtractOptions, got {type(o).__name__}")
+    img = _as_image(image)
     H, W = img.shape[:2]
     if roi_centre_uv is None:
         c = find_candidate(img, o)
@@ -309,7 +386,7 @@ def extract_wingtips(image, *, roi_centre_uv=None, options: ExtractOptions | Non
             raise ValueError(f"roi_centre_uv: expected a finite (u, v) pair, got {roi_centre_uv!r}")
     half = o.roi_half_px
     while True:
-        cu, cv_ = int(round(c[0])), int(round(c[1]))
+        cu, cv_ = round(c[0]), round(c[1])
         u0, u1 = max(0, cu - half), min(W, cu + half + 1)
         v0, v1 = max(0, cv_ - half), min(H, cv_ + half + 1)
         if u1 - u0 < 8 or v1 - v0 < 8:
@@ -347,9 +424,20 @@ def extract_wingtips(image, *, roi_centre_uv=None, options: ExtractOptions | Non
     if n > 2 and mass[order[1]] >= o.several_ratio * mass[best]:
         return WingtipResult(ok=False, reason="several_blobs", background=kind)
     if len(us) < o.min_area_px:
-        return WingtipResult(ok=False, reason="too_small", area_px=int(len(us)), background=kind)
+        return WingtipResult(ok=False, reason="too_small", area_px=len(us), background=kind)
     wts = res[sel].astype(np.float64)
     left, right, axis = _tips_from_blob(us.astype(float), vs.astype(float), wts)
+    if o.extend_along_line and kind == "sky":
+        left_e, right_e, ea, eb = _extend_along_line(res, sigma, left, right, axis, o.k_extend)
+        if ea or eb:
+            # the extended ends are pixel positions on the line: snap the cross coordinate to a pixel centre
+            left, right = np.round(left_e), np.round(right_e)
+            grow = np.zeros_like(mask)
+            for p in (left, right):
+                grow[int(p[1]), int(p[0])] = True
+            sel = sel | grow
+            vs, us = np.nonzero(sel)
+            wts = res[sel].astype(np.float64) + 1e-6
     # sub-pixel refinement on the residual mass (pixels of the blob and their weak neighbours)
     usf, vsf = us.astype(float), vs.astype(float)
     ls = _subpixel_end(usf, vsf, wts, left, axis, -1.0)
@@ -358,6 +446,6 @@ def extract_wingtips(image, *, roi_centre_uv=None, options: ExtractOptions | Non
     cen = np.array([np.average(usf, weights=wts), np.average(vsf, weights=wts)]) + off
     return WingtipResult(ok=True, reason="ok", left_uv=left + off, right_uv=right + off,
                          left_subpix_uv=ls + off, right_subpix_uv=rs + off, centroid_uv=cen,
-                         span_px=float(np.hypot(*(right - left))), area_px=int(len(us)),
+                         span_px=float(np.hypot(*(right - left))), area_px=len(us),
                          bbox=(int(us.min() + u0), int(vs.min() + v0), int(us.max() + u0), int(vs.max() + v0)),
                          background=kind)

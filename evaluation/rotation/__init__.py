@@ -9,5 +9,13 @@ from .geometry import body_from_cam_relative, euler_errors_deg, rotation_angle_r
 from .result import RotationResult
 from .solvers import SOLVER_NAMES, SOLVERS, options_for, solve
 
-__all__ = ["solve", "SOLVERS", "SOLVER_NAMES", "options_for", "RotationResult", "body_from_cam_relative",
-           "euler_errors_deg", "rotation_angle_rad"]
+__all__ = [
+           "SOLVERS",
+           "SOLVER_NAMES",
+           "RotationResult",
+           "body_from_cam_relative",
+           "euler_errors_deg",
+           "options_for",
+           "rotation_angle_rad",
+           "solve",
+]

@@ -10,8 +10,14 @@ import numpy as np
 from vsaa.conventions import BODY_FROM_CAM_FORWARD, euler_zyx_from_rotation, wrap_angle_rad
 
 __all__ = [
-    "hartley_normalisation", "project_to_so3", "rotation_angle_rad", "essential_rotation_candidates",
-    "closest_to_identity", "skew", "body_from_cam_relative", "euler_errors_deg",
+    "body_from_cam_relative",
+    "closest_to_identity",
+    "essential_rotation_candidates",
+    "euler_errors_deg",
+    "hartley_normalisation",
+    "project_to_so3",
+    "rotation_angle_rad",
+    "skew",
 ]
 
 # W of the SVD decomposition of an essential matrix (Hartley & Zisserman, 9.14).
@@ -33,19 +39,27 @@ def hartley_normalisation(uv):
     xy : (N, 2) ndarray
         Normalised coordinates.
     """
-    c = uv.mean(axis=0)
+    n = uv.shape[0]
+    c = np.dot(np.full(n, 1.0 / n), uv)  # BLAS gemv: much cheaper than a strided axis-0 sum
     d = uv - c
-    mean_dist = np.sqrt((d * d).sum(axis=1)).mean()
+    mean_dist = np.hypot(d[:, 0], d[:, 1]).sum() / n
     s = np.sqrt(2.0) / mean_dist if mean_dist > 0 else 1.0
     T = np.array([[s, 0.0, -s * c[0]], [0.0, s, -s * c[1]], [0.0, 0.0, 1.0]])
     return T, d * s
 
 
+def _det3(m):
+    """Determinant of a (3, 3) ndarray (cheaper than np.linalg.det for one matrix)."""
+    (a, b, c), (d, e, f), (g, h, i) = m.tolist()
+    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+
+
 def project_to_so3(M):
     """Closest rotation (Frobenius norm) to a (3, 3) matrix: ``U diag(1, 1, det(U V^T)) V^T``."""
     U, _, Vt = np.linalg.svd(M)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt)) or 1.0])
-    return U @ D @ Vt
+    if _det3(U) * _det3(Vt) < 0:
+        U = U * np.array([1.0, 1.0, -1.0])
+    return U @ Vt
 
 
 def rotation_angle_rad(R):
@@ -81,11 +95,13 @@ def essential_rotation_candidates(E):
         Unit baseline direction (third column of U), sign undetermined.
     """
     U, _, Vt = np.linalg.svd(E)
-    if np.linalg.det(U) < 0:
+    if _det3(U) < 0:
         U = -U
-    if np.linalg.det(Vt) < 0:
+    if _det3(Vt) < 0:
         Vt = -Vt
-    return np.stack([U @ _W @ Vt, U @ _W.T @ Vt]), U[:, 2].copy()
+    UW = U @ _W
+    UWt = U @ _W.T
+    return np.array([UW @ Vt, UWt @ Vt]), U[:, 2].copy()
 
 
 def closest_to_identity(R_candidates):
@@ -93,9 +109,10 @@ def closest_to_identity(R_candidates):
 
     At 100 Hz the true inter-frame rotation is a fraction of a degree while the wrong twisted-pair
     candidate is about a half turn away, so this choice is safe wherever cheirality by triangulation
-    is not (baselines of 0.25 m against 300-3000 m depths).
+    is not (baselines of 0.25 m against 300-3000 m depths). The angle is monotone in the trace, so the
+    largest trace wins.
     """
-    return int(np.argmin(rotation_angle_rad(np.asarray(R_candidates))))
+    return int(np.argmax(np.trace(np.asarray(R_candidates), axis1=-2, axis2=-1)))
 
 
 def body_from_cam_relative(R_cam2_from_cam1, R_body_from_cam=BODY_FROM_CAM_FORWARD):

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -85,14 +86,16 @@ def validate_inputs(uv1, uv2, K):
     for name, x in (("uv1", a), ("uv2", b)):
         if x.ndim != 2 or x.shape[1] != 2:
             raise ValueError(f"{name}: shape {x.shape} is not allowed; expected (N, 2) pixels")
-        if not np.all(np.isfinite(x)):
+        if not np.isfinite(x).all():
             raise ValueError(f"{name}: contains non-finite values; expected finite pixels")
     if a.shape != b.shape:
         raise ValueError(f"uv2: shape {b.shape} does not match uv1 {a.shape}; expected the same (N, 2)")
     Km = np.asarray(K, dtype=np.float64)
-    if Km.shape != (3, 3) or not np.all(np.isfinite(Km)):
+    if Km.shape != (3, 3):
         raise ValueError(f"K: shape {Km.shape} is not allowed; expected a finite (3, 3) matrix")
-    if Km[2, 2] != 1.0 or np.any(Km[[1, 2, 2], [0, 0, 1]] != 0.0) or Km[0, 0] <= 0 or Km[1, 1] <= 0:
+    (fx, _s, cx), (k10, fy, cy), (k20, k21, k22) = Km.tolist()
+    if not (k22 == 1.0 and k10 == 0.0 and k20 == 0.0 and k21 == 0.0 and fx > 0 and fy > 0
+            and np.isfinite([fx, _s, cx, fy, cy]).all()):
         raise ValueError(f"K: {Km.tolist()} is not allowed; expected [[fx, s, cx], [0, fy, cy], [0, 0, 1]] "
-                         "with fx, fy > 0")
+                         "with finite fx, fy > 0")
     return a, b, Km

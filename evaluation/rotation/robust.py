@@ -23,8 +23,15 @@ from .geometry import hartley_normalisation
 from .result import RotationResult, failure, success, validate_inputs
 from .solvers import fit_fundamental_8point, rotation_from_essential
 
-__all__ = ["RobustOptions", "robust_rotation", "robust_fundamental", "seven_point_batch",
-           "sampson_sq_px", "mixture_nll", "RobustFit"]
+__all__ = [
+    "RobustFit",
+    "RobustOptions",
+    "mixture_nll",
+    "robust_fundamental",
+    "robust_rotation",
+    "sampson_sq_px",
+    "seven_point_batch",
+]
 
 _CHI2_1DOF_95 = 3.841458820694124
 # Inverse of the Vandermonde matrix at a = 0, 1, -1, 2 (cubic coefficients from four samples).
@@ -63,9 +70,9 @@ class RobustOptions:
     sigma_px: float = 0.5
     outlier_range_px: float | None = None
     confidence: float = 0.99
-    min_samples: int = 16
+    min_samples: int = 8
     max_samples: int = 500
-    batch_size: int = 16
+    batch_size: int = 8
     em_iterations: int = 10
     em_tol: float = 1e-4
     refine_iterations: int = 2
@@ -145,10 +152,10 @@ def sampson_sq_px(F, x1h, x2h):
     -------
     (H, N) ndarray, px^2
     """
-    Fx1 = np.einsum("hij,nj->hni", F, x1h)
-    Ftx2 = np.einsum("hji,nj->hni", F, x2h)
-    num = np.einsum("ni,hni->hn", x2h, Fx1) ** 2
-    den = Fx1[..., 0] ** 2 + Fx1[..., 1] ** 2 + Ftx2[..., 0] ** 2 + Ftx2[..., 1] ** 2
+    Fx1 = F @ x1h.T  # (H, 3, N)
+    Ftx2 = np.swapaxes(F, -1, -2) @ x2h.T
+    num = (Fx1 * x2h.T).sum(axis=1) ** 2
+    den = (Fx1[:, 0] ** 2 + Fx1[:, 1] ** 2) + (Ftx2[:, 0] ** 2 + Ftx2[:, 1] ** 2)
     return num / np.maximum(den, 1e-300)
 
 
@@ -172,18 +179,19 @@ def mixture_nll(e2, sigma_px, v_px, *, iterations=10, tol=1e-4):
     gamma : (H,) ndarray
         Estimated inlier fraction.
     """
-    g = np.exp(-0.5 * e2 / sigma_px ** 2) / (np.sqrt(2.0 * np.pi) * sigma_px)
-    p_out = 1.0 / v_px
-    gamma = np.full(e2.shape[0], 0.5)
+    g = np.exp(e2 * (-0.5 / sigma_px ** 2)) * (v_px / (np.sqrt(2.0 * np.pi) * sigma_px))  # g / p_out
+    # The log-likelihood is concave in gamma, so EM reaches the same maximum from any start; starting
+    # from the 95 % inlier fraction saves most iterations.
+    gamma = np.clip((e2 < _CHI2_1DOF_95 * sigma_px ** 2).mean(axis=1, keepdims=True), 0.05, 0.95)
     for _ in range(iterations):
-        pin = gamma[:, None] * g
-        z = pin / (pin + (1.0 - gamma[:, None]) * p_out)
-        new = z.mean(axis=1)
+        # posterior inlier probability z = gamma g / (gamma g + (1 - gamma)), in units of p_out
+        new = (gamma * g / (gamma * g + (1.0 - gamma))).mean(axis=1, keepdims=True)
         done = np.max(np.abs(new - gamma)) < tol
         gamma = new
         if done:
             break
-    nll = -np.log(gamma[:, None] * g + (1.0 - gamma[:, None]) * p_out).sum(axis=1)
+    nll = -np.log(gamma * g + (1.0 - gamma)).sum(axis=1) + e2.shape[1] * np.log(v_px)
+    gamma = gamma[:, 0]
     return nll, gamma
 
 
@@ -225,8 +233,7 @@ def robust_fundamental(uv1, uv2, opts: RobustOptions) -> RobustFit | str:
         idx = np.argpartition(rng.random((m, n)), 7, axis=1)[:, :7]
         drawn += m
         Fn, valid = seven_point_batch(p[idx], q[idx])
-        Fp = np.einsum("ji,mkjl,ln->mkin", T2, Fn, T1)  # T2^T F T1, (m, 3, 3, 3)
-        Fh = Fp[valid]
+        Fh = T2.T @ Fn[valid] @ T1  # pixel-coordinate F, (H, 3, 3)
         if len(Fh) == 0:
             continue
         sample_of = np.nonzero(valid)[0]
@@ -281,7 +288,7 @@ def robust_rotation(uv1, uv2, K, options: RobustOptions | None = None) -> Rotati
     """
     opts = options or RobustOptions()
     if not isinstance(opts, RobustOptions):
-        raise ValueError(f"options: {type(opts).__name__} is not allowed; expected RobustOptions")
+        raise ValueError(f"options: {type(opts).__name__} is not allowed; expected RobustOptions")  # noqa: TRY004
     name = opts.scoring
     uv1, uv2, K = validate_inputs(uv1, uv2, K)
     if len(uv1) < 8:

@@ -31,21 +31,36 @@ at baselines of 0.25 m against 300-3000 m depths (see :func:`recover_pose_rotati
 from __future__ import annotations
 
 import dataclasses
+import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import cv2
 import numpy as np
 
-from .geometry import (closest_to_identity, essential_rotation_candidates, hartley_normalisation,
-                       project_to_so3, rotation_angle_rad)
+from .geometry import (
+    essential_rotation_candidates,
+    hartley_normalisation,
+    project_to_so3,
+)
 from .result import RotationResult, failure, success, validate_inputs
 
 __all__ = [
-    "HomographyOptions", "EightPointOptions", "FivePointOptions", "SOLVERS", "SOLVER_NAMES", "solve",
-    "homography_rotation", "homography_decomposition_rotation", "eight_point_rotation",
-    "five_point_rotation", "rotation_from_essential", "fit_homography_dlt", "fit_fundamental_8point",
-    "recover_pose_rotation", "options_for",
+    "SOLVERS",
+    "SOLVER_NAMES",
+    "EightPointOptions",
+    "FivePointOptions",
+    "HomographyOptions",
+    "eight_point_rotation",
+    "fit_fundamental_8point",
+    "fit_homography_dlt",
+    "five_point_rotation",
+    "homography_decomposition_rotation",
+    "homography_rotation",
+    "options_for",
+    "recover_pose_rotation",
+    "rotation_from_essential",
+    "solve",
 ]
 
 
@@ -53,7 +68,7 @@ def _check_options(options, cls, name):
     if options is None:
         return cls()
     if not isinstance(options, cls):
-        raise ValueError(f"options: {type(options).__name__} is not allowed for solver {name!r}; "
+        raise ValueError(f"options: {type(options).__name__} is not allowed for solver {name!r}; "  # noqa: TRY004
                          f"expected {cls.__name__}")
     return options
 
@@ -62,8 +77,15 @@ def _check_options(options, cls, name):
 # Linear kernels
 # --------------------------------------------------------------------------------------------------
 
-def _null_vector(A):
-    """Right singular vector of the smallest singular value, and the ratio s[-2] / s[0] (rank check)."""
+def _null_vector(A, method="svd"):
+    """Right null vector of ``A`` (M, 9) and the conditioning ratio s[-2] / s[0] (rank check).
+
+    ``svd`` works on A itself (precise to the rounding of A); ``eigh`` uses the 9 x 9 normal equations
+    (about 2.5x faster, relative precision ~ sqrt of machine epsilon on exact data).
+    """
+    if method == "eigh":
+        w, V = np.linalg.eigh(A.T @ A)
+        return V[:, 0], (float(np.sqrt(max(w[1], 0.0) / w[-1])) if w[-1] > 0 else 0.0)
     _, s, Vt = np.linalg.svd(A, full_matrices=False)
     return Vt[-1], (s[-2] / s[0] if s[0] > 0 else 0.0)
 
@@ -103,7 +125,7 @@ def fit_homography_dlt(uv1, uv2):
     return np.linalg.solve(T2, Hn @ T1), cond
 
 
-def fit_fundamental_8point(uv1, uv2, weights=None):
+def fit_fundamental_8point(uv1, uv2, weights=None, method="svd"):
     """Hartley-normalised linear 8-point fundamental matrix, rank 2 enforced (H&Z alg. 11.1).
 
     Parameters
@@ -111,6 +133,8 @@ def fit_fundamental_8point(uv1, uv2, weights=None):
     uv1, uv2 : (N, 2) ndarray, N >= 8
     weights : (N,) ndarray or None
         Optional row weights (used by robust refinement).
+    method : {'svd', 'eigh'}
+        Null-space solver, see :func:`_null_vector`.
 
     Returns
     -------
@@ -123,10 +147,13 @@ def fit_fundamental_8point(uv1, uv2, weights=None):
     T2, q = hartley_normalisation(uv2)
     x, y = p[:, 0], p[:, 1]
     u, v = q[:, 0], q[:, 1]
-    A = np.stack([u * x, u * y, u, v * x, v * y, v, x, y, np.ones_like(x)], -1)
+    A = np.empty((len(x), 9))
+    A[:, 0], A[:, 1], A[:, 2] = u * x, u * y, u
+    A[:, 3], A[:, 4], A[:, 5] = v * x, v * y, v
+    A[:, 6], A[:, 7], A[:, 8] = x, y, 1.0
     if weights is not None:
         A = A * weights[:, None]
-    f, cond = _null_vector(A)
+    f, cond = _null_vector(A, method)
     U, s, Vt = np.linalg.svd(f.reshape(3, 3))
     Fn = (U * np.array([s[0], s[1], 0.0])) @ Vt
     F = T2.T @ Fn @ T1
@@ -143,8 +170,9 @@ def rotation_from_essential(E):
         Angles of the two candidate rotations (one near 0, the other near 180 at small motion).
     """
     Rs, _ = essential_rotation_candidates(E)
-    i = closest_to_identity(Rs)
-    return Rs[i], tuple(float(a) for a in np.degrees(rotation_angle_rad(Rs)))
+    tr = [Rs[k, 0, 0] + Rs[k, 1, 1] + Rs[k, 2, 2] for k in (0, 1)]
+    angles = tuple(math.degrees(math.acos(min(1.0, max(-1.0, 0.5 * (x - 1.0))))) for x in tr)
+    return Rs[0 if tr[0] >= tr[1] else 1], angles
 
 
 # --------------------------------------------------------------------------------------------------
@@ -223,7 +251,7 @@ def homography_decomposition_rotation(uv1, uv2, K, options: HomographyOptions | 
         return failure(name, f"degenerate configuration: DLT conditioning {cond:.3g}", conditioning=cond)
     n_ref = np.asarray(opts.ground_normal_cam1, dtype=np.float64)
     n_ref = n_ref / np.linalg.norm(n_ref)
-    count, Rs, ts, ns = cv2.decomposeHomographyMat(H / H[2, 2] if H[2, 2] != 0 else H, K)
+    count, Rs, _ts, ns = cv2.decomposeHomographyMat(H / H[2, 2] if H[2, 2] != 0 else H, K)
     if count == 0:
         return failure(name, "decomposeHomographyMat returned no solution", conditioning=cond)
     dots = [float(np.ravel(n) @ n_ref) for n in ns]
@@ -240,9 +268,17 @@ class EightPointOptions:
     ----------
     min_conditioning : float
         Reject as degenerate when s[-2]/s[0] of the normalised system is below this.
+    method : {'svd', 'eigh'}
+        Null space by an SVD of the N x 9 system (default, exact data to ~1e-14 deg) or by the 9 x 9
+        normal equations (faster; exact data to ~1e-7 deg).
     """
 
     min_conditioning: float = 1e-12
+    method: str = "svd"
+
+    def __post_init__(self):
+        if self.method not in ("svd", "eigh"):
+            raise ValueError(f"method: {self.method!r} is not allowed; expected 'svd' or 'eigh'")
 
 
 def eight_point_rotation(uv1, uv2, K, options: EightPointOptions | None = None) -> RotationResult:
@@ -265,7 +301,7 @@ def eight_point_rotation(uv1, uv2, K, options: EightPointOptions | None = None) 
     uv1, uv2, K = validate_inputs(uv1, uv2, K)
     if len(uv1) < 8:
         return failure(name, f"too few points: {len(uv1)} < 8")
-    F, cond = fit_fundamental_8point(uv1, uv2)
+    F, cond = fit_fundamental_8point(uv1, uv2, method=opts.method)
     if not cond > opts.min_conditioning:
         return failure(name, f"degenerate configuration: 8-point conditioning {cond:.3g}", conditioning=cond)
     R, angles = rotation_from_essential(K.T @ F @ K)
@@ -292,9 +328,15 @@ class FivePointOptions:
         RANSAC confidence, 0 < confidence < 1.
     max_iterations : int
     min_iterations : int
-        pycolmap only (its own default of 1000 is wasteful on clean 100 Hz data).
+        pycolmap only: its own default of 1000 costs ~50 ms a call; 20 left one exact-data pure-translation
+        pair of the 70 s zigzag path at 0.13 deg, 50 brings every pair of the study to <= 3e-9 deg.
     seed : int
         pycolmap random seed (OpenCV uses ``cv2.setRNGSeed`` with it).
+    refine : bool
+        Levenberg-Marquardt refinement of (R, t) on the robust inliers (Sampson error, :mod:`.refine`).
+        Off by default: it helps OpenCV's unrefined model on noisy points, but at 100 Hz parallax the
+        cost is so flat that it does not bring that model to numerical precision on exact points, and
+        it costs ~10 x the OpenCV estimator.
     """
 
     backend: str = "pycolmap"
@@ -302,8 +344,9 @@ class FivePointOptions:
     threshold_px: float = 1.0
     confidence: float = 0.999
     max_iterations: int = 1000
-    min_iterations: int = 20
+    min_iterations: int = 50
     seed: int = 0
+    refine: bool = False
 
     def __post_init__(self):
         if self.backend not in ("opencv", "pycolmap"):
@@ -357,6 +400,7 @@ def five_point_rotation(uv1, uv2, K, options: FivePointOptions | None = None) ->
             return failure(name, "findEssentialMat found no essential matrix", backend="opencv")
         Es = E.reshape(-1, 3, 3)
         n_in = int(mask.sum()) if mask is not None else len(uv1)
+        out = None
     else:
         import pycolmap
         ro = pycolmap.RANSACOptions(max_error=opts.threshold_px, confidence=opts.confidence,
@@ -368,16 +412,28 @@ def five_point_rotation(uv1, uv2, K, options: FivePointOptions | None = None) ->
         if out is None:
             return failure(name, "pycolmap found no essential matrix", backend="pycolmap")
         Es = np.asarray(out["E"], dtype=np.float64).reshape(1, 3, 3)
+        mask = None
         n_in = int(out.get("num_inliers", np.sum(out.get("inlier_mask", np.ones(len(uv1))))))
-    best, best_angle, all_angles = None, np.inf, []
+    best, best_tr, all_angles, best_E = None, -np.inf, [], None
     for Ei in Es:
         R, angles = rotation_from_essential(Ei)
         all_angles.extend(angles)
-        a = rotation_angle_rad(R)
-        if a < best_angle:
-            best, best_angle = R, a
-    return success(name, best, n_in, backend=opts.backend, candidate_angles_deg=tuple(all_angles),
-                   n_models=len(Es))
+        tr = float(np.trace(R))
+        if tr > best_tr:
+            best, best_tr, best_E = R, tr, Ei
+    diag = {"backend": opts.backend, "candidate_angles_deg": tuple(all_angles), "n_models": len(Es)}
+    if opts.refine:
+        from .refine import refine_rotation_sampson
+        inl = np.ones(len(uv1), bool) if opts.backend == "pycolmap" or mask is None else mask.ravel() > 0
+        if opts.backend == "pycolmap":
+            inl = np.asarray(out.get("inlier_mask", inl), bool)
+        Kinv = np.linalg.inv(K)
+        x1 = Kinv @ np.vstack([uv1[inl].T, np.ones(int(inl.sum()))])
+        x2 = Kinv @ np.vstack([uv2[inl].T, np.ones(int(inl.sum()))])
+        t0 = essential_rotation_candidates(best_E)[1]
+        best, _t, info = refine_rotation_sampson(best, t0, x1, x2)
+        diag.update(refine_iterations=info["iterations"], refine_cost0=info["cost0"], refine_cost=info["cost"])
+    return success(name, best, n_in, **diag)
 
 
 def recover_pose_rotation(uv1, uv2, K, E=None):

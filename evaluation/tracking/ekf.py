@@ -39,9 +39,20 @@ import numpy as np
 
 from vsaa.camera import Camera
 
-__all__ = ["TrackerOptions", "IntruderEKF", "InitResult", "UpdateResult", "measurement_function",
-           "measurement_jacobian", "alpha_function", "alpha_jacobian", "camera_yaw_rad",
-           "process_matrices", "fold_half_turn_rad"]
+__all__ = [
+    "InitResult",
+    "IntruderEKF",
+    "TrackerOptions",
+    "UpdateResult",
+    "alpha_function",
+    "alpha_jacobian",
+    "camera_yaw_rad",
+    "fold_half_turn_rad",
+    "measurement_function",
+    "measurement_jacobian",
+    "process_matrices",
+    "wing_direction_from_alpha",
+]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -69,6 +80,14 @@ class TrackerOptions:
         Prior standard deviation of the intruder's vertical speed. Default 3 m/s.
     intruder_speed_prior_mps, intruder_speed_prior_sigma_mps : float
         Speed prior used with alpha at initialisation (mean 50, sigma 15 m/s).
+    iterations : int
+        1: the plain EKF update. > 1 (default 5): iterated EKF (Gauss-Newton relinearisation about the updated
+        state, Bell & Cathey 1993); it keeps the filter consistent when a measurement arrives after a long
+        gap, when the linearisation about the predicted state is poor. Each Gauss-Newton step is halved
+        until the MAP cost (prior + measurement) decreases (a damped IEKF), so iterating never does worse
+        than the EKF's first step. With a wingspan state the plain EKF update is used: the scale direction
+        (p, v, b) -> c (p, v, b) leaves the measurements unchanged, and the iterations were seen to run away
+        along it.
     gate_nis : float
         Innovations with NIS above this are rejected (counted as a missed update, reason
         ``"gated"``); ``inf`` disables gating. Default 30 (chi-square 3 dof: p ~ 1e-6).
@@ -85,8 +104,11 @@ class TrackerOptions:
     intruder_speed_prior_mps: float = 50.0
     intruder_speed_prior_sigma_mps: float = 15.0
     gate_nis: float = 30.0
+    iterations: int = 5
 
     def __post_init__(self):
+        if not (isinstance(self.iterations, int) and 1 <= self.iterations <= 50):
+            raise ValueError(f"iterations: {self.iterations!r} is not allowed; expected an integer in [1, 50]")
         positive = ("wingspan_m", "accel_psd_m2ps3", "sigma_uv_px", "sigma_size_px", "sigma_alpha_deg",
                     "intruder_speed_sigma_mps", "intruder_vertical_sigma_mps",
                     "intruder_speed_prior_sigma_mps", "gate_nis")
@@ -178,7 +200,17 @@ def process_matrices(dt_s: float, accel_psd_m2ps3: float, dim_x: int = 6):
     return F, Q, B
 
 
-def measurement_function(x, R_cam_from_world, camera: Camera, wingspan_m: float = 11.0) -> np.ndarray:
+def _wing_g(Xc, w_c, fx, fy):
+    """Pixel displacement per metre of wing along ``w_c`` at camera point ``Xc``: (2,) and d/dXc (2, 3)."""
+    X, Y, Z = Xc
+    g = np.array([fx * (w_c[0] / Z - X * w_c[2] / Z**2), fy * (w_c[1] / Z - Y * w_c[2] / Z**2)])
+    dg = np.array([[-fx * w_c[2] / Z**2, 0.0, fx * (-w_c[0] / Z**2 + 2 * X * w_c[2] / Z**3)],
+                   [0.0, -fy * w_c[2] / Z**2, fy * (-w_c[1] / Z**2 + 2 * Y * w_c[2] / Z**3)]])
+    return g, dg
+
+
+def measurement_function(x, R_cam_from_world, camera: Camera, wingspan_m: float = 11.0, *,
+                         wing_dir_world=None) -> np.ndarray:
     """h(x): centroid pixel and image size predicted from the state.
 
     Parameters
@@ -188,35 +220,64 @@ def measurement_function(x, R_cam_from_world, camera: Camera, wingspan_m: float 
     R_cam_from_world : (3, 3) ndarray
     camera : Camera
     wingspan_m : float
+    wing_dir_world : (3,) ndarray or None
+        None: the size model of SPEC §7.3, ``s = fx b / range`` (a wing seen square-on). A unit wing
+        direction (NED; e.g. from alpha, see :func:`wing_direction_from_alpha`): ``s`` is the length of
+        the projected wing, ``b |A(X_c) R w|`` with ``A`` the pinhole Jacobian (first order in b/range),
+        which accounts for foreshortening when the wing is seen obliquely [reconstructed].
 
     Returns
     -------
     (3,) ndarray ``[u_px, v_px, size_px]``
     """
     x = np.asarray(x, dtype=np.float64)
+    R = np.asarray(R_cam_from_world, dtype=np.float64)
     b = x[6] if x.shape[0] == 7 else wingspan_m
-    Xc = np.asarray(R_cam_from_world) @ x[:3]
-    r = np.linalg.norm(x[:3])
-    return np.array([camera.fx_px * Xc[0] / Xc[2] + camera.cx, camera.fy * Xc[1] / Xc[2] + camera.cy,
-                     camera.fx_px * b / r])
+    Xc = R @ x[:3]
+    if wing_dir_world is None:
+        s = camera.fx_px * b / np.linalg.norm(x[:3])
+    else:
+        g, _ = _wing_g(Xc, R @ np.asarray(wing_dir_world, dtype=np.float64), camera.fx_px, camera.fy)
+        s = b * np.linalg.norm(g)
+    return np.array([camera.fx_px * Xc[0] / Xc[2] + camera.cx, camera.fy * Xc[1] / Xc[2] + camera.cy, s])
 
 
-def measurement_jacobian(x, R_cam_from_world, camera: Camera, wingspan_m: float = 11.0) -> np.ndarray:
+def measurement_jacobian(x, R_cam_from_world, camera: Camera, wingspan_m: float = 11.0, *,
+                         wing_dir_world=None) -> np.ndarray:
     """Analytic Jacobian of :func:`measurement_function`, (3, len(x))."""
     x = np.asarray(x, dtype=np.float64)
     R = np.asarray(R_cam_from_world, dtype=np.float64)
     b = x[6] if x.shape[0] == 7 else wingspan_m
     p = x[:3]
-    X, Y, Z = R @ p
+    Xc = R @ p
+    X, Y, Z = Xc
     fx, fy = camera.fx_px, camera.fy
     H = np.zeros((3, x.shape[0]))
     H[0, :3] = np.array([fx / Z, 0.0, -fx * X / Z**2]) @ R
     H[1, :3] = np.array([0.0, fy / Z, -fy * Y / Z**2]) @ R
-    r = np.linalg.norm(p)
-    H[2, :3] = -fx * b * p / r**3
-    if x.shape[0] == 7:
-        H[2, 6] = fx / r
+    if wing_dir_world is None:
+        r = np.linalg.norm(p)
+        H[2, :3] = -fx * b * p / r**3
+        if x.shape[0] == 7:
+            H[2, 6] = fx / r
+    else:
+        g, dg = _wing_g(Xc, R @ np.asarray(wing_dir_world, dtype=np.float64), fx, fy)
+        ng = np.linalg.norm(g)
+        H[2, :3] = b * (g / ng) @ dg @ R
+        if x.shape[0] == 7:
+            H[2, 6] = ng
     return H
+
+
+def wing_direction_from_alpha(alpha_rad: float, R_cam_from_world) -> np.ndarray:
+    """Unit wing direction (NED, horizontal) of a wings-level intruder from alpha.
+
+    ``alpha = fold(yaw_cam - yaw_intruder)`` (``vsaa.conventions.CONVENTIONS['alpha_sign']``), so the
+    intruder heading is ``yaw_cam - alpha`` (modulo 180 deg, which does not matter for a line) and its
+    wing is perpendicular to it.
+    """
+    psi = camera_yaw_rad(R_cam_from_world) - float(alpha_rad)
+    return np.array([-np.sin(psi), np.cos(psi), 0.0])
 
 
 def camera_yaw_rad(R_cam_from_world) -> float:
@@ -240,6 +301,13 @@ def alpha_jacobian(x, yaw_cam_rad: float, own_vel_ned_mps) -> np.ndarray:
     H[0, 3] = vi[1] / h2
     H[0, 4] = -vi[0] / h2
     return H
+
+
+def _inv(A):
+    """Inverse of a small matrix. ``np.linalg.solve(A, I)`` rather than ``np.linalg.inv``: with a
+    multi-threaded OpenBLAS on a busy machine the latter was measured at ~750 us for a 6x6 matrix
+    (thread spin-up) against ~20 us here."""
+    return np.linalg.solve(A, np.eye(A.shape[0]))
 
 
 def _check_R(name, R):
@@ -272,7 +340,7 @@ class IntruderEKF:
 
     def __init__(self, camera: Camera, options: TrackerOptions | None = None):
         if not isinstance(camera, Camera):
-            raise ValueError(f"camera: expected a vsaa.camera.Camera, got {type(camera).__name__}")
+            raise ValueError(f"camera: expected a vsaa.camera.Camera, got {type(camera).__name__}")  # noqa: TRY004
         self.camera = camera
         self.options = options or TrackerOptions()
         self.dim_x = 7 if self.options.estimate_wingspan else 6
@@ -295,11 +363,13 @@ class IntruderEKF:
     def wingspan_m(self) -> float:
         return float(self.x[6]) if self.dim_x == 7 else self.options.wingspan_m
 
-    def hx(self, x, R_cam_from_world):
-        return measurement_function(x, R_cam_from_world, self.camera, self.options.wingspan_m)
+    def hx(self, x, R_cam_from_world, wing_dir_world=None):
+        return measurement_function(x, R_cam_from_world, self.camera, self.options.wingspan_m,
+                                    wing_dir_world=wing_dir_world)
 
-    def HJacobian(self, x, R_cam_from_world):
-        return measurement_jacobian(x, R_cam_from_world, self.camera, self.options.wingspan_m)
+    def HJacobian(self, x, R_cam_from_world, wing_dir_world=None):
+        return measurement_jacobian(x, R_cam_from_world, self.camera, self.options.wingspan_m,
+                                    wing_dir_world=wing_dir_world)
 
     @staticmethod
     def _z(z):
@@ -309,7 +379,8 @@ class IntruderEKF:
         return z
 
     # -- initialisation -----------------------------------------------------------------------------
-    def initialise(self, z, R_cam_from_world, *, own_vel_ned_mps=None, alpha_rad=None) -> InitResult:
+    def initialise(self, z, R_cam_from_world, *, own_vel_ned_mps=None, alpha_rad=None,
+                   wing_dir_world=None) -> InitResult:
         """Initialise from one measurement: direction from the centroid ray, range from the size.
 
         Parameters
@@ -325,6 +396,8 @@ class IntruderEKF:
             Relative direction angle; when given the intruder's velocity prior is along the heading it
             implies (of the two headings 180 deg apart, the one that closes faster), with the speed
             prior of the options.
+        wing_dir_world : (3,) ndarray or None
+            Wing direction for the foreshortened size model (see :func:`measurement_function`).
 
         Returns
         -------
@@ -345,7 +418,11 @@ class IntruderEKF:
         d_c = q / nq
         R_wc = R_cw.T
         d_w = R_wc @ d_c
-        r0 = cam.fx_px * b / s
+        if wing_dir_world is None:
+            r0 = cam.fx_px * b / s
+        else:  # s = b |g(d_c)| / r  (g scales as 1 / depth)
+            g, _ = _wing_g(d_c, R_cw @ np.asarray(wing_dir_world, dtype=np.float64), cam.fx_px, cam.fy)
+            r0 = b * np.linalg.norm(g) / s
         p0 = r0 * d_w
         # Jacobian of p0 wrt (u, v, s, b)
         dd = R_wc @ ((np.eye(3) - np.outer(d_c, d_c)) / nq)
@@ -405,7 +482,7 @@ class IntruderEKF:
 
     def _apply(self, y, H, R) -> float:
         S = H @ self.P @ H.T + R
-        Sinv = np.linalg.inv(S)
+        Sinv = _inv(S)
         nis = float(y @ Sinv @ y)
         return S, Sinv, nis
 
@@ -417,8 +494,10 @@ class IntruderEKF:
         self.P = 0.5 * (self.P + self.P.T)
         self.K = K
 
-    def update(self, z, R_cam_from_world) -> UpdateResult:
+    def update(self, z, R_cam_from_world, wing_dir_world=None) -> UpdateResult:
         """Measurement update with ``z = [u_px, v_px, size_px]`` (NaN anywhere = missed detection).
+
+        ``wing_dir_world`` selects the foreshortened size model (see :func:`measurement_function`).
 
         Returns
         -------
@@ -435,13 +514,51 @@ class IntruderEKF:
             return UpdateResult(False, "bad_measurement")
         if (R_cw @ self.x[:3])[2] <= 1e-6:
             return UpdateResult(False, "behind_camera")
-        H = self.HJacobian(self.x, R_cw)
-        y = z - self.hx(self.x, R_cw)
+        w = wing_dir_world
+        H = self.HJacobian(self.x, R_cw, w)
+        y = z - self.hx(self.x, R_cw, w)
         S, Sinv, nis = self._apply(y, H, self.R)
         self.y, self.S, self.H = y, S, H
         if nis > self.options.gate_nis:
             return UpdateResult(False, "gated", nis, 3)
-        self._commit(y, H, self.R, S, Sinv)
+        if self.options.iterations == 1 or self.dim_x == 7:
+            self._commit(y, H, self.R, S, Sinv)
+        else:
+            x0, xi = self.x.copy(), self.x.copy()
+            Pinv, Rinv = _inv(self.P), _inv(self.R)
+
+            def cost(xx):
+                if (R_cw @ xx[:3])[2] <= 1e-6:
+                    return np.inf
+                r_ = z - self.hx(xx, R_cw, w)
+                d_ = xx - x0
+                return float(d_ @ Pinv @ d_ + r_ @ Rinv @ r_)
+
+            c_i = cost(xi)
+            for _ in range(self.options.iterations):
+                Hi = self.HJacobian(xi, R_cw, w)
+                Si = Hi @ self.P @ Hi.T + self.R
+                Ki = self.P @ Hi.T @ _inv(Si)
+                step = x0 + Ki @ (z - self.hx(xi, R_cw, w) - Hi @ (x0 - xi)) - xi
+                # damped Gauss-Newton: halve the step until the MAP cost decreases
+                for _ in range(8):
+                    c_new = cost(xi + step)
+                    if c_new < c_i:
+                        break
+                    step = 0.5 * step
+                else:
+                    break
+                xi, c_i = xi + step, c_new
+                if np.max(np.abs(step)) < 1e-6:
+                    break
+            Hi = self.HJacobian(xi, R_cw, w)
+            Si = Hi @ self.P @ Hi.T + self.R
+            Sinv_i = _inv(Si)
+            Ki = self.P @ Hi.T @ Sinv_i
+            I_KH = np.eye(self.dim_x) - Ki @ Hi
+            self.P = I_KH @ self.P @ I_KH.T + Ki @ self.R @ Ki.T
+            self.P = 0.5 * (self.P + self.P.T)
+            self.x, self.K, self.H = xi, Ki, Hi
         self.nis = nis
         return UpdateResult(True, "ok", nis, 3)
 

@@ -19,7 +19,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["MonocularResult", "monocular_ttc_cpa", "sliding_monocular"]
+__all__ = [
+    "MonocularResult",
+    "monocular_from_rays",
+    "monocular_ttc_cpa",
+    "sliding_monocular",
+    "sliding_monocular_rays",
+]
 
 
 @dataclass(frozen=True)
@@ -108,4 +114,61 @@ def sliding_monocular(t_s, x_px, y_px, size_px, fx_px: float, *, window_s: float
         sel = (t > t[k] - window_s - 1e-9) & (t <= t[k])
         out.append(monocular_ttc_cpa(t[sel], np.asarray(x_px)[sel], np.asarray(y_px)[sel],
                                      np.asarray(size_px)[sel], fx_px, fy_px=fy_px, t_eval_s=float(t[k])))
+    return out
+
+
+def monocular_from_rays(t_s, dir_world, size_px, fx_px: float, *, t_eval_s: float | None = None) -> MonocularResult:
+    """Derotated variant for a rotating camera [reconstructed]: line fits of ``d fx / S`` in the world frame.
+
+    With ``S = fx b / range`` (the size model of the EKF) and ``d`` the unit line of sight in a
+    non-rotating frame, ``p / b = d fx / S`` is linear in time under constant relative velocity. The
+    outputs are as in :func:`monocular_ttc_cpa` but in the world frame, and ``ttc_s`` is the range over
+    the closing speed (``-|p| / (d|p|/dt)``), both in wingspans, so again without knowing b.
+
+    Parameters
+    ----------
+    t_s : (N,) ndarray
+    dir_world : (N, 3) ndarray
+        Unit lines of sight (world frame).
+    size_px : (N,) ndarray
+    fx_px : float
+    t_eval_s : float or None
+    """
+    t = np.asarray(t_s, dtype=np.float64)
+    d = np.asarray(dir_world, dtype=np.float64)
+    S = np.asarray(size_px, dtype=np.float64)
+    if d.shape != (len(t), 3) or S.shape != t.shape:
+        raise ValueError(f"dir_world, size_px: expected shapes ({len(t)}, 3) and ({len(t)},), got {d.shape}, "
+                         f"{S.shape}")
+    if not fx_px > 0:
+        raise ValueError(f"fx_px: {fx_px!r} is not allowed; expected > 0")
+    good = np.isfinite(t) & np.all(np.isfinite(d), axis=1) & np.isfinite(S) & (S > 0)
+    t, d, S = t[good], d[good], S[good]
+    if len(t) < 3:
+        return MonocularResult(False, "too_few_samples")
+    if np.any(np.diff(t) <= 0):
+        return MonocularResult(False, "bad_input")
+    te = float(t[-1]) if t_eval_s is None else float(t_eval_s)
+    A = np.stack([np.ones_like(t), t - te], -1)
+    coef, *_ = np.linalg.lstsq(A, d * (fx_px / S)[:, None], rcond=None)
+    r, v = coef[0], coef[1]
+    rdot = (r @ v) / np.linalg.norm(r)
+    if not rdot < 0:
+        return MonocularResult(False, "not_approaching", te, position_over_b=r, velocity_over_b=v)
+    tcpa = max(0.0, -(r @ v) / (v @ v))
+    dcpa = float(np.linalg.norm(r + v * tcpa))
+    return MonocularResult(True, "ok", te, float(-np.linalg.norm(r) / rdot), float(tcpa), dcpa, r, v)
+
+
+def sliding_monocular_rays(t_s, dir_world, size_px, fx_px: float, *, window_s: float = 2.0):
+    """:func:`monocular_from_rays` over the trailing window at every sample."""
+    if not window_s > 0:
+        raise ValueError(f"window_s: {window_s!r} is not allowed; expected > 0")
+    t = np.asarray(t_s, dtype=np.float64)
+    d = np.asarray(dir_world, dtype=np.float64)
+    S = np.asarray(size_px, dtype=np.float64)
+    out = []
+    for k in range(len(t)):
+        sel = (t > t[k] - window_s - 1e-9) & (t <= t[k])
+        out.append(monocular_from_rays(t[sel], d[sel], S[sel], fx_px, t_eval_s=float(t[k])))
     return out

@@ -16,8 +16,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["RiskOptions", "RiskResult", "closest_approach", "nmac_within_horizon", "RiskAssessor",
-           "FT_M"]
+__all__ = [
+    "FT_M",
+    "RiskAssessor",
+    "RiskOptions",
+    "RiskResult",
+    "closest_approach",
+    "nmac_within_horizon",
+]
 
 FT_M = 0.3048
 
@@ -35,7 +41,10 @@ class RiskOptions:
     horizon_s : float
         Look-ahead horizon (default 30 s).
     alert_probability : float
-        Alert when p_nmac >= this (0 < p <= 1, default 0.2).
+        Alert when p_nmac >= this (0 < p <= 1, default 0.3) ...
+    alert_persistence_s : float
+        ... continuously for at least this long (default 1.0 s; >= 0). Suppresses the transient while
+        the velocity is still converging from its prior (the first second or two of a track).
     n_samples : int
         Monte Carlo samples per step (default 2000, >= 10).
     seed : int
@@ -45,7 +54,8 @@ class RiskOptions:
     nmac_horizontal_m: float = 500 * FT_M
     nmac_vertical_m: float = 100 * FT_M
     horizon_s: float = 30.0
-    alert_probability: float = 0.2
+    alert_probability: float = 0.3
+    alert_persistence_s: float = 1.0
     n_samples: int = 2000
     seed: int = 0
 
@@ -54,12 +64,14 @@ class RiskOptions:
             val = getattr(self, name)
             if not (isinstance(val, (int, float)) and np.isfinite(val) and val > 0):
                 raise ValueError(f"{name}: {val!r} is not allowed; expected a finite number > 0")
+        if not (isinstance(self.alert_persistence_s, (int, float)) and 0 <= self.alert_persistence_s < 1e6):
+            raise ValueError(f"alert_persistence_s: {self.alert_persistence_s!r} is not allowed; expected >= 0")
         if not (0 < self.alert_probability <= 1):
             raise ValueError(f"alert_probability: {self.alert_probability!r} is not allowed; expected 0 < p <= 1")
         if not (isinstance(self.n_samples, int) and self.n_samples >= 10):
             raise ValueError(f"n_samples: {self.n_samples!r} is not allowed; expected an integer >= 10")
         if not isinstance(self.seed, int):
-            raise ValueError(f"seed: {self.seed!r} is not allowed; expected an integer")
+            raise ValueError(f"seed: {self.seed!r} is not allowed; expected an integer")  # noqa: TRY004
 
     def to_dict(self) -> dict:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -67,7 +79,8 @@ class RiskOptions:
 
 @dataclass(frozen=True)
 class RiskResult:
-    """Risk at one step: ``tcpa_s`` (>= 0), ``miss_m``, ``p_nmac``, ``alert``."""
+    """Risk at one step: ``tcpa_s`` (>= 0), ``miss_m``, ``p_nmac``, ``alert`` (p_nmac above the threshold
+    at this step; :func:`~evaluation.tracking.track.run_tracker` adds the persistence)."""
 
     tcpa_s: float
     miss_m: float

@@ -18,7 +18,7 @@ from vsaa.paths import OwnPathOptions, encounter_from_cpa, own_trajectory
 from .ekf import camera_yaw_rad
 from .risk import FT_M, nmac_within_horizon
 
-__all__ = ["EncounterSpec", "SimulatedEncounter", "simulate_encounter", "STANDARD_ENCOUNTERS"]
+__all__ = ["STANDARD_ENCOUNTERS", "EncounterSpec", "SimulatedEncounter", "simulate_encounter"]
 
 _OWN_RATE_HZ = 100.0
 
@@ -46,7 +46,8 @@ class EncounterSpec:
     stop_before_cpa_s : float
         Last measurement this long before CPA.
     accel_psd_m2ps3 : float
-        Intruder white-noise acceleration PSD (m^2/s^3); matched to the filter for consistency checks.
+        Intruder white-noise acceleration PSD (m^2/s^3, default 0.05: about 1 m/s and 10 m of drift in
+        20 s, so that "hits" stay inside the NMAC volume); the study gives the filter the same value.
     camera : str
         Camera preset name.
     """
@@ -64,7 +65,7 @@ class EncounterSpec:
     altitude_m: float = 150.0
     rate_hz: float = 10.0
     stop_before_cpa_s: float = 1.0
-    accel_psd_m2ps3: float = 0.5
+    accel_psd_m2ps3: float = 0.05
     camera: str = "hd1080_50"
 
     def __post_init__(self):
@@ -109,9 +110,9 @@ STANDARD_ENCOUNTERS = (
     EncounterSpec(name="crossing_hit", rel_heading_deg=150.0, intruder_speed_mps=40.0),
     EncounterSpec(name="crossing_near_miss", rel_heading_deg=150.0, intruder_speed_mps=40.0,
                   miss_distance_m=250.0, miss_angle_deg=90.0),
-    EncounterSpec(name="overtaking_hit", rel_heading_deg=0.0, intruder_speed_mps=15.0, start_range_m=400.0),
+    EncounterSpec(name="overtaking_hit", rel_heading_deg=0.0, intruder_speed_mps=15.0, start_range_m=300.0),
     EncounterSpec(name="overtaking_near_miss", rel_heading_deg=0.0, intruder_speed_mps=15.0,
-                  start_range_m=400.0, miss_distance_m=60.0, miss_angle_deg=0.0),
+                  start_range_m=300.0, miss_distance_m=60.0, miss_angle_deg=0.0),
 )
 
 
@@ -193,7 +194,7 @@ def simulate_encounter(spec: EncounterSpec, *, condition: str = "subpixel", sigm
                               miss_angle_deg=spec.miss_angle_deg, rel_heading_deg=spec.rel_heading_deg,
                               speed_mps=spec.intruder_speed_mps, accel_noise_mps2=noise,
                               seed=int(rng.integers(2**31)))
-    step = int(round(_OWN_RATE_HZ / spec.rate_hz))
+    step = round(_OWN_RATE_HZ / spec.rate_hz)
     idx = np.arange(0, len(own), step)
     idx = idx[own.t_s[idx] <= t_cpa - spec.stop_before_cpa_s + 1e-9]
     R_cw_all, t_cw_all = own.cam_from_world_all()

@@ -11,10 +11,10 @@ import numpy as np
 
 from vsaa.camera import Camera
 
-from .ekf import IntruderEKF, TrackerOptions
+from .ekf import IntruderEKF, TrackerOptions, wing_direction_from_alpha
 from .risk import RiskAssessor, RiskOptions, closest_approach
 
-__all__ = ["TrackOutput", "run_tracker", "own_acceleration_inputs"]
+__all__ = ["TrackOutput", "own_acceleration_inputs", "run_tracker"]
 
 
 @dataclass(frozen=True)
@@ -36,6 +36,7 @@ class TrackOutput:
         ``"not_initialised"``.
     range_m, range_sigma_m, tcpa_s, miss_m, p_nmac : (N,) ndarray
     alert : (N,) bool ndarray
+        p_nmac >= ``alert_probability`` continuously for ``alert_persistence_s`` (RiskOptions).
     """
 
     t_s: np.ndarray
@@ -93,6 +94,7 @@ def _check_inputs(t, z, R):
 
 def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=None, own_acc_ned_mps2=None,
                 alpha_rad=None, use_alpha_init: bool = False, use_alpha_update: bool = False,
+                size_model: str = "range",
                 options: TrackerOptions | None = None, risk_options: RiskOptions | None = None,
                 compute_risk: bool = True) -> TrackOutput:
     """Filter a whole sequence.
@@ -113,6 +115,9 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
         Relative direction angle per step (NaN = none).
     use_alpha_init, use_alpha_update : bool
         Use alpha for the velocity-direction prior at initialisation / as a measurement.
+    size_model : {'range', 'wing'}
+        'range': ``s = fx b / range`` (SPEC §7.3). 'wing': the projected length of a wing whose direction
+        comes from alpha (foreshortening; steps without alpha fall back to 'range'); needs ``alpha_rad``.
     options, risk_options : TrackerOptions, RiskOptions
     compute_risk : bool
         False skips the Monte Carlo p_nmac (NaN; alert False) -- faster for consistency studies.
@@ -134,8 +139,10 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
     alpha = None if alpha_rad is None else np.asarray(alpha_rad, dtype=np.float64).reshape(-1)
     if alpha is not None and alpha.shape != (n,):
         raise ValueError(f"alpha_rad: expected shape ({n},), got {alpha.shape}")
-    if (use_alpha_init or use_alpha_update) and alpha is None:
-        raise ValueError("alpha_rad: needed when use_alpha_init or use_alpha_update is set")
+    if size_model not in ("range", "wing"):
+        raise ValueError(f"size_model: {size_model!r} is not known; allowed: range, wing")
+    if (use_alpha_init or use_alpha_update or size_model == "wing") and alpha is None:
+        raise ValueError("alpha_rad: needed when use_alpha_init, use_alpha_update or size_model='wing' is set")
     u_in = own_acceleration_inputs(t, own_vel_ned_mps, own_acc_ned_mps2)
 
     ekf = IntruderEKF(camera, options)
@@ -148,17 +155,22 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
     reason = ["not_initialised"] * n
     rng_m, rsd, tcpa, miss, pn = (np.full(n, np.nan) for _ in range(5))
     alert = np.zeros(n, bool)
+    ropt = risk.options
+    above_since = None
     for k in range(n):
+        wing = None
+        if size_model == "wing" and np.isfinite(alpha[k]):
+            wing = wing_direction_from_alpha(alpha[k], R[k])
         if not ekf.initialised:
             a0 = alpha[k] if (use_alpha_init and alpha is not None and np.isfinite(alpha[k])) else None
-            res = ekf.initialise(z[k], R[k], own_vel_ned_mps=v_own[k], alpha_rad=a0)
+            res = ekf.initialise(z[k], R[k], own_vel_ned_mps=v_own[k], alpha_rad=a0, wing_dir_world=wing)
             if not res.ok:
                 continue
             reason[k] = "init"
             updated[k] = True
         else:
             ekf.predict(t[k] - t[k - 1], u_in[k - 1])
-            res = ekf.update(z[k], R[k])
+            res = ekf.update(z[k], R[k], wing)
             reason[k] = res.reason
             updated[k] = res.ok
             nis[k] = res.nis if res.reason in ("ok", "gated") else np.nan
@@ -168,7 +180,12 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
         rng_m[k], rsd[k] = ekf.range_m(), ekf.range_sigma_m()
         if compute_risk:
             rr = risk.assess(ekf.x, ekf.P)
-            tcpa[k], miss[k], pn[k], alert[k] = rr.tcpa_s, rr.miss_m, rr.p_nmac, rr.alert
+            tcpa[k], miss[k], pn[k] = rr.tcpa_s, rr.miss_m, rr.p_nmac
+            if rr.alert:
+                above_since = t[k] if above_since is None else above_since
+                alert[k] = t[k] - above_since >= ropt.alert_persistence_s - 1e-9
+            else:
+                above_since = None
         else:
             tc, ms = closest_approach(ekf.x[:3], ekf.x[3:6])
             tcpa[k], miss[k] = float(tc), float(ms)

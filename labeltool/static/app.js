@@ -20,8 +20,9 @@
     session: null, frames: [], idx: -1, frame: null, crop: null, img: null,
     label: null, active: "left", drag: null, undo: new Map(),
     spentS: 0, lastTick: 0, lastSavedSpentS: 0, serverHasRow: false,
-    pending: 0, saveChain: Promise.resolve(), lastError: null,
+    pending: 0, queue: new Map(), inFlight: false, failed: 0, lastError: null,
     review: false, reviewData: null, cursor: null, ready: false, saves: 0,
+    contrast: 1, cropCanvas: null,
   };
 
   // ---------------------------------------------------------------- helpers
@@ -40,9 +41,13 @@
   }
 
   function toImage(ev) {
+    // A mouse reports whole CSS pixels (the pixel's top-left corner): take the centre of that screen
+    // pixel, so clicks are unbiased. Pens and touch report fractions, used as they are.
+    const cx = Number.isInteger(ev.clientX) ? ev.clientX + 0.5 : ev.clientX;
+    const cy = Number.isInteger(ev.clientY) ? ev.clientY + 0.5 : ev.clientY;
     const r = view.getBoundingClientRect();
-    const x = (ev.clientX - r.left) * (view.width / r.width);
-    const y = (ev.clientY - r.top) * (view.height / r.height);
+    const x = (cx - r.left) * (view.width / r.width);
+    const y = (cy - r.top) * (view.height / r.height);
     const m = st.crop.magnification;
     return { u: st.crop.x0_px + x / m - 0.5, v: st.crop.y0_px + y / m - 0.5, x, y };
   }
@@ -72,18 +77,30 @@
     document.body.dataset.pending = String(st.pending);
   }
 
+  // Every change is sent at once. While a PUT is in flight, newer changes of a frame replace each
+  // other in a queue (only the latest state of each frame matters), so fast key repeat never piles up.
+  function payloadOf(label) {
+    const tip = (t) => ({ u: t.u === null ? null : r4(t.u), v: t.v === null ? null : r4(t.v), state: t.state });
+    return { left: tip(label.left), right: tip(label.right), done: label.done,
+             seconds_spent: Math.round(st.spentS * 100) / 100 };
+  }
+
   function save() {
     tick();
-    const frame = st.frame;
-    const payload = {
-      left: { u: st.label.left.u === null ? null : r4(st.label.left.u), v: st.label.left.v === null ? null : r4(st.label.left.v), state: st.label.left.state },
-      right: { u: st.label.right.u === null ? null : r4(st.label.right.u), v: st.label.right.v === null ? null : r4(st.label.right.v), state: st.label.right.state },
-      done: st.label.done, seconds_spent: Math.round(st.spentS * 100) / 100,
-    };
     st.lastSavedSpentS = st.spentS;
-    st.pending += 1;
+    st.queue.set(st.frame, payloadOf(st.label));
+    st.pending = st.queue.size + (st.inFlight ? 1 : 0);
     setSaveStatus("saving", "saving…");
-    st.saveChain = st.saveChain.then(async () => {
+    pump();
+    updatePanel();
+  }
+
+  async function pump() {
+    if (st.inFlight) return;
+    while (st.queue.size) {
+      const [frame, payload] = st.queue.entries().next().value;
+      st.queue.delete(frame);
+      st.inFlight = true;
       try {
         const data = await api("PUT", `/api/labels/${frame}`, payload);
         st.saves += 1;
@@ -91,22 +108,24 @@
         const f = st.frames.find((x) => x.frame === frame);
         if (f) { f.done = data.label.done; f.seconds_spent = data.label.seconds_spent;
                  f.labelled = placed(data.label.left) || placed(data.label.right); }
-        st.pending -= 1;
-        if (st.pending === 0) setSaveStatus("saved", `saved ${new Date().toLocaleTimeString()}`);
-        else setSaveStatus("saving", "saving…");
       } catch (err) {
-        st.pending -= 1;
         st.lastError = String(err.message || err);
-        setSaveStatus("error", `NOT saved: ${st.lastError}`);
+        st.failed += 1;
         message(`frame ${frame}: not saved: ${st.lastError}`);
-        if (frame === st.frame) {  // put the page back in line with the file
+        if (frame === st.frame && !st.queue.has(frame)) {  // put the page back in line with the file
           try { const d = await api("GET", `/api/labels/${frame}`); if (frame === st.frame) { st.label = d.label ? fromServer(d.label) : blankLabel(); draw(); } } catch (e) { /* shown above */ }
         }
+      } finally {
+        st.inFlight = false;
       }
+      st.pending = st.queue.size;
       updatePanel();
-    });
+    }
+    st.pending = 0;
+    if (st.lastError && st.failed) setSaveStatus("error", `NOT saved: ${st.lastError}`);
+    else setSaveStatus("saved", `saved ${new Date().toLocaleTimeString()}`);
+    st.failed = 0; st.lastError = null;
     updatePanel();
-    return st.saveChain;
   }
 
   function change(fn) {  // every edit: remember for undo, apply, save at once
@@ -149,6 +168,7 @@
     st.spentS = st.label.seconds_spent || 0; st.lastSavedSpentS = st.spentS; st.lastTick = performance.now();
     st.active = !placed(st.label.left) ? "left" : (!placed(st.label.right) ? "right" : "left");
     st.reviewData = null;
+    buildCrop();
     view.width = st.crop.width_px * st.crop.magnification;
     view.height = st.crop.height_px * st.crop.magnification;
     $("view-wrap").style.width = view.width + "px"; $("view-wrap").style.height = view.height + "px";
@@ -169,14 +189,59 @@
     catch (err) { message(String(err.message || err)); }
   }
 
-  function goto(idx) { if (!st.drag) loadFrame(Math.min(Math.max(idx, 0), st.frames.length - 1)); }
+  // Navigation is queued: keys pressed while a frame loads move the target, and the page loads
+  // frames until it shows the latest target.
+  async function navigate() {
+    if (st.navigating) return;
+    st.navigating = true;
+    try {
+      while (st.wantIdx !== st.idx) await loadFrame(st.wantIdx);
+    } catch (err) { message(`cannot load frame: ${err.message || err}`); st.wantIdx = st.idx; }
+    finally { st.navigating = false; }
+  }
+  const targetIdx = () => (st.wantIdx === undefined || st.wantIdx === null ? st.idx : st.wantIdx);
+  function goto(idx) {
+    if (st.drag) return;
+    st.wantIdx = Math.min(Math.max(idx, 0), st.frames.length - 1);
+    navigate();
+  }
   function nextUnlabelled() {
-    const n = st.frames.length;
+    const n = st.frames.length, from = targetIdx();
     for (let k = 1; k <= n; k++) {
-      const j = (st.idx + k) % n;
+      const j = (from + k) % n;
       if (!st.frames[j].done) { goto(j); return; }
     }
     message("every frame is done");
+  }
+
+  // ---------------------------------------------------------------- contrast
+  // The crop is copied into a small canvas; with contrast on, its levels are stretched between the
+  // 1st and 99th percentile of the crop's luminance (levels 0 off, 1 stretch, 2 strong stretch).
+  const CONTRAST_NAMES = ["off", "stretch", "strong"];
+  function buildCrop() {
+    const c = st.crop, cv = document.createElement("canvas");
+    cv.width = c.width_px; cv.height = c.height_px;
+    const g = cv.getContext("2d", { willReadFrequently: true });
+    g.drawImage(st.img, c.x0_px, c.y0_px, c.width_px, c.height_px, 0, 0, c.width_px, c.height_px);
+    if (st.contrast > 0) {  // per-channel auto levels (a neutral sky), gain capped to limit noise
+      const im = g.getImageData(0, 0, cv.width, cv.height), d = im.data, n = d.length / 4;
+      const q = st.contrast === 1 ? 0.01 : 0.002, minRange = st.contrast === 1 ? 48 : 16;
+      for (let k = 0; k < 3; k++) {
+        const ch = new Float32Array(n);
+        for (let i = 0; i < n; i++) ch[i] = d[4 * i + k];
+        ch.sort();
+        let lo = ch[Math.floor(q * (n - 1))], hi = ch[Math.ceil((1 - q) * (n - 1))];
+        if (hi - lo < minRange) { const mid = (hi + lo) / 2; lo = mid - minRange / 2; hi = mid + minRange / 2; }
+        const gain = 255 / (hi - lo);
+        for (let i = 0; i < n; i++) d[4 * i + k] = (d[4 * i + k] - lo) * gain;
+      }
+      g.putImageData(im, 0, 0);
+    }
+    st.cropCanvas = cv;
+  }
+  function cycleContrast() {
+    st.contrast = (st.contrast + 1) % CONTRAST_NAMES.length;
+    buildCrop(); draw(); updatePanel();
   }
 
   // ---------------------------------------------------------------- drawing
@@ -206,7 +271,7 @@
     const c = st.crop;
     vctx.imageSmoothingEnabled = false;
     vctx.clearRect(0, 0, view.width, view.height);
-    vctx.drawImage(st.img, c.x0_px, c.y0_px, c.width_px, c.height_px, 0, 0, view.width, view.height);
+    vctx.drawImage(st.cropCanvas, 0, 0, c.width_px, c.height_px, 0, 0, view.width, view.height);
     for (const side of SIDES) {
       const t = st.label[side];
       if (placed(t)) {
@@ -241,7 +306,8 @@
     lctx.imageSmoothingEnabled = false;
     lctx.fillStyle = "#000"; lctx.fillRect(0, 0, loupe.width, loupe.height);
     // image edge coordinates e = u + 0.5; the loupe's centre is the cursor
-    lctx.drawImage(st.img, u + 0.5 - half / L, v + 0.5 - half / L, loupe.width / L, loupe.height / L, 0, 0, loupe.width, loupe.height);
+    lctx.drawImage(st.cropCanvas, u + 0.5 - st.crop.x0_px - half / L, v + 0.5 - st.crop.y0_px - half / L,
+                   loupe.width / L, loupe.height / L, 0, 0, loupe.width, loupe.height);
     for (const side of SIDES) {
       const t = st.label[side];
       if (placed(t)) drawMarker(lctx, half + (t.u - u) * L, half + (t.v - v) * L, COLOURS[side], "", false);
@@ -277,10 +343,18 @@
     $("timing").textContent = `this frame ${st.spentS.toFixed(1)} s · ${done.length ? mean.toFixed(1) + " s/frame" : "– s/frame"}`;
     $("frame-name").textContent = `frame ${st.frame} (${st.idx + 1} of ${st.frames.length})${st.label.done ? " ✓" : ""}`;
     document.body.dataset.done = String(st.label.done);
+    $("btn-contrast").textContent = `contrast: ${CONTRAST_NAMES[st.contrast]}`;
     const ri = $("review-info");
     if (st.review && st.reviewData && st.reviewData.groundtruth) {
       const gt = st.reviewData.groundtruth, lines = [];
       for (const side of SIDES) lines.push(`gt ${side.padEnd(5)} u ${gt[side].u.toFixed(3)} v ${gt[side].v.toFixed(3)}`);
+      const a = st.label.left, b = st.label.right;
+      if (placed(a) && placed(b)) {  // the pair is unordered: match by the smaller total distance
+        const d = (p, q) => Math.hypot(p.u - q.u, p.v - q.v);
+        const same = d(a, gt.left) + d(b, gt.right), swap = d(a, gt.right) + d(b, gt.left);
+        const [el, er] = same <= swap ? [d(a, gt.left), d(b, gt.right)] : [d(b, gt.left), d(a, gt.right)];
+        lines.push(`your error: ${el.toFixed(3)} px / ${er.toFixed(3)} px${swap < same ? " (tips swapped)" : ""}`);
+      }
       ri.textContent = lines.join("\n");
     } else ri.textContent = st.review ? "review: frame not done, nothing shown" : "";
   }
@@ -367,10 +441,15 @@
   function select(side) { st.active = side; draw(); updatePanel(); }
 
   document.addEventListener("keydown", (ev) => {
-    if (!st.ready || ev.target.tagName === "INPUT" && ev.key !== "Escape" && ev.target.type !== "checkbox") return;
-    if (ev.metaKey) return;
-    tick();
+    if (ev.metaKey || ev.ctrlKey && ev.key !== "z" && ev.key !== "Z") return;
     const k = ev.key;
+    if (!st.frames.length) return;
+    // navigation works while a frame is loading; editing waits for it
+    if (k === "n" || k === "N" || k === "PageDown") { goto(targetIdx() + 1); ev.preventDefault(); return; }
+    if (k === "p" || k === "P" || k === "PageUp") { goto(targetIdx() - 1); ev.preventDefault(); return; }
+    if (k === "u" || k === "U") { nextUnlabelled(); ev.preventDefault(); return; }
+    if (!st.ready || st.navigating) return;
+    tick();
     const step = ev.shiftKey ? NUDGE_FINE_PX : (ev.altKey ? NUDGE_COARSE_PX : NUDGE_PX);
     let handled = true;
     if (k === "ArrowLeft") nudge(-step, 0);
@@ -378,7 +457,6 @@
     else if (k === "ArrowUp") nudge(0, -step);
     else if (k === "ArrowDown") nudge(0, step);
     else if ((k === "z" || k === "Z") && !ev.altKey) undo();
-    else if (ev.ctrlKey) handled = false;
     else if (k === "1" || k === "l" || k === "L") select("left");
     else if (k === "2" || k === "r" || k === "R") select("right");
     else if (k === "Tab") select(st.active === "left" ? "right" : "left");
@@ -387,23 +465,27 @@
     else if (k === "Delete" || k === "Backspace") change(() => { st.label[st.active] = blankTip(); });
     else if (k === "d" || k === "D") toggleDone(false);
     else if (k === "Enter") toggleDone(true);
-    else if (k === "n" || k === "N" || k === "PageDown") goto(st.idx + 1);
-    else if (k === "p" || k === "P" || k === "PageUp") goto(st.idx - 1);
-    else if (k === "u" || k === "U") nextUnlabelled();
     else if (k === "v" || k === "V") toggleReview();
+    else if (k === "c" || k === "C") cycleContrast();
     else handled = false;
     if (handled) ev.preventDefault();
   });
 
+  // Buttons never take the keyboard focus (Enter on a focused button would act twice).
+  for (const b of document.querySelectorAll("button")) {
+    b.tabIndex = -1;
+    b.addEventListener("mousedown", (ev) => ev.preventDefault());
+  }
   for (const b of document.querySelectorAll("button.select")) b.addEventListener("click", () => select(b.dataset.side));
   $("btn-hidden").addEventListener("click", () => toggleState("hidden"));
   $("btn-out").addEventListener("click", () => toggleState("out_of_frame"));
   $("btn-clear").addEventListener("click", () => change(() => { st.label[st.active] = blankTip(); }));
   $("btn-undo").addEventListener("click", undo);
-  $("btn-prev").addEventListener("click", () => goto(st.idx - 1));
-  $("btn-next").addEventListener("click", () => goto(st.idx + 1));
+  $("btn-prev").addEventListener("click", () => goto(targetIdx() - 1));
+  $("btn-next").addEventListener("click", () => goto(targetIdx() + 1));
   $("btn-next-unlabelled").addEventListener("click", nextUnlabelled);
   $("btn-done").addEventListener("click", () => toggleDone(false));
+  $("btn-contrast").addEventListener("click", cycleContrast);
   $("review-toggle").addEventListener("change", (ev) => { if (ev.target.checked !== st.review) toggleReview(); });
   window.addEventListener("beforeunload", (ev) => { if (st.pending > 0) { ev.preventDefault(); ev.returnValue = ""; } });
 
@@ -415,6 +497,7 @@
       $("who").textContent = `${st.session.annotator} · ${st.session.dataset} (${st.session.width_px}x${st.session.height_px})`;
       if (!st.frames.length) { message("this dataset has no frames"); return; }
       const idx = Math.max(0, st.frames.findIndex((f) => f.frame === st.session.resume_frame));
+      st.wantIdx = idx;
       await loadFrame(idx);
     } catch (err) { message(`cannot start: ${err.message || err}`); }
   }
@@ -422,7 +505,7 @@
   // test and debugging hook (read-only view of the state)
   window.labeltool = {
     state: st,
-    idle: () => st.ready && st.pending === 0,
+    idle: () => st.ready && !st.navigating && st.pending === 0,
     toScreen: (u, v) => toScreen(u, v),
     crop: () => st.crop,
   };

@@ -1,0 +1,236 @@
+"""``vsaa track`` and ``vsaa track-study``: the intruder EKF on a dataset, and its Monte Carlo study."""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+log = logging.getLogger("vsaa.track")
+
+OUTPUT_COLUMNS = ["frame", "t_s", "n_m", "e_m", "d_m", "vn_mps", "ve_mps", "vd_mps", "range_m", "range_sigma_m",
+                  "tcpa_s", "miss_m", "p_nmac", "alert", "nis", "status", "mono_ttc_s", "mono_tcpa_s",
+                  "mono_dcpa_over_b"]
+TRUTH_COLUMNS = ["true_n_m", "true_e_m", "true_d_m", "true_vn_mps", "true_ve_mps", "true_vd_mps", "true_range_m",
+                 "true_tcpa_s", "true_miss_m", "range_err_m", "range_err_pct", "pos_err_m", "nees"]
+
+
+def _add_filter_options(p):
+    g = p.add_argument_group("filter")
+    g.add_argument("--wingspan-m", type=float, default=11.0, help="intruder wingspan b (default 11.0, Cessna 172)")
+    g.add_argument("--wingspan-sigma-m", type=float, default=0.0,
+                   help="> 0 estimates b as a state with this prior sigma (default 0: b known)")
+    g.add_argument("--accel-psd", type=float, default=0.5, help="white-noise acceleration PSD q, m^2/s^3 (0.5)")
+    g.add_argument("--sigma-uv-px", type=float, default=0.5, help="centroid pixel sigma (0.5)")
+    g.add_argument("--sigma-size-px", type=float, default=0.5, help="size sigma, px (0.5)")
+    g = p.add_argument_group("risk")
+    g.add_argument("--horizon-s", type=float, default=30.0, help="NMAC look-ahead horizon, s (30)")
+    g.add_argument("--alert-p", type=float, default=0.3, help="alert when p_nmac >= this (0.3) ...")
+    g.add_argument("--alert-persistence-s", type=float, default=1.0, help="... for at least this long, s (1.0)")
+    g.add_argument("--samples", type=int, default=2000, help="Monte Carlo samples per step for p_nmac (2000)")
+    g.add_argument("--mono-window-s", type=float, default=2.0,
+                   help="sliding window of the size-free monocular TTC/CPA fit (Bauer et al.), s (2.0)")
+
+
+def register(subparsers, parents):
+    p = subparsers.add_parser(
+        "track", parents=parents, help="track the intruder with the EKF and assess the collision risk",
+        description="Run the intruder EKF (SPEC §7.3) on a dataset's measurements and write one row per frame "
+                    "(state, range and its sigma, time to CPA, miss distance, p_nmac, alert, NIS; truth and "
+                    "errors when the dataset has intruder ground truth). A JSON sidecar beside --out records "
+                    "the measurement source, options and alert thresholds.")
+    p.add_argument("dataset", metavar="DIR", help="dataset folder (SPEC §5)")
+    p.add_argument("--measurements", metavar="FILE.csv", default=None,
+                   help="measurement CSV: frame, t_s, centroid_u, centroid_v, size_px (empty = missed); "
+                        "default: automatic wingtip extraction on the frames")
+    p.add_argument("--source", choices=["auto", "frames", "groundtruth"], default="auto",
+                   help="without --measurements: 'frames' = automatic extraction, 'groundtruth' = "
+                        "ground-truth tips rounded; 'auto' (default) uses frames when the dataset has them")
+    p.add_argument("--use-alpha", action="store_true",
+                   help="use alpha (the file's alpha_deg column, or computed from the extracted / ground-truth "
+                        "tips) for the velocity prior and as a measurement")
+    p.add_argument("--size-model", default="range", choices=["range", "wing"],
+                   help="size model: fx b / range (default, SPEC 7.3) or the projected wing with its direction "
+                        "from alpha (corrects the foreshortened span of an obliquely seen wing)")
+    _add_filter_options(p)
+    p.set_defaults(func=run)
+
+    p = subparsers.add_parser(
+        "track-study", parents=parents, help="Monte Carlo study of the tracking EKF on simulated encounters",
+        description="Simulated head-on, crossing and overtaking encounters (hits and near misses): NEES/NIS "
+                    "consistency, range error vs time to CPA, first correct alert. Writes CSV and PNG files "
+                    "into --out (default reports/tracking).")
+    p.add_argument("--quick", action="store_true", help="few runs, few samples (seconds; used by the tests)")
+    p.add_argument("--runs", type=int, default=None, help="runs per encounter (default 50, quick 4)")
+    p.add_argument("--condition", default="subpixel",
+                   choices=["exact", "subpixel", "rounded", "rounded_noisy"], help="pixel condition (subpixel)")
+    p.add_argument("--size-source", default="model", choices=["model", "wingtips"],
+                   help="simulated size: the filter's model fx b / range (default) or the wingtip span")
+    p.add_argument("--size-model", default="range", choices=["range", "wing"],
+                   help="the filter's size model: fx b / range (default) or the projected wing with its "
+                        "direction from alpha (foreshortening)")
+    p.set_defaults(func=run_study)
+
+
+def _options(args):
+    from .ekf import TrackerOptions
+    from .risk import RiskOptions
+    topt = TrackerOptions(wingspan_m=args.wingspan_m, wingspan_sigma_m=args.wingspan_sigma_m,
+                          accel_psd_m2ps3=args.accel_psd, sigma_uv_px=args.sigma_uv_px,
+                          sigma_size_px=args.sigma_size_px)
+    ropt = RiskOptions(horizon_s=args.horizon_s, alert_probability=args.alert_p,
+                       alert_persistence_s=args.alert_persistence_s, n_samples=args.samples,
+                       seed=0 if args.seed is None else int(args.seed))
+    return topt, ropt
+
+
+def _select_measurements(args, ds):
+    from .io import measurements_from_frames, measurements_from_groundtruth, read_measurements
+    if args.measurements:
+        return read_measurements(args.measurements), None
+    frames_dir = ds.root / "frames"
+    has_frames = frames_dir.is_dir() and any(frames_dir.glob("*.png"))
+    if args.source == "frames" or (args.source == "auto" and has_frames):
+        if not has_frames:
+            raise ValueError(f"--source frames: {frames_dir} has no frames; render them or use --source "
+                             "groundtruth")
+        try:
+            return measurements_from_frames(ds), None
+        except ImportError as exc:  # extraction not installed in this checkout
+            note = f"automatic extraction unavailable ({exc}); fell back to ground-truth tips rounded"
+            log.warning(note)
+            return measurements_from_groundtruth(ds), note
+    note = None
+    if args.source == "auto":
+        note = "the dataset has no frames: measurements are the ground-truth wingtips rounded to pixels"
+        log.warning(note)
+    return measurements_from_groundtruth(ds), note
+
+
+def _monocular_columns(meas, R_cw, camera, window_s):
+    """Size-free TTC / CPA (in wingspans) from derotated lines of sight, per frame (NaN where not ok)."""
+    from .monocular import sliding_monocular_rays
+
+    z = meas.z
+    rays = np.stack([(z[:, 0] - camera.cx) / camera.fx_px, (z[:, 1] - camera.cy) / camera.fy,
+                     np.ones(len(z))], -1)
+    d = np.einsum("nji,nj->ni", R_cw, rays)  # R_world_from_cam = R_cam_from_world^T
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    res = sliding_monocular_rays(meas.t_s, d, z[:, 2], camera.fx_px, window_s=window_s)
+    return {"mono_ttc_s": [r.ttc_s for r in res], "mono_tcpa_s": [r.tcpa_s for r in res],
+            "mono_dcpa_over_b": [r.dcpa_over_b for r in res]}
+
+
+def run(args) -> int:
+    from vsaa.dataset import Dataset, atomic_write_text
+
+    from .io import dataset_inputs
+    from .risk import closest_approach
+    from .track import run_tracker
+
+    if not args.out:
+        raise ValueError("--out: required for `vsaa track` (the output CSV file)")
+    out = Path(args.out)
+    if out.suffix.lower() != ".csv":
+        raise ValueError(f"--out: {args.out!r} is not allowed; expected a .csv file name")
+    topt, ropt = _options(args)
+    ds = Dataset.open(args.dataset)
+    inp = dataset_inputs(ds)
+    meas, note = _select_measurements(args, ds)
+    pos = {int(f): i for i, f in enumerate(inp.frame)}
+    unknown = [int(f) for f in meas.frame if int(f) not in pos]
+    if unknown:
+        raise ValueError(f"measurements: frames {unknown[:5]} are not in dataset {ds.root} (frames "
+                         f"{int(inp.frame[0])}..{int(inp.frame[-1])})")
+    idx = np.array([pos[int(f)] for f in meas.frame])
+    dt_bad = np.abs(meas.t_s - inp.t_s[idx]) > 1e-3
+    if dt_bad.any():
+        i = int(np.argmax(dt_bad))
+        raise ValueError(f"measurements: frame {int(meas.frame[i])} has t_s = {meas.t_s[i]!r} but the dataset "
+                         f"says {inp.t_s[idx][i]!r} (a measurement file for another dataset?)")
+    need_alpha = args.use_alpha or args.size_model == "wing"
+    alpha = meas.alpha_rad
+    alpha_source = "file:alpha_deg" if alpha is not None else None
+    if need_alpha and alpha is None:
+        if meas.tips_uv is None:
+            raise ValueError("--use-alpha/--size-model wing: the measurement file has no alpha_deg column")
+        from .io import alpha_from_tips
+        alpha = alpha_from_tips(meas.tips_uv, inp.R_cam_from_world[idx], ds.camera.K)
+        alpha_source = "evaluation.direction.alpha.estimate_alpha on the measured tips"
+    res = run_tracker(meas.t_s, meas.z, inp.R_cam_from_world[idx], ds.camera,
+                      own_vel_ned_mps=inp.cam_vel_ned_mps[idx], alpha_rad=alpha if need_alpha else None,
+                      use_alpha_init=args.use_alpha, use_alpha_update=args.use_alpha, size_model=args.size_model,
+                      options=topt, risk_options=ropt)
+    df = pd.DataFrame({"frame": meas.frame, "t_s": meas.t_s})
+    for j, c in enumerate(["n_m", "e_m", "d_m", "vn_mps", "ve_mps", "vd_mps"]):
+        df[c] = res.x[:, j]
+    df["range_m"], df["range_sigma_m"] = res.range_m, res.range_sigma_m
+    df["tcpa_s"], df["miss_m"], df["p_nmac"] = res.tcpa_s, res.miss_m, res.p_nmac
+    init = res.initialised
+    df["alert"] = pd.array(np.where(init, res.alert.astype(int), 0), dtype="Int64")
+    df.loc[~init, "alert"] = pd.NA
+    df["nis"] = res.nis
+    df["status"] = res.reason
+    mono = _monocular_columns(meas, inp.R_cam_from_world[idx], ds.camera, args.mono_window_s)
+    for c in ("mono_ttc_s", "mono_tcpa_s", "mono_dcpa_over_b"):
+        df[c] = mono[c]
+    summary = {"frames": len(df), "updates": int(res.updated.sum()),
+               "missed": int(np.isnan(meas.z[:, 0]).sum()),
+               "not_initialised": int(sum(r == "not_initialised" for r in res.reason)),
+               "gated": int(sum(r == "gated" for r in res.reason)),
+               "mean_nis": float(np.nanmean(res.nis)) if np.isfinite(res.nis).any() else None,
+               "first_alert_t_s": float(meas.t_s[np.argmax(res.alert)]) if res.alert.any() else None}
+    if inp.x_true is not None:
+        xt = inp.x_true[idx]
+        for j, c in enumerate(TRUTH_COLUMNS[:6]):
+            df[c] = xt[:, j]
+        tr = np.linalg.norm(xt[:, :3], axis=1)
+        ttc, tmiss = closest_approach(xt[:, :3], xt[:, 3:6])
+        df["true_range_m"], df["true_tcpa_s"], df["true_miss_m"] = tr, ttc, tmiss
+        df["range_err_m"] = res.range_m - tr
+        df["range_err_pct"] = 100 * (res.range_m - tr) / tr
+        df["pos_err_m"] = np.linalg.norm(res.x[:, :3] - xt[:, :3], axis=1)
+        e = res.x[:, :6] - xt
+        with np.errstate(invalid="ignore"):
+            nees = np.full(len(df), np.nan)
+            ok = init
+            if ok.any():
+                nees[ok] = np.einsum("ni,nij,nj->n", e[ok], np.linalg.inv(res.P[ok][:, :6, :6]), e[ok])
+        df["nees"] = nees
+        summary.update({"mean_nees_velocity_by_finite_differences": float(np.nanmean(nees)) if ok.any() else None,
+                        "median_abs_range_err_pct": float(np.nanmedian(np.abs(df["range_err_pct"])))})
+    meta = {"command": "vsaa track", "dataset": str(ds.root), "dataset_id": ds.dataset_id,
+            "measurement_source": meas.source, "measurement_note": note,
+            "camera": ds.camera.to_dict(), "tracker_options": topt.to_dict(),
+            "risk_options": ropt.to_dict(),
+            "alert_rule": f"alert = p_nmac >= {ropt.alert_probability} for >= {ropt.alert_persistence_s} s, NMAC = horizontal < "
+                          f"{ropt.nmac_horizontal_m:.2f} m and |vertical| < {ropt.nmac_vertical_m:.2f} m "
+                          f"within {ropt.horizon_s} s",
+            "use_alpha": bool(args.use_alpha), "size_model": args.size_model,
+            "alpha_source": alpha_source if need_alpha else None, "mono_window_s": args.mono_window_s, "columns": list(df.columns), "summary": summary,
+            "units": "metres, seconds, pixels; NED relative to the own camera centre"}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out, df.to_csv(index=False))
+    atomic_write_text(out.with_suffix(".json"), json.dumps(meta, indent=2, default=float))
+    if not getattr(args, "quiet", False):
+        print(f"wrote {out} ({len(df)} frames, measurements: {meas.source})")
+    return 0
+
+
+def run_study(args) -> int:
+    from .study import StudyOptions
+    from .study import run_study as _run
+
+    out = Path(args.out or "reports/tracking")
+    opts = StudyOptions(quick=args.quick, runs=args.runs, condition=args.condition,
+                        size_source=args.size_source, size_model=args.size_model,
+                        seed=0 if args.seed is None else int(args.seed))
+    files, summary = _run(opts, out)
+    if not getattr(args, "quiet", False):
+        for f in files:
+            print(f)
+        print(summary)
+    return 0

@@ -1,0 +1,234 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 05 — Tracking the intruder and assessing the risk (application of thesis 1)
+#
+# The booklet's system sends "the subtended angle and the size" of the intruder to an FPGA that runs "an
+# EKF in order to predict the relative 3D position of the intruder"; α "can be used as a measurement for
+# the EKF" or "at the initialization". It gives no equations and no numbers, so everything here is our
+# **[reconstructed]** reading (SPEC §7.3): `evaluation.tracking` — a constant-velocity EKF on the centroid
+# pixel and the image size (`s ≈ fx b / range`), a Monte Carlo risk of a near mid-air collision (NMAC:
+# 500 ft horizontal, ±100 ft vertical) within a horizon, and an alert when that probability crosses a
+# threshold. There is no booklet figure to put beside these; what we can check is the filter's
+# **consistency** (NEES/NIS inside their chi-square bands) and the **alert timing** (hits alerted early,
+# near misses not alerted).
+#
+# Sections 1–3 run on simulated encounters (`evaluation.tracking.simulate`, pure Python world model); section
+# 4 runs the same filter on rendered `encounter` datasets when they are given.
+
+# %% tags=["parameters"]
+dataset_dirs = ["tests/fixtures", "datasets/rendered"]
+quick = True
+out_dir = "reports/notebooks/05-tracking-and-risk"
+condition = "subpixel"     # pixel condition of the simulated measurements (vsaa.camera.measure)
+runs = None                # Monte Carlo runs per encounter (None: 4 quick, 50 full)
+seed = 0
+
+# %%
+import _nbutil as nbu
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from scipy.stats import chi2
+
+from evaluation.tracking.ekf import TrackerOptions
+from evaluation.tracking.monocular import sliding_monocular
+from evaluation.tracking.risk import RiskOptions
+from evaluation.tracking.simulate import STANDARD_ENCOUNTERS, simulate_encounter
+from evaluation.tracking.study import StudyOptions, run_encounter_mc
+from evaluation.tracking.track import run_tracker
+
+out = nbu.setup(out_dir)
+sopts = StudyOptions(quick=quick, runs=runs, condition=condition, seed=seed)
+encounters = {e.name: e for e in STANDARD_ENCOUNTERS}
+selected = (["head_on_hit", "head_on_near_miss", "crossing_hit", "crossing_near_miss"] if quick
+            else list(encounters))
+nbu.note(f"Condition `{condition}`, {sopts.n_runs} runs per encounter, {sopts.n_risk_samples} risk samples per "
+         f"step; encounters: {', '.join(selected)}.")
+
+# %% [markdown]
+# ## 1. One run: head-on collision course
+# Range estimate and its 3σ band against the truth, the estimated time to the closest approach (CPA) and
+# miss distance, and the NMAC probability with the alert threshold.
+
+# %%
+spec = encounters["head_on_hit"]
+sim = simulate_encounter(spec, condition=condition, seed=seed)
+sig = sopts.measurement_sigma_px()
+topt = TrackerOptions(accel_psd_m2ps3=max(spec.accel_psd_m2ps3, 1e-4), sigma_uv_px=sig, sigma_size_px=sig)
+ropt = RiskOptions(n_samples=sopts.n_risk_samples, seed=seed)
+trk = run_tracker(sim.t_s, sim.z, sim.R_cam_from_world, sim.camera, own_vel_ned_mps=sim.own_vel_ned_mps,
+                  options=topt, risk_options=ropt)
+r_true = np.linalg.norm(sim.x_true[:, :3], axis=1)
+fig, axes = plt.subplots(1, 3, figsize=(15, 3.8))
+axes[0].plot(sim.t_s, r_true, "k-", label="true range")
+axes[0].plot(trk.t_s, trk.range_m, "C0-", label="EKF range")
+axes[0].fill_between(trk.t_s, trk.range_m - 3 * trk.range_sigma_m, trk.range_m + 3 * trk.range_sigma_m,
+                     color="C0", alpha=0.25, label="±3σ")
+axes[0].set(xlabel="t (s)", ylabel="range (m)", title=f"{spec.name}: range")
+axes[0].legend()
+axes[1].plot(trk.t_s, trk.tcpa_s, label="EKF time to CPA")
+axes[1].plot(sim.t_s, np.maximum(sim.t_cpa_s - sim.t_s, 0), "k--", label="true time to CPA")
+axes[1].plot(trk.t_s, trk.miss_m / 10, label="EKF miss distance / 10 (m)")
+axes[1].set(xlabel="t (s)", ylabel="s  |  m/10", title="time to CPA and miss distance")
+axes[1].legend()
+axes[2].plot(trk.t_s, trk.p_nmac, label="p(NMAC within horizon)")
+axes[2].axhline(ropt.alert_probability, c="r", ls=":", label=f"alert threshold {ropt.alert_probability:g}")
+if trk.alert.any():
+    axes[2].axvline(trk.t_s[np.argmax(trk.alert)], c="r", lw=1, label="first alert")
+axes[2].set(xlabel="t (s)", ylabel="probability", title="NMAC risk", ylim=(-0.02, 1.02))
+axes[2].legend()
+nbu.savefig(fig, "fig_one_run")
+plt.show()
+k_last = np.flatnonzero(trk.initialised)[-1]
+nbu.record(one_run_final_range_err_pct=float(100 * (trk.range_m[k_last] - r_true[k_last]) / r_true[k_last]),
+           one_run_alerted=bool(trk.alert.any()),
+           one_run_ttc_at_first_alert_s=float(sim.t_cpa_s - trk.t_s[np.argmax(trk.alert)]) if trk.alert.any() else None)
+
+# %% [markdown]
+# ### The monocular alternative without a known size (Bauer et al. 2019)
+# `X/b = x/S`, `Y/b = y/S`, `Z/b = f/S` are linear in time under constant velocity: line fits over a trailing
+# 5 s window give the time to collision and the miss distance in wingspans, with no range at all.
+
+# %%
+cx, cy = sim.camera.cx, sim.camera.cy
+mono = sliding_monocular(sim.t_s, sim.z[:, 0] - cx, sim.z[:, 1] - cy, sim.z[:, 2], sim.camera.fx_px, window_s=5.0)
+ttc_m = np.array([m.ttc_s if m.ok else np.nan for m in mono])
+d_m = np.array([m.dcpa_over_b if m.ok else np.nan for m in mono])
+fig, axes = plt.subplots(1, 2, figsize=(11, 3.5))
+axes[0].plot(sim.t_s, ttc_m, label="monocular TTC")
+axes[0].plot(sim.t_s, sim.t_cpa_s - sim.t_s, "k--", label="true time to CPA")
+axes[0].set(xlabel="t (s)", ylabel="s", title="time to collision, 5 s window")
+axes[0].legend()
+axes[1].plot(sim.t_s, d_m, label="monocular d_CPA / b")
+axes[1].set(xlabel="t (s)", ylabel="wingspans", title="miss distance in wingspans (truth: 0, a hit)")
+axes[1].legend()
+nbu.savefig(fig, "fig_monocular")
+plt.show()
+
+# %% [markdown]
+# ## 2. Consistency over Monte Carlo runs
+# Average NEES over runs at each step (6 dof: position and velocity) and average NIS (3 dof: u, v, size),
+# against the two-sided 95 % chi-square band for the number of runs. A consistent filter keeps ~95 % of
+# the steps inside the band.
+
+# %%
+steps_all, runs_all = [], []
+for k, name in enumerate(selected):
+    st, ru = run_encounter_mc(encounters[name], sopts, seed0=k)
+    steps_all.append(st)
+    runs_all.append(ru)
+steps = pd.concat(steps_all, ignore_index=True)
+runs_df = pd.concat(runs_all, ignore_index=True)
+rows = []
+fig, axes = plt.subplots(2, 1, figsize=(11, 6.5), sharex=True)
+for name, g in steps.groupby("encounter", sort=False):
+    for ax, col, dof in ((axes[0], "nees", 6), (axes[1], "nis", 3)):
+        gg = g.dropna(subset=[col]).groupby("step")
+        m, n, ttc = gg[col].mean(), gg[col].count(), gg["ttc_true_s"].mean()
+        lo, hi = chi2.ppf(0.025, dof * n) / n, chi2.ppf(0.975, dof * n) / n
+        ax.semilogy(ttc, m, lw=1, label=name)
+        valid = n >= 2
+        rows.append({"encounter": name, "statistic": col.upper(), "dof": dof, "mean": float(m[valid].mean()),
+                     "band_lo95": float(lo[valid].mean()), "band_hi95": float(hi[valid].mean()),
+                     "frac_steps_inside95": float(((m >= lo) & (m <= hi))[valid].mean())})
+    n_runs = g["run"].nunique()
+for ax, dof, lab in ((axes[0], 6, "ANEES"), (axes[1], 3, "ANIS")):
+    lo, hi = chi2.ppf(0.025, dof * n_runs) / n_runs, chi2.ppf(0.975, dof * n_runs) / n_runs
+    ax.axhspan(lo, hi, color="k", alpha=0.1, label=f"95 % band ({n_runs} runs)")
+    ax.set(ylabel=lab)
+    ax.legend(fontsize=7, ncol=3)
+axes[1].set(xlabel="true time to CPA (s)")
+axes[1].invert_xaxis()
+nbu.savefig(fig, "fig_consistency")
+plt.show()
+cons = nbu.save_table(pd.DataFrame(rows), "consistency")
+nbu.show(cons, "{:.3g}")
+
+# %% [markdown]
+# ## 3. Alert timing
+# For every run: was an alert raised, and how long before the CPA? Hits (the true path enters the NMAC
+# cylinder) should be alerted early; near misses should not be alerted.
+
+# %%
+nbu.save_table(runs_df, "runs")
+alerts = (runs_df.groupby("encounter", sort=False)
+          .agg(nmac_truth_fraction=("nmac_truth", "mean"), runs=("run", "count"), alerted=("alerted", "mean"),
+               median_ttc_at_first_alert_s=("ttc_at_first_alert_s", "median"), correct=("correct", "mean"))
+          .reset_index())
+nbu.save_table(alerts, "alerts")
+nbu.show(alerts, "{:.3g}")
+fig, axes = plt.subplots(1, 2, figsize=(12, 3.8))
+for name, g in steps.groupby("encounter", sort=False):
+    p = g.groupby("step").agg(ttc=("ttc_true_s", "mean"), p=("p_nmac", "mean"))
+    axes[0].plot(p.ttc, p.p, label=name)
+axes[0].axhline(RiskOptions().alert_probability, c="r", ls=":")
+axes[0].invert_xaxis()
+axes[0].set(xlabel="true time to CPA (s)", ylabel="mean p(NMAC)", title="risk over the encounter (mean of runs)")
+axes[0].legend(fontsize=7)
+hits = runs_df[runs_df.nmac_truth & runs_df.alerted]
+if len(hits):
+    axes[1].boxplot([g["ttc_at_first_alert_s"].dropna() for _, g in hits.groupby("encounter", sort=False)],
+                    tick_labels=[n for n, _ in hits.groupby("encounter", sort=False)])
+axes[1].set(ylabel="time to CPA at first alert (s)", title="warning time on hits")
+axes[1].tick_params(axis="x", rotation=20)
+nbu.savefig(fig, "fig_alerts")
+plt.show()
+hit_rows = runs_df[runs_df.nmac_truth]
+miss_rows = runs_df[~runs_df.nmac_truth]
+nbu.record(hit_alert_fraction=float(hit_rows.alerted.mean()) if len(hit_rows) else None,
+           false_alert_fraction=float(miss_rows.alerted.mean()) if len(miss_rows) else None,
+           median_warning_time_s=float(hit_rows.ttc_at_first_alert_s.median()) if len(hit_rows) else None,
+           anees_inside_fraction=float(cons[cons.statistic == "NEES"].frac_steps_inside95.mean()))
+
+# %% [markdown]
+# ## 4. Rendered encounters
+# The filter on each rendered `encounter` dataset, with two measurement sources: the automatic wingtip
+# extraction on the frames (`evaluation.tracking.io.measurements_from_frames`) and the float64 ground-truth
+# tips rounded to pixel centres (`measurements_from_groundtruth`), against the dataset's ground truth.
+
+# %%
+from evaluation.tracking.io import dataset_inputs, measurements_from_frames, measurements_from_groundtruth
+
+datasets, problems = nbu.find_datasets(dataset_dirs)
+enc = nbu.by_kind(datasets, "encounter")
+rows = []
+if nbu.needs("encounter", "Tracking on rendered frames", enc, dataset_dirs):
+    fig, axes = plt.subplots(1, len(enc), figsize=(6 * len(enc), 3.6), squeeze=False)
+    for ax, ds in zip(axes[0], enc):
+        inp = dataset_inputs(ds)
+        r_true = np.linalg.norm(inp.x_true[:, :3], axis=1) if inp.x_true is not None else None
+        if r_true is not None:
+            ax.plot(inp.t_s, r_true, "k-", label="true range")
+        for meas in (measurements_from_frames(ds), measurements_from_groundtruth(ds)):
+            o = run_tracker(inp.t_s, meas.z, inp.R_cam_from_world, ds.camera, own_vel_ned_mps=inp.cam_vel_ned_mps,
+                            options=TrackerOptions(), risk_options=RiskOptions(n_samples=200, seed=seed))
+            ax.plot(inp.t_s, o.range_m, "o-", ms=3, label=meas.source)
+            ok = o.initialised
+            rows.append({"dataset": ds.root.name, "source": meas.source, "frames": len(inp.t_s),
+                         "detected": int(np.isfinite(meas.z[:, 0]).sum()),
+                         "final_range_m": float(o.range_m[ok][-1]) if ok.any() else np.nan,
+                         "true_final_range_m": float(r_true[ok][-1]) if (r_true is not None and ok.any()) else np.nan,
+                         "alerted": bool(o.alert.any())})
+        ax.set(xlabel="t (s)", ylabel="range (m)", title=ds.root.name)
+        ax.legend(fontsize=7)
+    nbu.savefig(fig, "fig_rendered")
+    plt.show()
+    rendered = nbu.save_table(pd.DataFrame(rows), "rendered_tracking")
+    nbu.show(rendered, "{:.4g}")
+    if quick:
+        nbu.note("Quick mode: the fixtures are a few frames only, so these runs show that the pipeline works "
+                 "end to end on rendered data, not how well the filter converges.")
+for p in problems:
+    print("note:", p)

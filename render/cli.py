@@ -1,0 +1,76 @@
+"""``vsaa render`` and ``vsaa check`` (bpy is imported only when a render actually runs)."""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+
+log = logging.getLogger("vsaa.render")
+
+
+def register(subparsers, parents):
+    p = subparsers.add_parser(
+        "render", parents=parents, help="render a dataset (Blender Cycles) from a scenario file",
+        description="Render the frames, masks and ground truth of a scenario into --out (SPEC §5). Frames are "
+                    "written atomically; a rerun renders only what is missing; --frames A:B renders a shard "
+                    "(shards into one folder equal one run). metadata.json and the checksums are written once "
+                    "every frame exists.")
+    p.add_argument("scenario", help="scenario TOML file (see datasets/)")
+    p.add_argument("--frames", default=None, metavar="A:B", help="frame range to render, B exclusive (a shard)")
+    p.add_argument("--samples", type=int, default=None, help="Cycles samples per pixel (default: the scenario's)")
+    p.add_argument("--resolution-scale", type=float, default=None, metavar="S",
+                   help="scale the camera's resolution and K by S")
+    p.add_argument("--device", choices=["cpu", "gpu"], default=None, help="Cycles device (default: scenario's)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run_render)
+
+    p = subparsers.add_parser(
+        "check", parents=parents, help="verify a rendered dataset: checksums and ground-truth fidelity",
+        description="Check files and checksums, calibration targets (centroids within 0.3 px, mean within "
+                    "0.05 px), wingtips against masks (2 px) and, for flyovers, the relative rotation from "
+                    "five-point on SIFT matches (median < 0.1 CPAR). Exit code 1 when a check fails.")
+    p.add_argument("dataset", help="dataset folder")
+    p.add_argument("--json", action="store_true", help="print the figures as JSON")
+    p.add_argument("--flyover-tol-cpar", type=float, default=0.1, metavar="X",
+                   help="flyover check: median rotation error limit in CPAR (SPEC §6.3: 0.1)")
+    p.set_defaults(func=run_check)
+
+
+def run_render(args) -> int:
+    from vsaa.scenario import load_scenario
+
+    from .engine import RenderOverrides, apply_overrides, render_dataset
+
+    if not args.out:
+        raise ValueError("--out: required for `vsaa render` (the dataset folder)")
+    sc = load_scenario(args.scenario)
+    sc = apply_overrides(sc, RenderOverrides(samples=args.samples, resolution_scale=args.resolution_scale,
+                                             device=args.device, seed=args.seed))
+    try:
+        res = render_dataset(sc, args.out, frames=args.frames,
+                             progress=not (args.no_progress or getattr(args, "quiet", False)))
+    except RuntimeError as exc:
+        if "no GPU" in str(exc):
+            print(f"vsaa render: error: {exc}", file=sys.stderr)
+            return 2
+        raise
+    state = "complete" if res.complete else "incomplete (other shards missing)"
+    print(f"vsaa render: {len(res.rendered)} frames rendered, {len(res.skipped)} already there, dataset "
+          f"{state}: {res.out} ({res.seconds_per_frame:.2f} s/frame)", file=sys.stderr)
+    return 0
+
+
+def run_check(args) -> int:
+    from .check import check_dataset
+
+    if not args.flyover_tol_cpar > 0:
+        raise ValueError(f"--flyover-tol-cpar: {args.flyover_tol_cpar!r} is not allowed; expected > 0")
+    rep = check_dataset(args.dataset, flyover_tol_cpar=args.flyover_tol_cpar)
+    if args.json:
+        print(json.dumps({"ok": rep.ok, "results": [{"name": r.name, "ok": r.ok, "summary": r.summary,
+                                                     "figures": r.figures, "details": r.details}
+                                                    for r in rep.results]}, indent=1, default=float))
+    else:
+        print(rep.text())
+    return 0 if rep.ok else 1

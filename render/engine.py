@@ -1,0 +1,288 @@
+"""Render a dataset from a scenario: one Blender scene per run, frames resumable and shardable.
+
+``render_dataset`` builds the scene once (sky, terrain, intruder or calibration targets), then for each
+missing frame of the requested range sets the float64 poses of the plan (floating origin at the
+camera), renders with Cycles, applies the camera model and writes mask and frame atomically. Static
+files (groundtruth.csv, targets.csv) are written from the plan; metadata.json, checksums and the COCO
+export are finalised once every frame of the plan exists, whichever run completes the set.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from vsaa.scenario import Scenario, plan_frames
+
+from . import writer
+from .postprocess import CameraModel, apply_camera_model
+
+__all__ = [
+    "RenderOverrides",
+    "RenderResult",
+    "apply_overrides",
+    "parse_frame_range",
+    "render_dataset",
+    "renderer_settings",
+]
+
+log = logging.getLogger("vsaa.render")
+
+
+@dataclass(frozen=True, kw_only=True)
+class RenderOverrides:
+    """Command-line overrides of a scenario (None = keep the scenario's value)."""
+
+    samples: int | None = None
+    resolution_scale: float | None = None
+    device: str | None = None
+    seed: int | None = None
+
+
+def apply_overrides(sc: Scenario, ov: RenderOverrides) -> Scenario:
+    """A revalidated scenario with the overrides applied (recorded as the resolved scenario)."""
+    kw = {}
+    if ov.samples is not None:
+        kw.setdefault("render", {})["samples"] = int(ov.samples)
+    if ov.device is not None:
+        if ov.device not in ("cpu", "gpu"):
+            raise ValueError(f"--device: {ov.device!r} is not allowed; expected cpu|gpu")
+        kw.setdefault("render", {})["device"] = ov.device
+    if ov.resolution_scale is not None:
+        if not 0 < ov.resolution_scale <= 4:
+            raise ValueError(f"--resolution-scale: {ov.resolution_scale!r} is not allowed; expected 0 < s <= 4")
+        kw["camera"] = {"scale": float(sc.camera.scale) * float(ov.resolution_scale)}
+    if ov.seed is not None:
+        kw["seed"] = int(ov.seed)
+    return sc.with_overrides(**kw) if kw else sc
+
+
+def parse_frame_range(text: str | None, n_frames: int) -> range:
+    """``A:B`` (B exclusive, either side may be empty) -> range; None -> all frames."""
+    if text is None or text == "":
+        return range(n_frames)
+    if ":" not in text:
+        raise ValueError(f"--frames: {text!r} is not allowed; expected A:B (B exclusive), e.g. 0:10")
+    a, b = text.split(":", 1)
+    try:
+        a = int(a) if a.strip() else 0
+        b = int(b) if b.strip() else n_frames
+    except ValueError:
+        raise ValueError(f"--frames: {text!r} is not allowed; A and B must be integers") from None
+    if not (0 <= a <= b <= n_frames):
+        raise ValueError(f"--frames: {text!r} is not allowed; expected 0 <= A <= B <= {n_frames}")
+    return range(a, b)
+
+
+def renderer_settings(sc: Scenario) -> dict:
+    """The render settings derived from a scenario (what the pixels depend on besides the plan)."""
+    r = sc.render
+    return {
+        "engine": "CYCLES", "device": r.device, "samples": r.samples,
+        "adaptive_threshold": 0.05 if r.adaptive_sampling else 0.0,
+        "denoise": {"none": "none", "fast": "fast", "oidn": "accurate"}[r.denoise],
+        "seed": r.seed if r.seed is not None else sc.seed, "seed_per_frame": "seed + frame",
+        "threads": r.threads, "persistent_data": True, "view_transform": "AgX", "display": "sRGB",
+        "max_bounces": 4, "filter_width_px": 1.5, "pass_for_masks": "Object Index (not anti-aliased)",
+        "floating_origin": "camera centre per frame",
+    }
+
+
+def _camera_model(sc: Scenario) -> CameraModel:
+    pp = sc.postprocess
+    return CameraModel(enabled=pp.enabled, full_well_e=pp.full_well_e, read_noise_e=pp.read_noise_e,
+                       vignetting=pp.vignetting, haze=sc.scene.haze, jpeg_quality=pp.jpeg_quality)
+
+
+def _motion_blur_px(plan, i: int, shutter_s: float):
+    """Image motion (du, dv) of the principal ray during the shutter, from the 100 Hz trajectory."""
+    own = plan.own
+    if own is None or plan.sample_index is None:
+        return None
+    k = int(plan.sample_index[i])
+    k2 = min(k + 1, len(own) - 1)
+    if k2 == k:
+        return None
+    dt = own.t_s[k2] - own.t_s[k]
+    c1 = plan.cam_from_world[i]
+    c2 = own.cam_from_world(k2, plan.mount)
+    far = c1.inverse().apply(np.array([0.0, 0.0, 1e6]))
+    uv = plan.camera.project_world(far, c2).uv[0]
+    d = (uv - np.array([plan.camera.cx, plan.camera.cy])) * (shutter_s / dt)
+    return (float(d[0]), float(d[1]))
+
+
+@dataclass(frozen=True)
+class RenderResult:
+    """What a render run did."""
+
+    out: Path
+    rendered: list
+    skipped: list
+    complete: bool
+    seconds: float
+    seconds_per_frame: float
+
+
+def build_scene(sc: Scenario, plan, settings_dict: dict):
+    """Create the one Blender scene of a run (imports bpy)."""
+    from assets.cessna172 import build_cessna172
+    from assets.terrain import (
+        TerrainOptions,
+        build_detail_textures,
+        build_heightfield,
+        build_landcover_texture,
+        scatter_objects,
+    )
+
+    from .scene import BlenderScene, RenderSettings, SkyOptions
+
+    rs = RenderSettings(samples=settings_dict["samples"], adaptive_threshold=settings_dict["adaptive_threshold"],
+                        denoise=settings_dict["denoise"], device=settings_dict["device"],
+                        seed=int(settings_dict["seed"]), threads=settings_dict["threads"],
+                        max_bounces=settings_dict["max_bounces"], filter_width_px=settings_dict["filter_width_px"])
+    bs = BlenderScene(plan.camera, rs)
+    s = sc.scene
+    sky = SkyOptions(sun_elevation_deg=s.sun_elevation_deg, sun_azimuth_deg=s.sun_azimuth_deg,
+                     sky_type="SINGLE_SCATTERING" if s.sky == "nishita_single" else "MULTIPLE_SCATTERING",
+                     aerosol_density=1.0 + 4.0 * s.haze)
+    alt = float(-np.mean([c.centre[2] for c in plan.cam_from_world]))
+    bs.add_sky(sky, camera_altitude_m=alt, clouds=s.clouds, seed=sc.seed)
+    info = {"sky": sky.to_dict(), "clouds": s.clouds}
+    if sc.kind == "calibration":
+        bs.add_targets(plan.targets)
+    else:
+        if s.terrain:
+            size = float(min(s.terrain_size_m, 24000.0))
+            topts = TerrainOptions(size_m=size, spacing_m=max(5.0, size / 400.0), relief_scale=s.terrain_relief_scale,
+                                   micro_relief_m=s.micro_relief_m, offset_n_m=s.terrain_offset_n_m,
+                                   offset_e_m=s.terrain_offset_e_m)
+            hf = build_heightfield(topts, seed=sc.seed)
+            tex = build_landcover_texture(hf, topts, seed=sc.seed)
+            n_obj = int(min(4000, s.objects_per_km2 * (size / 1000.0) ** 2))
+            scat = scatter_objects(hf, n_trees=int(0.8 * n_obj), n_buildings=n_obj - int(0.8 * n_obj), seed=sc.seed)
+            bs.add_terrain(hf, tex, scatter=scat, detail=build_detail_textures())
+            info["terrain"] = {**topts.__dict__, "dem": "matplotlib jacksboro_fault_dem.npz",
+                               "dem_window_rows_cols": list(hf.dem_window), "n_objects": n_obj,
+                               "height_range_m": [float(hf.height_m.min()), float(hf.height_m.max())]}
+            _warn_low_clearance(plan, hf)
+        else:
+            bs.add_ground_plane()
+            info["terrain"] = "flat ground plane at height 0"
+        if plan.intruder_world_from_body is not None:
+            bs.add_intruder(build_cessna172())
+            info["intruder_model"] = "assets.cessna172 (vsaa.aircraft.CESSNA172 dimensions)"
+    return bs, info
+
+
+def _warn_low_clearance(plan, hf):
+    from scipy.interpolate import RegularGridInterpolator
+
+    C = np.array([c.centre for c in plan.cam_from_world])
+    inside = (np.abs(C[:, 0]) < hf.north_m[-1]) & (np.abs(C[:, 1]) < hf.east_m[-1])
+    if not inside.any():
+        return
+    g = RegularGridInterpolator((hf.north_m, hf.east_m), hf.height_m)(C[inside, :2])
+    clearance = -C[inside, 2] - g
+    if clearance.min() < 20.0:
+        log.warning("camera only %.1f m above the terrain at some frames (terrain relief); consider "
+                    "scene.terrain_relief_scale < 1 or a higher own.altitude_m", clearance.min())
+
+
+def render_dataset(sc: Scenario, out, frames: str | None = None, progress: bool = True,
+                   max_frames: int | None = None) -> RenderResult:
+    """Render (the missing frames of) a dataset.
+
+    Parameters
+    ----------
+    sc : Scenario
+        With overrides already applied (:func:`apply_overrides`).
+    out : path
+        Dataset folder; created if needed. Reusing it resumes.
+    frames : str or None
+        ``A:B`` shard of the frame indices (B exclusive); None = all.
+    progress : bool
+        Show a tqdm progress bar (frames done / total, rate, ETA) on stderr.
+    max_frames : int or None
+        Stop after rendering this many frames (tests use it to simulate an interrupted run).
+
+    Returns
+    -------
+    RenderResult
+    """
+    out = Path(out)
+    t0 = time.perf_counter()
+    plan = plan_frames(sc)
+    todo_range = parse_frame_range(frames, plan.n_frames)
+    resolved = sc.resolved()
+    settings = renderer_settings(sc)
+    signature = writer.run_signature(resolved, settings)
+    out.mkdir(parents=True, exist_ok=True)
+    writer.check_or_write_manifest(out, signature, {"scenario_name": sc.name, "n_frames": plan.n_frames})
+    writer.write_static_files(out, plan)
+    todo = [i for i in todo_range if not writer.frame_done(out, i)]
+    skipped = [i for i in todo_range if i not in set(todo)]
+    if max_frames is not None:
+        todo = todo[:max_frames]
+    cam_model = _camera_model(sc)
+    rendered = []
+    info = {}
+    if todo:
+        bs, info = build_scene(sc, plan, settings)
+        writer.atomic_write_text(out / writer.SCENE_INFO, json.dumps(info, indent=1, sort_keys=True,
+                                                                       default=float) + "\n")
+        try:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(todo_range), initial=len(skipped), unit="frame", disable=not progress,
+                       desc=f"render {sc.name}", dynamic_ncols=True,
+                       bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}, {rate_fmt}]")
+            base_seed = int(settings["seed"])
+            for i in todo:
+                bs.scene.cycles.seed = (base_seed + i) % (2 ** 31)
+                iwb = None if plan.intruder_world_from_body is None else plan.intruder_world_from_body[i]
+                bs.set_pose(plan.cam_from_world[i], iwb)
+                rgb16, index, mist = bs.render()
+                mb = (_motion_blur_px(plan, i, sc.postprocess.shutter_s) if sc.postprocess.motion_blur else None)
+                model = cam_model if mb is None else CameraModel(**{**cam_model.__dict__, "motion_blur_px": mb})
+                rng = np.random.default_rng([int(sc.seed), int(i), 7])
+                rgb8 = apply_camera_model(rgb16, mist, model, rng)
+                if sc.kind == "calibration":
+                    mx = int(index.max())
+                    mask = index.astype(np.uint8 if mx <= 255 else np.uint16)
+                else:
+                    from .scene import INTRUDER_PASS_INDEX
+
+                    mask = np.where(index == INTRUDER_PASS_INDEX, 255, 0).astype(np.uint8)
+                writer.write_frame(out, i, rgb8, mask)
+                rendered.append(i)
+                bar.update(1)
+            bar.close()
+        finally:
+            bs.close()
+    complete = writer.all_frames_done(out, range(plan.n_frames))
+    if complete and (rendered or not (out / "metadata.json").is_file()):
+        _finalise(out, sc, plan, settings, info)
+    dt = time.perf_counter() - t0
+    return RenderResult(out, rendered, skipped, complete, dt, dt / max(1, len(rendered)))
+
+
+def _finalise(out: Path, sc: Scenario, plan, settings: dict, info: dict):
+    writer.write_coco(out, plan, sc.kind)
+    extra = {"scene": info, "camera_model": _camera_model(sc).to_dict(),
+             "intruder_geometry": None, "blender_camera": None}
+    from vsaa.aircraft import CESSNA172
+
+    from .camera_params import blender_camera_params
+
+    extra["blender_camera"] = blender_camera_params(plan.camera).to_dict()
+    if plan.intruder_world_from_body is not None:
+        extra["intruder_geometry"] = CESSNA172.to_dict()
+    if (out / writer.SCENE_INFO).is_file():  # the same for every shard
+        extra["scene"] = json.loads((out / writer.SCENE_INFO).read_text())
+    writer.finalise_metadata(out, plan, sc.resolved(), settings, extra)
