@@ -17,7 +17,7 @@ DATASET     ?=
 ANNOTATOR   ?= $(USER)
 OUT         ?=
 
-.PHONY: help venv test test-fast demo dataset fixtures check label label-export label-report bench bench-label notebooks reproduce clean lint chromium
+.PHONY: help venv test test-fast demo dataset fixtures check label label-export label-report bench bench-label notebooks reproduce clean lint chromium track track-study bench-eval direction-study bench-rotation rotation-study
 
 help: ## Show this help
 	@echo "Visual sense-and-avoid workbench. Targets:"
@@ -49,7 +49,7 @@ test-fast: $(STAMP) ## Tests without Blender renders, browser or notebooks
 	$(PY) -m pytest -m "not render and not browser and not notebook" $(PYTEST_ARGS)
 
 lint: $(STAMP) ## ruff
-	$(VENV)/bin/ruff check vsaa render evaluation labeltool assets tests
+	$(VENV)/bin/ruff check vsaa render evaluation labeltool assets tests notebooks bench
 
 demo: $(STAMP) ## The main job on small defaults: paths, renders, evaluations -> reports/demo/index.html
 	$(VSAA) demo --out reports/demo
@@ -78,3 +78,30 @@ bench-label: $(STAMP) chromium ## Labelling tool: scripted-expert click precisio
 docs/labeltool.png: $(STAMP) chromium ## Screenshot of the labelling page (on a temporary copy of the fixture)
 	d=$$(mktemp -d) && cp -r tests/fixtures/tiny-sweep $$d/ && rm -rf $$d/tiny-sweep/labels && \
 	  $(PY) -m labeltool.screenshot $$d/tiny-sweep $@ --frame 2 && rm -rf $$d
+
+reports/tracking/tracking_summary.csv: $(STAMP)
+	$(VSAA) track-study --out reports/tracking
+
+track-study: reports/tracking/tracking_summary.csv ## Tracking EKF Monte Carlo study (NEES/NIS, range error, alerts) -> reports/tracking
+
+track: $(STAMP) ## Track the intruder in DATASET -> reports/tracking/<name>.csv
+	$(VSAA) track $(DATASET) --out reports/tracking/$(notdir $(DATASET)).csv
+
+bench-eval: $(STAMP) ## Wingtip extraction + alpha per 1920x1080 frame vs a naive full-frame threshold (one core)
+	$(PY) bench/bench_eval.py --frames 40 --repeat 3
+
+direction-study: $(STAMP) ## Thesis 1.1-1.3 tables and figures (booklet vs ours) -> reports/direction-study*
+	$(VSAA) direction-study --out reports/direction-study
+	$(VSAA) direction-study --out reports/direction-study-rendered --dataset tests/fixtures/tiny-sweep --dataset tests/fixtures/encounter
+
+notebooks: $(STAMP) ## Run the five notebooks on the full datasets -> reports/notebooks/*.html
+	$(PY) notebooks/run.py --datasets datasets/rendered --out reports/notebooks \
+	  -p results_dir=reports/rotation-study -p workers=2
+
+bench-rotation: $(STAMP) ## Rotation solvers: time per call vs OpenCV/pycolmap/PoseLib, multiplication counts
+	$(PY) bench/bench_rotation.py
+
+reports/rotation/table1.md: $(STAMP)
+	$(VSAA) rotation-study --out reports/rotation --workers 2
+
+rotation-study: reports/rotation/table1.md ## Thesis 2 rotation study -> reports/rotation (~12 min on 2 cores)

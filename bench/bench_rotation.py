@@ -28,9 +28,14 @@ import numpy as np
 import pycolmap
 
 from evaluation.rotation import rotation_angle_rad, solve
-from evaluation.rotation.cost import multiplications
+from evaluation.rotation.cost import multiplications, svd_mults
 from evaluation.rotation.robust import RobustOptions
-from evaluation.rotation.solvers import FivePointOptions, _pycolmap_camera
+from evaluation.rotation.solvers import (
+    EightPointOptions,
+    FivePointOptions,
+    _pycolmap_camera,
+    rotation_from_essential,
+)
 from vsaa.camera import measure, preset
 from vsaa.features import PrismOptions, prism_points, project_along
 from vsaa.paths import OwnPathOptions, own_trajectory
@@ -47,6 +52,54 @@ def typical_pair(n=350, seed=0):
     uv2 = measure(sc.uv[1][vis], "rounded")
     R_true = sc.R_cam_from_world[1] @ sc.R_cam_from_world[0].T
     return uv1, uv2, cam, R_true
+
+
+def agreement(n_pairs=20, outlier_fraction=0.3, seed=0):
+    """Median angle (in CPAR) between MLESAC and the robust F / E estimators of pycolmap and OpenCV.
+
+    Pairs i -> i + 1 along a 3 s sinusoidal path, prism points, with ``outlier_fraction`` of the second
+    frame's points replaced by uniform random pixels; conditions exact and rounded.
+    """
+    own = own_trajectory(OwnPathOptions(kind="sinusoidal", duration_s=3.0))
+    cam = preset("wvga_70")
+    K = cam.K
+    sc = project_along(prism_points(), own, cam)
+    rng = np.random.default_rng(seed)
+    out = {}
+    for cond, sigma in (("exact", 0.05), ("rounded", 0.41)):
+        d = {k: [] for k in ("mlesac-truth", "mlesac_sampson-truth", "pycolmap_F-truth", "opencv_usac_F-truth", "pycolmap_E-truth",
+                             "mlesac-pycolmap_F", "mlesac-opencv_usac_F", "mlesac_sampson-pycolmap_F",
+                             "mlesac_sampson-opencv_usac_F", "pycolmap_F-opencv_usac_F")}
+        for i in np.linspace(0, 280, n_pairs).astype(int):
+            v = sc.visible[i] & sc.visible[i + 1]
+            uv1 = measure(sc.uv[i][v], cond)
+            uv2 = measure(sc.uv[i + 1][v], cond)
+            bad = rng.random(len(uv2)) < outlier_fraction
+            uv2[bad] = rng.uniform([0, 0], [cam.width_px - 1, cam.height_px - 1], (bad.sum(), 2))
+            R_true = sc.R_cam_from_world[i + 1] @ sc.R_cam_from_world[i].T
+            thr = 2 * sigma
+            Rm = solve("mlesac", uv1, uv2, K, RobustOptions(sigma_px=sigma)).R_cam2_from_cam1
+            Rs = solve("mlesac", uv1, uv2, K, RobustOptions(sigma_px=sigma, sampson_refine=True)).R_cam2_from_cam1
+            o = pycolmap.estimate_fundamental_matrix(uv1, uv2, pycolmap.RANSACOptions(max_error=thr, random_seed=0))
+            Rp = rotation_from_essential(K.T @ o["F"] @ K)[0]
+            F, _ = cv2.findFundamentalMat(uv1, uv2, cv2.USAC_ACCURATE, thr, 0.999)
+            Ro = rotation_from_essential(K.T @ F[:3] @ K)[0]
+            camc = _pycolmap_camera(K, np.vstack([uv1, uv2]))
+            o = pycolmap.estimate_essential_matrix(uv1, uv2, camc, camc,
+                                                   pycolmap.RANSACOptions(max_error=thr, random_seed=0))
+            Re = rotation_from_essential(o["E"])[0]
+
+            def ang(A, B):
+                return float(np.degrees(rotation_angle_rad(A @ B.T))) / cam.cpar_deg_per_px
+            for k, (A, B) in {"mlesac-truth": (Rm, R_true), "mlesac_sampson-truth": (Rs, R_true),
+                              "mlesac_sampson-pycolmap_F": (Rs, Rp), "mlesac_sampson-opencv_usac_F": (Rs, Ro),
+                              "pycolmap_F-truth": (Rp, R_true),
+                              "opencv_usac_F-truth": (Ro, R_true), "pycolmap_E-truth": (Re, R_true),
+                              "mlesac-pycolmap_F": (Rm, Rp), "mlesac-opencv_usac_F": (Rm, Ro),
+                              "pycolmap_F-opencv_usac_F": (Rp, Ro)}.items():
+                d[k].append(ang(A, B))
+        out[cond] = {k: float(np.median(v)) for k, v in d.items()}
+    return out
 
 
 def timeit(fn, repeat):
@@ -78,10 +131,14 @@ def main(argv=None):
         "homography": lambda: solve("homography", uv1, uv2, K),
         "homography_decomp": lambda: solve("homography_decomp", uv1, uv2, K),
         "eight_point": lambda: solve("eight_point", uv1, uv2, K),
+        "eight_point (eigh normal equations)": lambda: solve("eight_point", uv1, uv2, K,
+                                                             EightPointOptions(method="eigh")),
         "five_point (pycolmap, default)": lambda: solve("five_point", uv1, uv2, K),
         "five_point (opencv ransac)": lambda: solve("five_point", uv1, uv2, K, FivePointOptions(backend="opencv")),
         "mlesac": lambda: solve("mlesac", uv1, uv2, K, RobustOptions(sigma_px=0.41)),
         "msac": lambda: solve("msac", uv1, uv2, K, RobustOptions(scoring="msac", sigma_px=0.41)),
+        "mlesac + sampson_refine": lambda: solve("mlesac", uv1, uv2, K,
+                                                 RobustOptions(sigma_px=0.41, sampson_refine=True)),
     }
     for k, f in ours.items():
         add(k, f, "ours")
@@ -124,16 +181,21 @@ def main(argv=None):
         "homography": multiplications("homography", n),
         "homography_decomp": multiplications("homography_decomp", n),
         "eight_point": multiplications("eight_point", n),
+        "eight_point (eigh normal equations)": multiplications("eight_point", n) - svd_mults(n, 9) + n * 45 + 9 * 9 ** 3,
         "five_point (pycolmap, default)": multiplications("five_point", n),
         "five_point (opencv ransac)": multiplications("five_point", n),
         "mlesac": multiplications("mlesac", n, n_samples=diag["n_samples"], n_hypotheses=diag["n_hypotheses"],
                                   n_inliers=r.n_inliers),
         "msac": multiplications("msac", n, n_samples=diag["n_samples"], n_hypotheses=diag["n_hypotheses"],
                                 n_inliers=r.n_inliers),
+        "mlesac + sampson_refine": multiplications("mlesac", n, n_samples=diag["n_samples"],
+                                                   n_hypotheses=diag["n_hypotheses"], n_inliers=r.n_inliers)
+        + 10 * (6 * 40 * r.n_inliers + 5 * 5 * r.n_inliers + 200),  # 10 LM iterations, 6 residual passes
     }
     t = {k: v["seconds"] for k, v in rows.items()}
     targets = [
         ("eight_point", "cv2.findFundamentalMat FM_8POINT", None),
+        ("eight_point (eigh normal equations)", "cv2.findFundamentalMat FM_8POINT", None),
         ("five_point (pycolmap, default)", "cv2.findEssentialMat RANSAC", None),
         ("five_point (opencv ransac)", "cv2.findEssentialMat RANSAC", None),
         ("homography", "cv2.findHomography least squares", None),
@@ -158,9 +220,15 @@ def main(argv=None):
           f"{diag['n_samples']} samples, {diag['n_hypotheses']} hypotheses")
     print(f"multiplications five point / homography: {mults['five_point (pycolmap, default)'] / mults['homography']:.0f}x "
           "(booklet: two orders of magnitude)")
+    agree = agreement()
+    print("\n# agreement with pycolmap / OpenCV robust estimators, 30 % outliers, 20 pairs at 100 Hz: median angle "
+          "in CPAR (target <= 0.1 between MLESAC and the references)")
+    for cond, d in agree.items():
+        print(f"{cond:8s} " + ", ".join(f"{k} {v:.3g}" for k, v in d.items()))
     if a.json:
         with open(a.json, "w") as f:
-            json.dump({"rows": rows, "mults": mults, "err_deg": err, "ratios": verdict, "n_points": n}, f, indent=1)
+            json.dump({"rows": rows, "mults": mults, "err_deg": err, "ratios": verdict, "n_points": n,
+                       "agreement_cpar": agree}, f, indent=1)
     return 0
 
 

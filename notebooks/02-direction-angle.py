@@ -202,9 +202,13 @@ nbu.show(tables["table_spec_vectors"])
 
 # %% [markdown]
 # ## Ground truth of the given datasets through the same estimator
-# For every sweep/encounter dataset found: α from the float64 ground-truth tip projections (as 1.1:
-# must equal `alpha_true_deg` wherever the intruder is off the horizontal plane) and from the same tips
-# rounded to pixel centres (as 1.2). The estimator derotates with each frame's camera attitude.
+# For every sweep/encounter dataset found: α from the ground-truth tip projections (as 1.1: must equal
+# `alpha_true_deg` wherever the intruder is off the horizontal plane **and its wings are level**) and from
+# the same tips rounded to pixel centres (as 1.2). The estimator derotates with each frame's camera
+# attitude. Datasets with intruder attitude jitter (wind) break the wings-level assumption of SPEC §7.1:
+# there the difference measures what a degree of roll or pitch costs (a lot, at a few degrees of
+# elevation), not a defect. The CSV's printed precision (10 significant digits) limits the exact case to
+# ~1e-6°.
 
 # %%
 from evaluation.direction import level_from_cam_rotation
@@ -222,11 +226,15 @@ if nbu.needs("sweep or encounter", "This check", have, dataset_dirs):
         rnd = estimate_alpha(*(np.round(t) for t in tips), ds.K, R_level_from_cam=R_lc)
         err_e = np.abs(fold_line_angle_deg(e.alpha_deg - gt["alpha_true_deg"].to_numpy()))
         err_r = np.abs(fold_line_angle_deg(rnd.alpha_deg - gt["alpha_true_deg"].to_numpy()))
+        tilt = float(np.nanmax(np.abs(gt[["intr_roll_deg", "intr_pitch_deg"]].to_numpy(float))))
         rows.append({"dataset": ds.root.name, "kind": ds.kind, "frames": len(gt),
+                     "max_intruder_roll_pitch_deg": tilt, "wings_level": tilt < 1e-6,
                      "estimable": int(e.estimable.sum()), "max_abs_err_exact_deg": np.nanmax(err_e),
                      "mean_abs_err_rounded_deg": np.nanmean(err_r)})
     gtcheck = nbu.save_table(pd.DataFrame(rows), "groundtruth_check")
     nbu.show(gtcheck, "{:.3g}")
-    nbu.record(groundtruth_max_exact_error_deg=float(gtcheck["max_abs_err_exact_deg"].max()))
+    level = gtcheck[gtcheck["wings_level"]]
+    if len(level):
+        nbu.record(groundtruth_max_exact_error_deg_wings_level=float(level["max_abs_err_exact_deg"].max()))
 for p in problems:
     print("note:", p)

@@ -52,7 +52,7 @@ import scripted_annotator as sa
 
 from evaluation.direction.io import match_unordered, read_tips
 from evaluation.direction.studies import rounding_bound
-from evaluation.direction.study13 import Study13Options, run_study13
+from evaluation.direction.study13 import Study13Options, run_study13, time_average_study
 from vsaa.aircraft import CESSNA172
 from vsaa.camera import preset
 from vsaa.dataset import Dataset
@@ -87,36 +87,10 @@ if synthetic:
 # dataset (under this notebook's output folder), never written into the dataset itself.
 
 # %%
-def pick_labels(ds):
-    """(label csv path, kind) for one dataset: a human expert's file, else a scripted annotator's."""
-    files = sorted(ds.labels_dir().glob("*.csv")) if ds.labels_dir().is_dir() else []
-    if annotator:
-        p = ds.labels_dir() / f"{annotator}.csv"
-        if not p.is_file():
-            raise FileNotFoundError(f"annotator: {p} does not exist")
-        kind = "scripted" if annotator.startswith(sa.SCRIPTED_PREFIX) else "expert"
-        return p, kind
-    experts = [p for p in files if not p.stem.startswith((sa.SCRIPTED_PREFIX, "auto"))]
-    if experts:
-        return experts[0], "expert"
-    scripted = [p for p in files if p.stem.startswith(sa.SCRIPTED_PREFIX)]
-    if scripted:
-        return scripted[0], "scripted"
-    scratch = out / "scratch" / ds.root.name
-    shutil.rmtree(scratch, ignore_errors=True)
-    scratch.mkdir(parents=True)
-    for name in ("metadata.json", "groundtruth.csv"):
-        shutil.copy2(ds.root / name, scratch / name)
-    for sub in ("frames", "masks"):
-        if (ds.root / sub).is_dir():
-            shutil.copytree(ds.root / sub, scratch / sub)
-    return sa.annotate(scratch, sigma_px=click_sigma_px, seed=seed), "scripted"
-
-
 label_files = {}
 rows = []
 for ds in sweeps:
-    p, kind = pick_labels(ds)
+    p, kind = sa.labels_for(ds.root, out / "scratch", annotator=annotator, sigma_px=click_sigma_px, seed=seed)
     label_files[ds.root.name] = (p, kind)
     rows.append({"dataset": ds.root.name, "labels": str(p), "kind": kind,
                  "model": "a human expert" if kind == "expert" else sa.click_noise_model(click_sigma_px)})
@@ -156,7 +130,6 @@ for ds in sweeps:
     if synthetic:
         s["ours"] = s["ours"].str.replace("1 rendered dataset(s)", "synthetic box-model frames (not Blender)", regex=False)
     summaries.append(s)
-    time_avg = t["table_1_3_time_average"]
 frames = nbu.save_table(pd.concat(frames_all, ignore_index=True), "frames")
 bins = nbu.save_table(pd.concat(bins_all, ignore_index=True), "bins")
 summary = nbu.save_table(pd.concat(summaries, ignore_index=True), "summary_1_3")
@@ -275,13 +248,18 @@ nbu.record(synthetic_frames=synthetic, label_kinds=sorted(kinds), n_frames=len(f
 # %% [markdown]
 # ## Time averaging on a jittered sequence
 # The booklet's case is a model airplane fixed in wind, filmed for a while: its attitude jitters around a
-# constant heading. `study13.time_average_study` simulates it with the world model — an intruder
-# approaching from 400 m to 200 m at elevation 10°, roll/pitch/yaw Gauss–Markov jitter of 2° (τ 0.2 s) at
-# 25 Hz, tips projected exactly and rounded — and averages α over a moving window (doubled-angle average,
-# so the ±90° wrap does not bias it). This is a pure-geometry sequence, not rendered frames.
+# constant heading. `study13.time_average_study` simulates it with the world model — an approaching
+# intruder whose roll, pitch and yaw carry a Gauss–Markov jitter, tips projected exactly and rounded (the
+# set-up is printed below) — and averages α over a moving window (doubled-angle average, so the ±90° wrap
+# does not bias it). This is a pure-geometry sequence, not rendered frames.
 
 # %%
+alpha_wind = 30.0
+time_avg = time_average_study(opts, alpha_deg=alpha_wind)
 s = time_avg.attrs.get("series")
+r0 = time_avg.iloc[0]
+nbu.note(f"Set-up: range {r0.range_m} m, elevation {r0.elevation_deg:g}°, jitter roll/pitch/yaw {r0.jitter_deg}° "
+         f"(std), {r0.rate_hz:g} Hz, α without wind {alpha_wind:g}°.")
 fig, axes = plt.subplots(1, 2, figsize=(12, 3.8))
 if s is not None:
     axes[0].plot(s["t_s"], s["alpha_deg"], ".", ms=3, label="per frame (rounded pixels)")
@@ -289,7 +267,7 @@ if s is not None:
     w = 25
     c, sn = (np.convolve(f(a2), np.ones(w) / w, "valid") for f in (np.cos, np.sin))
     axes[0].plot(s["t_s"].to_numpy()[w - 1:], np.degrees(np.arctan2(sn, c)) / 2, label=f"moving average, {w} frames")
-    axes[0].axhline(30.0, c="k", ls=":", label="α without wind")
+    axes[0].axhline(alpha_wind, c="k", ls=":", label="α without wind")
     axes[0].set(xlabel="t (s)", ylabel="α (deg)", title="α on a wind-jittered sequence")
     axes[0].legend(fontsize=7)
 for cond, g in time_avg.groupby("condition"):

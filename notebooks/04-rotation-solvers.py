@@ -41,6 +41,7 @@ out_dir = "reports/notebooks/04-rotation-solvers"
 results_dir = "reports/rotation-study"   # a `vsaa rotation-study --out DIR` folder (pairs.csv); loaded in full mode if present
 seed = 0
 workers = 1
+flyover_pair_every = 250   # full mode: frame pairs of rendered flyovers start every this many frames
 
 # %%
 import dataclasses
@@ -62,7 +63,7 @@ if not quick and (res_dir / "pairs.csv").is_file():
     pairs = pd.read_csv(res_dir / "pairs.csv")
     source = f"loaded from `{res_dir}` (a `vsaa rotation-study` run)"
 else:
-    opts = (study.quick_options(scales=(0.5, 1.0, 2.0), pair_stride=80, seed=seed) if quick
+    opts = (study.quick_options(scales=(0.5, 1.0, 2.0), pair_stride=120, seed=seed) if quick
             else study.StudyOptions(seed=seed))
     pairs = study.run_grid(opts, workers=workers)
     source = (f"computed here in {time.perf_counter() - t0:.0f} s with "
@@ -115,6 +116,10 @@ plt.show()
 cl = pd.DataFrame(claims(summary, n_typ), columns=["claim", "reproduced", "deciding figure"])
 nbu.save_table(cl, "claims")
 nbu.show(cl)
+if not quick and (res_dir / "sensitivity.csv").is_file():
+    from evaluation.rotation.report import sensitivity_markdown
+    nbu.note("### Sensitivity to the booklet's unknowns (from the loaded run)\n\n"
+             + sensitivity_markdown(pd.read_csv(res_dir / "sensitivity.csv")))
 
 # %% [markdown]
 # ## Error vs frame step (2.2)
@@ -217,7 +222,17 @@ fly = nbu.by_kind(datasets, "flyover")
 if nbu.needs("flyover", "The image-based rotation study", fly, dataset_dirs):
     from evaluation.rotation.images import dataset_pairs
     from render.check import check_flyover
-    img_pairs = pd.concat([dataset_pairs(ds, steps=(1, 2) if quick else (1, 2, 5, 10), seed=seed).assign(dataset=ds.root.name)
+    steps_img = (1, 2) if quick else (1, 2, 5, 10)
+
+    def pair_frames(ds):
+        """Quick: every frame; full: windows of frames (w, w + step) every `flyover_pair_every` frames."""
+        if quick:
+            return ds
+        f = ds.groundtruth["frame"]
+        want = {w + s for w in range(int(f.min()), int(f.max()) + 1, flyover_pair_every) for s in (0, *steps_img)}
+        return dataclasses.replace(ds, groundtruth=ds.groundtruth[f.isin(want)].reset_index(drop=True))
+
+    img_pairs = pd.concat([dataset_pairs(pair_frames(ds), steps=steps_img, seed=seed).assign(dataset=ds.root.name)
                            for ds in fly], ignore_index=True)
     nbu.save_table(img_pairs, "image_pairs")
     ok = img_pairs[img_pairs["ok"]]

@@ -118,6 +118,38 @@ nbu.savefig(fig, "fig_monocular")
 plt.show()
 
 # %% [markdown]
+# ### α in the filter
+# The booklet's application: "the direction angle can be used as a measurement for the EKF. Another
+# possibility is that the calculated α angle is used at the initialization of the EKF." Velocity error of
+# the filter (mean over runs of a crossing collision course) without α, with α at initialisation only, and
+# with α at initialisation and as a measurement (α measured with 3° noise, `simulate_encounter`).
+
+# %%
+n_alpha_runs = 3 if quick else 20
+variants = {"no α": {}, "α at init": {"use_alpha_init": True},
+            "α at init + update": {"use_alpha_init": True, "use_alpha_update": True}}
+verr = {k: [] for k in variants}
+for r in range(n_alpha_runs):
+    sim_a = simulate_encounter(encounters["crossing_hit"], condition=condition, sigma_alpha_deg=3.0, seed=seed + 100 + r)
+    for k, kw in variants.items():
+        o = run_tracker(sim_a.t_s, sim_a.z, sim_a.R_cam_from_world, sim_a.camera,
+                        own_vel_ned_mps=sim_a.own_vel_ned_mps, alpha_rad=sim_a.alpha_meas_rad, options=topt,
+                        compute_risk=False, **kw)
+        verr[k].append(np.linalg.norm(o.x[:, 3:6] - sim_a.x_true[:, 3:6], axis=1))
+fig, ax = plt.subplots(figsize=(8, 3.6))
+for k, v in verr.items():
+    ax.plot(sim_a.t_s, np.nanmean(np.array(v), axis=0), label=k)
+ax.set(yscale="log", xlabel="t (s)", ylabel="|velocity error| (m/s)", title=f"crossing_hit, mean of {n_alpha_runs} runs")
+ax.legend()
+nbu.savefig(fig, "fig_alpha_in_ekf")
+plt.show()
+k5 = np.searchsorted(sim_a.t_s, sim_a.t_s[0] + 5.0)
+alpha_tab = pd.DataFrame([{"variant": k, "mean_vel_err_first_5s_mps": float(np.nanmean(np.array(v)[:, :k5])),
+                           "mean_vel_err_last_mps": float(np.nanmean(np.array(v)[:, -1]))} for k, v in verr.items()])
+nbu.show(nbu.save_table(alpha_tab, "alpha_in_ekf"), "{:.3g}")
+nbu.record(alpha_vel_err_first_5s_mps=dict(zip(alpha_tab.variant, alpha_tab.mean_vel_err_first_5s_mps)))
+
+# %% [markdown]
 # ## 2. Consistency over Monte Carlo runs
 # Average NEES over runs at each step (6 dof: position and velocity) and average NIS (3 dof: u, v, size),
 # against the two-sided 95 % chi-square band for the number of runs. A consistent filter keeps ~95 % of

@@ -142,7 +142,9 @@ def note(text: str) -> None:
 
 def show(df: pd.DataFrame, fmt: str = "{:.4g}") -> None:
     from IPython.display import display
-    display(df.style.format(fmt, subset=df.select_dtypes("number").columns).hide(axis="index"))
+    text = df.select_dtypes(exclude="number").columns
+    display(df.style.format(fmt, subset=df.select_dtypes("number").columns, na_rep="")
+            .set_properties(subset=text, **{"text-align": "left"}).hide(axis="index"))
 
 
 _EXAMPLE_SCENARIO = {"encounter": "approach-1km", "sweep": "sweep-1km", "flyover": "flyover-sinusoidal",

@@ -42,7 +42,7 @@ import numpy as np
 SCRIPTED_PREFIX = "scripted"
 DEFAULT_ANNOTATOR = "scripted-expert"
 
-__all__ = ["DEFAULT_ANNOTATOR", "SCRIPTED_PREFIX", "annotate", "click_noise_model", "main"]
+__all__ = ["DEFAULT_ANNOTATOR", "SCRIPTED_PREFIX", "annotate", "click_noise_model", "labels_for", "main"]
 
 
 def click_noise_model(sigma_px: float = 0.3, swap_probability: float = 0.5) -> str:
@@ -143,6 +143,53 @@ def annotate(dataset_root, annotator: str = DEFAULT_ANNOTATOR, *, sigma_px: floa
         srv.shutdown()
         srv.server_close()
     return root / "labels" / f"{annotator}.csv"
+
+
+def labels_for(dataset_root, scratch_dir, *, annotator: str = "", sigma_px: float = 0.3, seed: int = 0):
+    """The label file a comparison should use for one dataset, and whether a person made it.
+
+    A human expert's file (``labels/NAME.csv`` whose name does not start with ``scripted`` or ``auto``)
+    always wins; else an existing scripted annotator's file; else the scripted annotator labels a scratch
+    copy of the dataset under ``scratch_dir`` (the dataset itself is never written to).
+
+    Parameters
+    ----------
+    dataset_root : str or Path
+    scratch_dir : str or Path
+        Where the copy goes (``scratch_dir/<dataset name>``; replaced if present).
+    annotator : str
+        A specific ``labels/<annotator>.csv`` to use; empty chooses as above.
+    sigma_px, seed : click noise and seed of the scripted annotator.
+
+    Returns
+    -------
+    path : Path
+    kind : {'expert', 'scripted'}
+    """
+    import shutil
+    root = Path(dataset_root)
+    lab = root / "labels"
+    files = sorted(lab.glob("*.csv")) if lab.is_dir() else []
+    if annotator:
+        p = lab / f"{annotator}.csv"
+        if not p.is_file():
+            raise ValueError(f"annotator: {p} does not exist; label files here: {[f.stem for f in files]}")
+        return p, "scripted" if annotator.startswith(SCRIPTED_PREFIX) else "expert"
+    experts = [p for p in files if not p.stem.startswith((SCRIPTED_PREFIX, "auto"))]
+    if experts:
+        return experts[0], "expert"
+    scripted = [p for p in files if p.stem.startswith(SCRIPTED_PREFIX)]
+    if scripted:
+        return scripted[0], "scripted"
+    scratch = Path(scratch_dir) / root.name
+    shutil.rmtree(scratch, ignore_errors=True)
+    scratch.mkdir(parents=True)
+    for name in ("metadata.json", "groundtruth.csv"):
+        shutil.copy2(root / name, scratch / name)
+    for sub in ("frames", "masks"):
+        if (root / sub).is_dir():
+            shutil.copytree(root / sub, scratch / sub)
+    return annotate(scratch, sigma_px=sigma_px, seed=seed), "scripted"
 
 
 def main(argv=None) -> int:

@@ -54,6 +54,9 @@ def test_wingtips_then_direction(dataset, tmp_path):
     w = pd.read_csv(wt)
     assert list(w.columns[: len(WINGTIP_COLUMNS)]) == WINGTIP_COLUMNS
     assert len(w) == 4 and w.ok.all()
+    wt2 = tmp_path / "w2.csv"
+    assert main(["wingtips", str(dataset), "--out", str(wt2), "-q", "--track"]) == 0
+    pd.testing.assert_frame_equal(pd.read_csv(wt2)[WINGTIP_COLUMNS], w[WINGTIP_COLUMNS])
     gt = pd.read_csv(dataset / "groundtruth.csv")
     mid = np.abs(gt.alpha_true_deg) <= 30
     e = np.minimum(np.hypot(w.left_u - gt.left_u, w.left_v - gt.left_v) + np.hypot(w.right_u - gt.right_u, w.right_v - gt.right_v),
@@ -74,6 +77,12 @@ def test_direction_from_labels(dataset, tmp_path):
     assert d.source.iloc[0] == "labels:expert1"
     assert d.reason.tolist()[2] == "nan_pixels" and not d.estimable[2]
     assert d.estimable[[0, 1, 3]].all()
+    lab2 = pd.read_csv(lab)
+    lab2.loc[1, "right_visible"] = 0
+    lab2.to_csv(tmp_path / "hidden.csv", index=False)
+    assert main(["direction", str(dataset), "--wingtips", str(tmp_path / "hidden.csv"), "--out", str(out), "-q"]) == 0
+    d = pd.read_csv(out)
+    assert d.reason[1] == "tip_not_visible" and not d.estimable[1] and np.isnan(d.alpha_deg[1])
 
 
 def test_label_file_for_another_dataset(dataset, tmp_path, capsys):

@@ -60,11 +60,10 @@ def test_direction_from_automatic_tips(ds, auto, tmp_path):
 def test_encounter_fixture_derotation_and_wind(root):
     """Encounter fixture (own aircraft banking, intruder with attitude jitter): with the intruder's roll and
     pitch removed the estimate is exact after derotation; with them, the "wind" error of thesis 1.3 appears."""
+    from evaluation.direction.alpha import estimate_alpha, level_from_cam_rotation
     from vsaa.conventions import RigidTransform, world_from_body_rotation
     from vsaa.dataset import Dataset
     from vsaa.groundtruth import intruder_geometry
-
-    from evaluation.direction.alpha import estimate_alpha, level_from_cam_rotation
 
     path = root / "tests/fixtures/encounter"
     if not (path / "metadata.json").is_file():

@@ -80,6 +80,8 @@ def test_direction_notebook_figures(executed):
     assert s["n_exact_not_estimable"] == 0
     assert s["degeneracy_not_estimable_within_threshold"] and s["degeneracy_estimable_outside_threshold"]
     assert 0.5 < s["pixel_size_loglog_slope"] < 1.5  # rounding error grows ~ with the pixel size
+    if "groundtruth_max_exact_error_deg_wings_level" in s:  # rendered sweeps' ground truth obeys 1.1
+        assert s["groundtruth_max_exact_error_deg_wings_level"] < 1e-4
 
 
 def test_wingtip_notebook_figures(executed):
@@ -106,6 +108,8 @@ def test_tracking_notebook_figures(executed):
     assert abs(s["one_run_final_range_err_pct"]) < 10
     assert s["hit_alert_fraction"] >= 0.75
     assert s["anees_inside_fraction"] > 0.6
+    v = s["alpha_vel_err_first_5s_mps"]                         # alpha helps the velocity early on
+    assert v["α at init + update"] < v["no α"]
 
 
 def test_a_broken_notebook_fails(tmp_path):

@@ -7,12 +7,11 @@ import pandas as pd
 import pytest
 from skimage import data, io
 
+from evaluation.rotation.images import MatchOptions, dataset_pairs, match_features
 from vsaa.camera import Camera
 from vsaa.cli import main
 from vsaa.conventions import BODY_FROM_CAM_FORWARD, body_from_cam_rotation, world_from_body_rotation
 from vsaa.dataset import Dataset
-
-from evaluation.rotation.images import MatchOptions, dataset_pairs, match_features
 
 
 def height_m(g):
@@ -50,7 +49,7 @@ def raycast_flyover(root, n_frames=4):
         x, y = g[:, 0] / texel_m, g[:, 1] / texel_m
         x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
         fx, fy = x - x0, y - y0
-        T = lambda a, b: tex[np.mod(a, 512), np.mod(b, 512)]  # noqa: E731
+        T = lambda a, b: tex[np.mod(a, 512), np.mod(b, 512)]
         img = ((1 - fx) * (1 - fy) * T(x0, y0) + fx * (1 - fy) * T(x0 + 1, y0) + (1 - fx) * fy * T(x0, y0 + 1)
                + fx * fy * T(x0 + 1, y0 + 1)).reshape(cam.height_px, cam.width_px)
         io.imsave(root / "frames" / f"{f:06d}.png", np.repeat(img.astype(np.uint8)[..., None], 3, -1),
@@ -76,10 +75,11 @@ def flyover(tmp_path_factory):
 def test_matching_finds_many_correspondences(flyover):
     root, _ = flyover
     ds = Dataset.open(root)
-    from evaluation.rotation.images import detect
     import cv2
+
+    from evaluation.rotation.images import detect
     f = [detect(cv2.cvtColor(ds.read_frame(i), cv2.COLOR_RGB2GRAY), MatchOptions()) for i in (0, 1)]
-    uv1, uv2 = match_features(f[0], f[1], MatchOptions())
+    uv1, _uv2 = match_features(f[0], f[1], MatchOptions())
     assert len(uv1) > 100
 
 

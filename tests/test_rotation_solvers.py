@@ -248,3 +248,32 @@ def test_pure_translation_pair_on_a_straight_leg():
     for name in ("five_point", "eight_point", "mlesac"):
         r = solve(name, sc.uv[0][v], sc.uv[1][v], CAM.K)
         assert np.degrees(rotation_angle_rad(r.R_cam2_from_cam1 @ R_true.T)) <= 1e-8, name
+
+
+def test_sampson_refinement_reduces_cost(scene):
+    from evaluation.rotation.refine import refine_rotation_sampson
+    uv1, uv2, R_true, _, _ = pair(scene, 100, 20)
+    Kinv = np.linalg.inv(CAM.K)
+    x1 = Kinv @ np.vstack([uv1.T, np.ones(len(uv1))])
+    x2 = Kinv @ np.vstack([uv2.T, np.ones(len(uv2))])
+    t0 = np.array([0.0, 0.1, 1.0])  # roughly along the optical axis (forward flight), not the true t
+    R0 = rot_x(np.radians(0.05)) @ R_true
+    R, t, info = refine_rotation_sampson(R0, t0, x1, x2, max_iterations=20)
+    assert info["cost"] < 1e-3 * info["cost0"]
+    assert rotation_angle_rad(R @ R_true.T) < 0.2 * rotation_angle_rad(R0 @ R_true.T)
+    assert np.isclose(np.linalg.norm(t), 1.0)
+    r = solve("five_point", uv1, uv2, CAM.K, FivePointOptions(backend="opencv", refine=True))
+    assert r.ok and r.diagnostics["refine_cost"] <= r.diagnostics["refine_cost0"]
+
+
+def test_mlesac_sampson_refinement_helps_on_rounded_points_with_outliers(scene):
+    plain, refined = [], []
+    for i in (20, 80, 140, 200, 260):
+        uv1, uv2, R_true, _, _ = pair(scene, i, 1, "rounded")
+        bad, _ = with_outliers(uv2, 0.3, seed=i)
+        for opts, acc in ((RobustOptions(sigma_px=0.41), plain),
+                          (RobustOptions(sigma_px=0.41, sampson_refine=True), refined)):
+            r = solve("mlesac", uv1, bad, CAM.K, opts)
+            acc.append(np.degrees(rotation_angle_rad(r.R_cam2_from_cam1 @ R_true.T)) / CPAR)
+    assert np.median(refined) < np.median(plain)
+    assert np.median(refined) < 1.0

@@ -205,6 +205,7 @@ def test_track_with_an_alpha_column(dataset, tmp_path, capsys):
     meta = json.loads(out.with_suffix(".json").read_text())
     assert meta["alpha_source"] == "file:alpha_deg"
     res = pd.read_csv(out)
-    # alpha gives the velocity direction from the first frame: the velocity error after 1 s is small
-    v_err = np.hypot(res.vn_mps - res.true_vn_mps, res.ve_mps - res.true_ve_mps)
-    assert v_err.iloc[10] < 10.0
+    # alpha gives the velocity direction from the first frame (the speed comes from the 50 +- 15 m/s prior):
+    # the cross-track velocity is right at once, and the closing direction is right
+    assert (np.abs(res.ve_mps - res.true_ve_mps).iloc[:10] < 3.0).all()
+    assert (res.vn_mps.iloc[:10] < -40).all()

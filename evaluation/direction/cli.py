@@ -27,6 +27,9 @@ def register(subparsers, parents):
     p.add_argument("--subpixel", action="store_true", help="write the sub-pixel variant in the main columns")
     p.add_argument("--roi-from-groundtruth", action="store_true",
                    help="seed the region of interest at the ground-truth centroid (default: full-frame search)")
+    p.add_argument("--track", action="store_true",
+                   help="seed each frame's region of interest at the previous frame's blob (full-frame search "
+                        "when that fails): the fast path for sequences")
     p.add_argument("--frames", default=None, help="A:B, a slice of frame indices")
     p.set_defaults(func=run_wingtips)
 
@@ -60,15 +63,20 @@ def _frame_slice(frames, spec):
     return frames[(frames >= (a or 0)) & (frames < (b if b is not None else np.iinfo(np.int64).max))]
 
 
-def wingtips_table(ds, frames=None, *, subpixel=False, roi_from_groundtruth=False, options=None,
+def wingtips_table(ds, frames=None, *, subpixel=False, roi_from_groundtruth=False, track=False, options=None,
                    progress=True) -> pd.DataFrame:
-    """Run the extractor on the frames of a dataset; one row per frame (columns ``WINGTIP_COLUMNS`` + extras)."""
+    """Run the extractor on the frames of a dataset; one row per frame (columns ``WINGTIP_COLUMNS`` + extras).
+
+    ``roi_from_groundtruth`` seeds the window at the ground-truth centroid; ``track`` at the previous
+    frame's blob centroid, falling back to the full-frame candidate search when that fails.
+    """
     from .wingtips import extract_wingtips
 
     frames = ds.frames if frames is None else np.asarray(frames)
     gt = ds.groundtruth.set_index("frame")
     rows = []
     t0 = time.perf_counter()
+    last = None
     for k, f in enumerate(frames):
         img = ds.read_frame(int(f))
         hint = None
@@ -76,7 +84,12 @@ def wingtips_table(ds, frames=None, *, subpixel=False, roi_from_groundtruth=Fals
             hint = gt.loc[int(f), ["centroid_u", "centroid_v"]].to_numpy(float)
             if not np.all(np.isfinite(hint)):
                 hint = None
+        elif track and last is not None:
+            hint = last
         r = extract_wingtips(img, roi_centre_uv=hint, options=options)
+        if track and hint is not None and not r.ok:
+            r = extract_wingtips(img, options=options)
+        last = r.centroid_uv if r.ok else None
         a, b = (r.left_subpix_uv, r.right_subpix_uv) if subpixel else (r.left_uv, r.right_uv)
         rows.append({"frame": int(f), "left_u": a[0], "left_v": a[1], "right_u": b[0], "right_v": b[1],
                      "centroid_u": r.centroid_uv[0], "centroid_v": r.centroid_uv[1], "span_px": r.span_px,
@@ -128,7 +141,8 @@ def run_wingtips(args) -> int:
         raise ValueError("--out: required (the output CSV)")
     ds = Dataset.open(args.dataset)
     frames = _frame_slice(ds.frames, args.frames)
-    df = wingtips_table(ds, frames, subpixel=args.subpixel, roi_from_groundtruth=args.roi_from_groundtruth)
+    df = wingtips_table(ds, frames, subpixel=args.subpixel, roi_from_groundtruth=args.roi_from_groundtruth,
+                        track=args.track)
     write_csv(df, Path(args.out))
     n_ok = int(df["ok"].sum())
     if not args.quiet:

@@ -22,7 +22,7 @@ from .geometry import body_from_cam_relative, euler_errors_deg, rotation_angle_r
 from .robust import RobustOptions
 from .solvers import SOLVER_NAMES, solve
 
-__all__ = ["MatchOptions", "match_features", "dataset_pairs"]
+__all__ = ["MatchOptions", "dataset_pairs", "match_features"]
 
 DETECTORS = ("sift", "orb", "akaze")
 
@@ -183,9 +183,9 @@ def dataset_markdown(pairs: pd.DataFrame, summary: pd.DataFrame) -> str:
     """A short report: median error per solver in degrees and in pixels (CPAR)."""
     cpar = float(pairs["cpar_deg_px"].iloc[0]) if len(pairs) else float("nan")
     lines = ["# Rotation solvers on rendered frames", "",
-             f"Dataset `{pairs['path'].iloc[0] if len(pairs) else '?'}`, CPAR {cpar:.4f} deg/px; "
+             (f"Dataset `{pairs['path'].iloc[0] if len(pairs) else '?'}`, CPAR {cpar:.4f} deg/px; "
              f"{pairs[['frame1', 'frame2', 'step']].drop_duplicates().shape[0]} frame pairs; median matches "
-             f"{pairs['n_points'].median() if len(pairs) else 0:.0f}.", "",
+             f"{pairs['n_points'].median() if len(pairs) else 0:.0f}."), "",
              "| detector | step | solver | ok | median rotation error deg | median / CPAR | mean roll / pitch / yaw deg |",
              "| --- | --- | --- | --- | --- | --- | --- |"]
     for (det, step, solver), g in pairs.groupby(["condition", "step", "solver"]):

@@ -83,8 +83,8 @@ def claims(summary: pd.DataFrame, n_points_typical: int) -> list[tuple[str, bool
             grow = {k: bool(np.all(np.diff(piv.loc[k].values) > 0)) for k in sol if k in piv.index}
             ok = all(grow[k] for k in ("eight_point", "homography", "mlesac") if k in grow)
             fig = "; ".join(f"{k}: " + " -> ".join(f"{v:.2g}" for v in piv.loc[k].values) for k in sol)
-            out.append((f"2.2 exact points: pitch error grows with the frame step (steps {steps}) for all but the "
-                        "five point", ok, f"mean abs pitch error, deg, per step: {fig}"))
+            out.append(((f"2.2 exact points: pitch error grows with the frame step (steps {steps}) for all but the "
+                        "five point"), ok, f"mean abs pitch error, deg, per step: {fig}"))
     if {"subpixel", "rounded"} <= conds:
         sp, rd = _px(summary, "subpixel", cpar), _px(summary, "rounded", cpar)
         benefit = {s: bool(sp[s] < rd[s]) for s in sol}

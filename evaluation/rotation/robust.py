@@ -62,6 +62,9 @@ class RobustOptions:
         8-point re-fits on the inliers of the best hypothesis (inliers recomputed each time).
     min_conditioning : float
         Reject as degenerate when the 8-point system on the inliers has s[-2]/s[0] below this.
+    sampson_refine : bool
+        After the linear refits, refine (R, t) of ``E = K^T F K`` on the inliers by Levenberg-Marquardt
+        on the Sampson error (:mod:`.refine`). Off by default (costs several ms).
     seed : int
         Seed of the sampler: the same seed gives the same samples for both scorers.
     """
@@ -77,6 +80,7 @@ class RobustOptions:
     em_tol: float = 1e-4
     refine_iterations: int = 2
     min_conditioning: float = 1e-12
+    sampson_refine: bool = False
     seed: int = 0
 
     def __post_init__(self):
@@ -300,7 +304,18 @@ def robust_rotation(uv1, uv2, K, options: RobustOptions | None = None) -> Rotati
         return failure(name, f"too few inliers: {int(fit.inliers.sum())} < 8", gamma=fit.gamma)
     if not fit.conditioning > opts.min_conditioning:
         return failure(name, f"degenerate configuration: inlier 8-point conditioning {fit.conditioning:.3g}")
-    R, angles = rotation_from_essential(K.T @ fit.F @ K)
-    return success(name, R, int(fit.inliers.sum()), gamma=fit.gamma, score=fit.score,
+    E = K.T @ fit.F @ K
+    R, angles = rotation_from_essential(E)
+    extra = {}
+    if opts.sampson_refine:
+        from .geometry import essential_rotation_candidates
+        from .refine import refine_rotation_sampson
+        inl = fit.inliers
+        Kinv = np.linalg.inv(K)
+        x1 = Kinv @ np.vstack([uv1[inl].T, np.ones(int(inl.sum()))])
+        x2 = Kinv @ np.vstack([uv2[inl].T, np.ones(int(inl.sum()))])
+        R, _t, info = refine_rotation_sampson(R, essential_rotation_candidates(E)[1], x1, x2)
+        extra = {"refine_cost0": info["cost0"], "refine_cost": info["cost"], "refine_iterations": info["iterations"]}
+    return success(name, R, int(fit.inliers.sum()), **extra, gamma=fit.gamma, score=fit.score,
                    n_samples=fit.n_samples, n_hypotheses=fit.n_hypotheses, candidate_angles_deg=angles,
                    inlier_mask=fit.inliers.copy())
