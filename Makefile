@@ -17,7 +17,7 @@ DATASET     ?=
 ANNOTATOR   ?= $(USER)
 OUT         ?=
 
-.PHONY: help venv test test-fast demo dataset fixtures check label label-export label-report bench bench-label notebooks reproduce clean lint chromium track track-study bench-eval direction-study bench-rotation rotation-study
+.PHONY: help venv test test-fast demo dataset fixtures check label label-export label-report bench bench-label notebooks reproduce clean lint chromium track track-study bench-eval direction-study bench-rotation rotation-study reproduce check-sweep-1km bench-render bench-scale
 
 help: ## Show this help
 	@echo "Visual sense-and-avoid workbench. Targets:"
@@ -55,7 +55,7 @@ demo: $(STAMP) ## The main job on small defaults: paths, renders, evaluations ->
 	$(VSAA) demo --out reports/demo
 
 dataset: $(STAMP) ## Render SCENARIO into datasets/rendered/<name> (or OUT=dir)
-	$(VSAA) render $(SCENARIO) --out $(if $(OUT),$(OUT),datasets/rendered/$(basename $(notdir $(SCENARIO))))
+	$(VSAA) render $(SCENARIO) --out $(if $(OUT),$(OUT),datasets/rendered/$(basename $(notdir $(SCENARIO)))) $(if $(filter-out 1,$(WORKERS)),--workers $(WORKERS),)
 
 check: $(STAMP) ## Verify DATASET (checksums and ground-truth fidelity)
 	$(VSAA) check $(DATASET)
@@ -105,3 +105,43 @@ reports/rotation/table1.md: $(STAMP)
 	$(VSAA) rotation-study --out reports/rotation --workers 2
 
 rotation-study: reports/rotation/table1.md ## Thesis 2 rotation study -> reports/rotation (~12 min on 2 cores)
+
+# --- full-size reproduction (long; every step resumable: rerun to continue) -----------------------------
+FULL_SCENARIOS := calibration sweep-1km approach-1km flyover-sinusoidal flyover-zigzag
+RENDERED       := datasets/rendered
+WORKERS        ?= 1
+
+$(RENDERED)/%/metadata.json: datasets/%.toml | $(STAMP)
+	$(VSAA) render $< --out $(RENDERED)/$* $(if $(filter-out 1,$(WORKERS)),--workers $(WORKERS),)
+	$(VSAA) check $(RENDERED)/$* > $(RENDERED)/$*.check.txt || { cat $(RENDERED)/$*.check.txt; exit 1; }
+
+reports/direction-study/summary.csv: $(RENDERED)/sweep-1km/metadata.json $(RENDERED)/approach-1km/metadata.json
+	$(VSAA) direction-study --out reports/direction-study --dataset $(RENDERED)/sweep-1km \
+	  $(if $(wildcard $(RENDERED)/sweep-1km/labels/*.csv),--labels $(firstword $(wildcard $(RENDERED)/sweep-1km/labels/*.csv)),)
+
+reports/rotation-images/%/dataset.md: $(RENDERED)/%/metadata.json
+	$(VSAA) rotation-study --out reports/rotation-images/$* --dataset $(RENDERED)/$* --dataset-steps 1,2,5,10
+
+reproduce: $(STAMP) ## Everything behind the thesis results at full size (about 16 h on 2 CPU cores; resumable)
+	@echo "make reproduce: renders $(FULL_SCENARIOS) at full size (calibration, sweep and approach ~45 min;"
+	@echo "  the two 7001-frame flyovers ~7 h each on 2 cores at 8-16 samples), then the studies and notebooks."
+	@echo "  Interrupt at any time; rerunning continues where it stopped. WORKERS=N fans the renders out."
+	$(MAKE) $(foreach s,$(FULL_SCENARIOS),$(RENDERED)/$(s)/metadata.json)
+	$(MAKE) reports/rotation/table1.md reports/tracking/tracking_summary.csv reports/direction-study/summary.csv \
+	  reports/rotation-images/flyover-sinusoidal/dataset.md reports/rotation-images/flyover-zigzag/dataset.md
+	$(MAKE) notebooks
+
+# --- fixtures and benchmarks ------------------------------------------------------------------------------
+fixtures: $(STAMP) ## Re-render the missing test fixtures (tests/fixtures/README.md lists command and seed of each)
+	$(PY) -m render.fixtures
+
+check-sweep-1km: $(RENDERED)/sweep-1km/metadata.json ## Render the shipped 1 km sweep at 1920x1080 and run vsaa check on it
+	$(VSAA) check $(RENDERED)/sweep-1km
+
+bench-render: $(STAMP) ## Seconds per frame for the presets vs a naive Cycles setup (same run)
+	$(PY) bench/bench_render.py
+
+bench-scale: $(STAMP) ## Frames per hour with 1 and 2 local workers and a Dask cluster, memory growth per frame
+	$(PY) bench/bench_scale.py
+
+bench: bench-rotation bench-eval bench-label bench-render bench-scale ## All benchmarks (ratios against baselines measured in the same run)

@@ -48,7 +48,7 @@ import _nbutil as nbu
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-import scripted_annotator as sa
+import labeltool.scripted as sa
 
 from evaluation.direction.io import match_unordered, read_tips
 from evaluation.direction.studies import rounding_bound

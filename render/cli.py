@@ -22,6 +22,17 @@ def register(subparsers, parents):
     p.add_argument("--resolution-scale", type=float, default=None, metavar="S",
                    help="scale the camera's resolution and K by S")
     p.add_argument("--device", choices=["cpu", "gpu"], default=None, help="Cycles device (default: scenario's)")
+    p.add_argument("--threads", type=int, default=None, help="Cycles threads per process (0 = all cores; "
+                   "does not change the pixels)")
+    g = p.add_argument_group("fan-out (SPEC §10)")
+    g.add_argument("--workers", type=int, default=1, help="render shards in N local worker processes (a Dask "
+                   "LocalCluster); default 1 = this process")
+    g.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="submit shards to a running Dask scheduler (e.g. tcp://host:8786); the output folder "
+                        "must be shared with its workers")
+    g.add_argument("--shard-size", type=int, default=None, metavar="K",
+                   help="frames per task (one Blender process each, which also bounds memory); default: "
+                        "4 shards per worker, at most 25 frames")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run_render)
 
@@ -46,10 +57,20 @@ def run_render(args) -> int:
         raise ValueError("--out: required for `vsaa render` (the dataset folder)")
     sc = load_scenario(args.scenario)
     sc = apply_overrides(sc, RenderOverrides(samples=args.samples, resolution_scale=args.resolution_scale,
-                                             device=args.device, seed=args.seed))
+                                             device=args.device, seed=args.seed, threads=args.threads))
+    progress = not (args.no_progress or getattr(args, "quiet", False))
     try:
-        res = render_dataset(sc, args.out, frames=args.frames,
-                             progress=not (args.no_progress or getattr(args, "quiet", False)))
+        if args.workers > 1 or args.scheduler:
+            from vsaa.fanout import FanoutOptions
+
+            from .distributed import render_distributed
+            res = render_distributed(sc, args.out, frames=args.frames,
+                                     fanout=FanoutOptions(workers=args.workers, scheduler=args.scheduler,
+                                                          progress=progress),
+                                     shard_size=args.shard_size,
+                                     threads_per_worker=args.threads if args.threads is not None else 1)
+        else:
+            res = render_dataset(sc, args.out, frames=args.frames, progress=progress)
     except RuntimeError as exc:
         if "no GPU" in str(exc):
             print(f"vsaa render: error: {exc}", file=sys.stderr)

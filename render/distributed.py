@@ -70,12 +70,9 @@ def _die_with_parent():  # runs in the child between fork and exec
 
 def render_shard(task: ShardTask) -> int:
     """Render one shard in a fresh process; returns the number of frames of the shard now on disk."""
-    env = dict(os.environ)
-    if task.threads:
-        env["VSAA_RENDER_THREADS"] = str(task.threads)
     cmd = [sys.executable, "-m", "vsaa.cli", "render", task.scenario_toml, "--out", task.out,
-           "--frames", f"{task.start}:{task.stop}", "--no-progress", "-q"]
-    proc = subprocess.run(cmd, env=env, capture_output=True, text=True,
+           "--frames", f"{task.start}:{task.stop}", "--threads", str(task.threads), "--no-progress", "-q"]
+    proc = subprocess.run(cmd, capture_output=True, text=True,
                           preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
     if proc.returncode != 0:
         raise RuntimeError(f"shard {task.start}:{task.stop} failed (exit {proc.returncode}): "

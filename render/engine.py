@@ -42,6 +42,7 @@ class RenderOverrides:
     resolution_scale: float | None = None
     device: str | None = None
     seed: int | None = None
+    threads: int | None = None
 
 
 def apply_overrides(sc: Scenario, ov: RenderOverrides) -> Scenario:
@@ -59,6 +60,10 @@ def apply_overrides(sc: Scenario, ov: RenderOverrides) -> Scenario:
         kw["camera"] = {"scale": float(sc.camera.scale) * float(ov.resolution_scale)}
     if ov.seed is not None:
         kw["seed"] = int(ov.seed)
+    if ov.threads is not None:
+        if ov.threads < 0:
+            raise ValueError(f"--threads: {ov.threads!r} is not allowed; expected >= 0 (0 = all cores)")
+        kw.setdefault("render", {})["threads"] = int(ov.threads)
     return sc.with_overrides(**kw) if kw else sc
 
 

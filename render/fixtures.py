@@ -17,8 +17,8 @@ ROOT = Path(__file__).resolve().parent.parent
 FIXTURES = [
     # (fixture folder, scenario file)
     ("calibration", "datasets/tiny-calibration.toml"),
-    ("encounter", "datasets/render-tiny-encounter.toml"),
-    ("flyover", "datasets/render-tiny-flyover.toml"),
+    ("encounter", "datasets/tiny-encounter.toml"),
+    ("flyover", "datasets/tiny-flyover.toml"),
     ("tiny-sweep", "datasets/tiny-sweep.toml"),
 ]
 

@@ -9,6 +9,7 @@ except the rendered pixels and the object-index pass.
 from __future__ import annotations
 
 import os
+import struct
 import tempfile
 from dataclasses import dataclass
 
@@ -23,6 +24,7 @@ from .camera_params import blender_camera_params
 __all__ = ["INTRUDER_PASS_INDEX", "BlenderScene", "RenderSettings", "SkyOptions", "gpu_devices"]
 
 INTRUDER_PASS_INDEX = 1
+INTRUDER_MIN_COVERAGE = 0.05
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -209,6 +211,8 @@ class BlenderScene:
         vl = s.view_layers[0]
         vl.use_pass_object_index = True
         vl.use_pass_mist = True
+        vl.use_pass_cryptomatte_object = True  # sub-pixel coverage of the intruder (thin wings)
+        vl.pass_cryptomatte_depth = 2
         s.world = bpy.data.worlds.new("world")
 
     def _setup_camera(self):
@@ -246,6 +250,16 @@ class BlenderScene:
         fo.file_output_items.new("FLOAT", "mist")
         ng.links.new(rl.outputs["Object Index"], fo.inputs["index"])
         ng.links.new(rl.outputs["Mist"], fo.inputs["mist"])
+        fc = ng.nodes.new("CompositorNodeOutputFile")
+        fc.format.media_type = "IMAGE"
+        fc.format.file_format = "OPEN_EXR"
+        fc.format.color_mode = "RGBA"
+        fc.format.color_depth = "32"
+        fc.format.exr_codec = "ZIP"
+        fc.directory = self._tmp + os.sep
+        fc.file_name = "pass_"
+        fc.file_output_items.new("RGBA", "crypto")
+        ng.links.new(rl.outputs["CryptoObject00"], fc.inputs["crypto"])
         self.scene.compositing_node_group = ng
         self.scene.render.use_compositing = True
 
@@ -600,6 +614,11 @@ class BlenderScene:
         rgb16 : (H, W, 3) uint16 ndarray, display-referred (AgX, sRGB), RGB order
         index : (H, W) int32 ndarray, object index per pixel (0 = nothing indexed)
         mist : (H, W) float32 ndarray, Blender mist factor (0 near .. 1 at ``mist_depth_m``)
+
+        The intruder's pixels in ``index`` are those whose centre sees it (the object-index pass) plus
+        those it covers by at least ``INTRUDER_MIN_COVERAGE`` of the pixel's filtered footprint
+        (Cryptomatte): a 0.2 m wing is 0.4 px thick at 1 km and would otherwise fall between pixel
+        centres and break the silhouette.
         """
         import cv2
 
@@ -614,6 +633,11 @@ class BlenderScene:
         rgb = np.ascontiguousarray(bgr[..., ::-1])
         index = _read_exr_channel(os.path.join(self._tmp, "pass_index.exr"))
         mist = _read_exr_channel(os.path.join(self._tmp, "pass_mist.exr"))
+        if self._intruder is not None and not self._intruder.hide_render:
+            cr = _read_exr(os.path.join(self._tmp, "pass_crypto.exr"))
+            hid = np.float32(cryptomatte_id(self._intruder.name))
+            cov = np.where(cr[..., 0] == hid, cr[..., 1], 0.0) + np.where(cr[..., 2] == hid, cr[..., 3], 0.0)
+            index = np.where((cov >= INTRUDER_MIN_COVERAGE) & (np.rint(index) == 0), INTRUDER_PASS_INDEX, index)
         H, W = self.camera.height_px, self.camera.width_px
         if rgb.shape[:2] != (H, W) or index.shape != (H, W):
             raise RuntimeError(f"render: expected {W}x{H}, got rgb {rgb.shape} index {index.shape}")
@@ -649,6 +673,44 @@ class _quiet_stdout:
             os.dup2(self.fd, 1)
             os.close(self.fd)
         return False
+
+
+def _read_exr(path):
+    """All channels of a single-layer EXR, (H, W, C) float32, row 0 at the top."""
+    if not os.path.exists(path):
+        raise RuntimeError(f"render: pass file {path} missing (compositor File Output did not run)")
+    im = bpy.data.images.load(path, check_existing=False)
+    try:
+        w, h = im.size
+        a = np.empty(w * h * im.channels, np.float32)
+        im.pixels.foreach_get(a)
+        return a.reshape(h, w, im.channels)[::-1].copy()
+    finally:
+        bpy.data.images.remove(im)
+
+
+def murmur3_32(data: bytes, seed: int = 0) -> int:
+    c1, c2 = 0xCC9E2D51, 0x1B873593
+    h = seed & 0xFFFFFFFF
+    n = len(data) // 4
+    for i in range(n):
+        k = int.from_bytes(data[4 * i:4 * i + 4], "little")
+        k = (k * c1) & 0xFFFFFFFF; k = ((k << 15) | (k >> 17)) & 0xFFFFFFFF; k = (k * c2) & 0xFFFFFFFF
+        h ^= k; h = ((h << 13) | (h >> 19)) & 0xFFFFFFFF; h = (h * 5 + 0xE6546B64) & 0xFFFFFFFF
+    tail = data[4 * n:]; k = 0
+    for i, b in enumerate(tail): k |= b << (8 * i)
+    if tail:
+        k = (k * c1) & 0xFFFFFFFF; k = ((k << 15) | (k >> 17)) & 0xFFFFFFFF; k = (k * c2) & 0xFFFFFFFF; h ^= k
+    h ^= len(data)
+    h ^= h >> 16; h = (h * 0x85EBCA6B) & 0xFFFFFFFF; h ^= h >> 13; h = (h * 0xC2B2AE35) & 0xFFFFFFFF; h ^= h >> 16
+    return h
+def cryptomatte_id(name: str) -> float:
+    """Cryptomatte id of an object name: MurmurHash3 (x86, 32 bit, seed 0) as a float32 value."""
+    h = murmur3_32(name.encode())
+    e = (h >> 23) & 255
+    if e == 0 or e == 255:
+        h ^= 1 << 23
+    return struct.unpack("<f", struct.pack("<I", h))[0]
 
 
 def _read_exr_channel(path):

@@ -49,13 +49,18 @@ SCENE_INFO = "render_scene.json"
 
 def _csv_text(df: pd.DataFrame) -> str:
     buf = io.StringIO()
-    df.to_csv(buf, index=False, float_format="%.10g", lineterminator="\n")
+    df.to_csv(buf, index=False, float_format="%.17g", lineterminator="\n")
     return buf.getvalue()
 
 
 def run_signature(resolved_scenario: dict, renderer: dict) -> str:
     """SHA-256 of what determines the pixels: the resolved scenario and the renderer settings."""
-    blob = json.dumps({"scenario": resolved_scenario, "renderer": renderer}, sort_keys=True, default=str)
+    # Cycles CPU output is bit-identical for any thread count (SPEC §4), so threads do not split runs:
+    # shards rendered with different --threads may share a folder.
+    scen = json.loads(json.dumps(resolved_scenario, default=str))
+    scen.get("render", {}).pop("threads", None)
+    rend = {k: v for k, v in renderer.items() if k != "threads"}
+    blob = json.dumps({"scenario": scen, "renderer": rend}, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()
 
 

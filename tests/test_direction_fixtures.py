@@ -28,8 +28,8 @@ def auto(ds):
 def test_groundtruth_alpha_on_fixture(ds):
     d = direction_table(ds)
     assert d.estimable.all()
-    # groundtruth.csv stores ~10 significant digits: alpha is exact to that precision
-    assert np.max(np.abs(d.error_deg)) < 1e-4
+    # groundtruth.csv stores full float64 precision (%.17g): alpha from its tips is exact
+    assert np.max(np.abs(d.error_deg)) < 1e-9
 
 
 def test_automatic_tips_on_rendered_frames(ds, auto):
@@ -38,8 +38,8 @@ def test_automatic_tips_on_rendered_frames(ds, auto):
     ea, eb = match_unordered(auto[["left_u", "left_v"]].to_numpy(float), auto[["right_u", "right_v"]].to_numpy(float),
                              gt[["left_u", "left_v"]].to_numpy(float), gt[["right_u", "right_v"]].to_numpy(float))
     a = np.abs(gt.alpha_true_deg.to_numpy())
-    mid = a <= 30
-    tail = a >= 75
+    mid = a <= 30 + 1e-6
+    tail = a >= 75 - 1e-6
     err_mid = np.concatenate([ea[mid], eb[mid]])
     assert np.median(err_mid) < 1.5
     if tail.any():  # the thesis' +-80 deg limit: the tail is taken for a wing

@@ -104,7 +104,7 @@ def test_frame_range_and_overrides():
             parse_frame_range(bad, 10)
     from vsaa.scenario import load_scenario
 
-    sc = load_scenario("datasets/render-tiny-encounter.toml")
+    sc = load_scenario("datasets/tiny-encounter.toml")
     s2 = apply_overrides(sc, RenderOverrides(samples=2, resolution_scale=2.0, seed=5, device="cpu"))
     assert s2.render.samples == 2 and s2.camera.scale == pytest.approx(0.5) and s2.seed == 5
     with pytest.raises(ValueError, match="--resolution-scale"):

@@ -43,7 +43,7 @@ def test_calibration_rerender_is_bit_identical(tmp_path):
 def test_killed_render_resumes_and_shards_equal_one_run(tmp_path):
     """Kill a shard mid-run (SIGKILL), resume it, render the other shard: equal to the one-run fixture."""
     fix = _need("encounter")
-    scen = ROOT / "datasets/render-tiny-encounter.toml"
+    scen = ROOT / "datasets/tiny-encounter.toml"
     out = tmp_path / "enc"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     p = subprocess.Popen([sys.executable, "-m", "vsaa.cli", "render", str(scen), "--out", str(out), "--frames",

@@ -13,8 +13,8 @@ from render.writer import _csv_text
 
 FIX = Path(__file__).parent / "fixtures"
 ROOT = Path(__file__).parent.parent
-NAMES = {"calibration": "datasets/tiny-calibration.toml", "encounter": "datasets/render-tiny-encounter.toml",
-         "flyover": "datasets/render-tiny-flyover.toml", "tiny-sweep": "datasets/tiny-sweep.toml"}
+NAMES = {"calibration": "datasets/tiny-calibration.toml", "encounter": "datasets/tiny-encounter.toml",
+         "flyover": "datasets/tiny-flyover.toml", "tiny-sweep": "datasets/tiny-sweep.toml"}
 
 
 def _need(name):

@@ -86,3 +86,15 @@ def test_prism_and_projection():
     assert not np.isnan(sc.uv[sc.visible]).any()
     with pytest.raises(ValueError, match="n_points"):
         PrismOptions(n_points=0)
+
+
+def test_calibration_discs_do_not_overlap():
+    plan = plan_frames(load_scenario(DATASETS / "calibration.toml"))
+    px = plan.targets_px[plan.targets_px.frame == 0]
+    P = plan.cam_from_world[0].apply(plan.targets[["n_m", "e_m", "d_m"]].to_numpy())
+    r = plan.targets.radius_m.to_numpy() * plan.camera.fx_px / P[:, 2]
+    uv = px[["u", "v"]].to_numpy()
+    d = np.hypot(*(uv[:, None, :] - uv[None, :, :]).transpose(2, 0, 1))
+    gap = d - (r[:, None] + r[None, :])
+    np.fill_diagonal(gap, np.inf)
+    assert gap.min() > 1.5

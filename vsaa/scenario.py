@@ -421,10 +421,23 @@ def _plan_calibration(sc: Scenario, camera: Camera, mount: CameraMount) -> Frame
     rng = np.random.default_rng(sc.seed)
     W, H = camera.width_px, camera.height_px
     m = cal.margin_px + cal.radius_px_max
-    u = rng.uniform(m, W - 1 - m, cal.n_targets)
-    v = rng.uniform(m, H - 1 - m, cal.n_targets)
+    # Rejection sampling: projected discs keep a 2 px gap, so no sphere hides part of another (a partly
+    # hidden sphere's mask centroid is not its projected centre).
+    u, v, r_px = [], [], []
+    for _ in range(200 * cal.n_targets):
+        if len(u) == cal.n_targets:
+            break
+        cu, cv_, cr = rng.uniform(m, W - 1 - m), rng.uniform(m, H - 1 - m), rng.uniform(cal.radius_px_min,
+                                                                                     cal.radius_px_max)
+        if all(np.hypot(cu - a, cv_ - b) > cr + r + 2.0 for a, b, r in zip(u, v, r_px)):
+            u.append(cu)
+            v.append(cv_)
+            r_px.append(cr)
+    if len(u) < cal.n_targets:
+        raise ValueError(f"calibration.n_targets: {cal.n_targets} spheres of {cal.radius_px_min}-"
+                         f"{cal.radius_px_max} px do not fit without overlap in {W}x{H} px; use fewer")
+    u, v, r_px = np.array(u), np.array(v), np.array(r_px)
     depth = rng.uniform(cal.depth_min_m, cal.depth_max_m, cal.n_targets)
-    r_px = rng.uniform(cal.radius_px_min, cal.radius_px_max, cal.n_targets)
     C = np.array([0.0, 0.0, -sc.own.altitude_m])
     cfw0 = (RigidTransform(np.eye(3), C) @ mount.body_from_cam).inverse()
     P_cam = camera.backproject(np.stack([u, v], -1), depth)

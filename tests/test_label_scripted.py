@@ -13,14 +13,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _module():
-    spec = importlib.util.spec_from_file_location("vsaa_scripted_annotator", ROOT / "notebooks" / "scripted_annotator.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-SA = _module()
+SA = importlib.import_module("labeltool.scripted")
 
 
 @pytest.fixture(scope="module")

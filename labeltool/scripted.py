@@ -25,7 +25,7 @@ expert's file, which they always prefer.
 
 Usage::
 
-    .venv/bin/python notebooks/scripted_annotator.py DATASET_DIR [--annotator scripted-expert]
+    .venv/bin/python -m labeltool.scripted DATASET_DIR [--annotator scripted-expert]
         [--sigma-px 0.3] [--seed 0] [--overwrite]
 """
 
@@ -193,7 +193,7 @@ def labels_for(dataset_root, scratch_dir, *, annotator: str = "", sigma_px: floa
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="notebooks/scripted_annotator.py", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m labeltool.scripted", description=__doc__.split("\n\n")[0])
     ap.add_argument("dataset", metavar="DIR")
     ap.add_argument("--annotator", default=DEFAULT_ANNOTATOR)
     ap.add_argument("--sigma-px", type=float, default=0.3)
