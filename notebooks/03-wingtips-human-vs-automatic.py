@@ -48,8 +48,8 @@ import _nbutil as nbu
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-import labeltool.scripted as sa
 
+import labeltool.scripted as sa
 from evaluation.direction.io import match_unordered, read_tips
 from evaluation.direction.studies import rounding_bound
 from evaluation.direction.study13 import Study13Options, run_study13, time_average_study

@@ -72,7 +72,7 @@ def render_shard(task: ShardTask) -> int:
     """Render one shard in a fresh process; returns the number of frames of the shard now on disk."""
     cmd = [sys.executable, "-m", "vsaa.cli", "render", task.scenario_toml, "--out", task.out,
            "--frames", f"{task.start}:{task.stop}", "--threads", str(task.threads), "--no-progress", "-q"]
-    proc = subprocess.run(cmd, capture_output=True, text=True,
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False,
                           preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
     if proc.returncode != 0:
         raise RuntimeError(f"shard {task.start}:{task.stop} failed (exit {proc.returncode}): "

@@ -21,7 +21,7 @@ def test_scaling_keeps_fov():
     assert half.fx_px == pytest.approx(hd.fx_px / 2)
     assert half.cpar_deg_per_px == pytest.approx(2 * hd.cpar_deg_per_px)
     # The image edge is at the same angle in both.
-    edge = lambda c: np.arctan((c.width_px - 0.5 - c.cx) / c.fx_px)  # noqa: E731
+    edge = lambda c: np.arctan((c.width_px - 0.5 - c.cx) / c.fx_px)
     assert edge(half) == pytest.approx(edge(hd))
 
 

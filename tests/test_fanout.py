@@ -4,9 +4,9 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
-import fanout_tasks  # noqa: E402
+import fanout_tasks
 
-from vsaa.fanout import FanoutOptions, run_tasks  # noqa: E402
+from vsaa.fanout import FanoutOptions, run_tasks
 
 
 def test_serial_in_order():
@@ -25,3 +25,18 @@ def test_bad_options():
         FanoutOptions(workers=0)
     with pytest.raises(ValueError, match="scheduler"):
         FanoutOptions(scheduler="nonsense")
+
+
+def test_rotation_grid_on_a_dask_cluster_equals_serial():
+    from distributed import LocalCluster
+
+    from evaluation.rotation.study import quick_options, run_grid
+    opts = quick_options()
+    serial = run_grid(opts)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        dist = run_grid(opts, scheduler=cluster.scheduler_address)
+    cols = ["path", "condition", "step", "solver", "frame1", "frame2", "roll_err_deg", "pitch_err_deg", "yaw_err_deg"]
+    a = serial[cols].sort_values(cols[:6]).reset_index(drop=True)
+    b = dist[cols].sort_values(cols[:6]).reset_index(drop=True)
+    import pandas as pd
+    pd.testing.assert_frame_equal(a, b)

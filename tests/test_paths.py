@@ -2,8 +2,15 @@ import numpy as np
 import pytest
 
 from vsaa.conventions import world_from_body_rotation
-from vsaa.paths import (G_MPS2, OwnPathOptions, closest_approach, encounter_from_cpa, encounter_from_geometry,
-                        intruder_track, own_trajectory)
+from vsaa.paths import (
+    G_MPS2,
+    OwnPathOptions,
+    closest_approach,
+    encounter_from_cpa,
+    encounter_from_geometry,
+    intruder_track,
+    own_trajectory,
+)
 
 
 @pytest.fixture(scope="module", params=["sinusoidal", "zigzag"])
@@ -88,7 +95,7 @@ def test_encounter_passes_at_requested_cpa(kind, rel_heading, miss_angle):
     else:  # the own aircraft turns, so the stationary point is only approximately the minimum
         assert t == pytest.approx(35.0, abs=0.5)
         assert d == pytest.approx(120.0, rel=0.02)
-    i = int(round(35.0 * 100))
+    i = round(35.0 * 100)
     assert np.linalg.norm(intr.pos_ned_m[i] - own.pos_ned_m[i]) == pytest.approx(120.0, abs=1e-6)
     assert np.allclose(np.linalg.norm(intr.vel_ned_mps, axis=1), 45.0)
 

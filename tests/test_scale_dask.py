@@ -55,7 +55,7 @@ def test_dask_cluster_with_a_killed_worker_equals_serial(tmp_path):
         deadline = time.time() + 240
         while not list((out / "frames").glob("0*.png")) and time.time() < deadline:
             time.sleep(0.2)
-        victim = sorted(pids_before)[0]
+        victim = min(pids_before)
         os.kill(victim, signal.SIGKILL)  # a lost worker, mid-run
         th.join(timeout=600)
         assert not th.is_alive(), "distributed render did not finish"

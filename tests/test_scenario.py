@@ -5,9 +5,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from vsaa.camera import preset
 from vsaa.features import PrismOptions, prism_points, project_along
 from vsaa.paths import OwnPathOptions, own_trajectory
-from vsaa.camera import preset
 from vsaa.scenario import ScenarioError, load_scenario, parse_scenario, plan_frames
 
 DATASETS = Path(__file__).resolve().parents[1] / "datasets"
@@ -50,11 +50,11 @@ def test_bad_scenarios_name_the_problem(data, needle):
 def test_cli_scenario_errors_are_one_line(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text('kind = "encounter"\n[own]\nspeed_mps = -1\n')
-    r = subprocess.run([sys.executable, "-m", "vsaa.cli", "scenario", str(bad)], capture_output=True, text=True)
+    r = subprocess.run([sys.executable, "-m", "vsaa.cli", "scenario", str(bad)], capture_output=True, text=True, check=False)
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and "own.speed_mps" in r.stderr
     ok = subprocess.run([sys.executable, "-m", "vsaa.cli", "scenario", str(DATASETS / "tiny-sweep.toml")],
-                        capture_output=True, text=True)
+                        capture_output=True, text=True, check=False)
     assert ok.returncode == 0 and "[postprocess]" in ok.stdout
 
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["AircraftGeometry", "CESSNA172"]
+__all__ = ["CESSNA172", "AircraftGeometry"]
 
 
 @dataclass(frozen=True, kw_only=True)

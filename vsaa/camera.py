@@ -14,7 +14,7 @@ import numpy as np
 
 from .conventions import RigidTransform, uv_inside_image
 
-__all__ = ["Camera", "PRESETS", "preset", "Projection", "MEASUREMENT_CONDITIONS", "measure"]
+__all__ = ["MEASUREMENT_CONDITIONS", "PRESETS", "Camera", "Projection", "measure", "preset"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -90,7 +90,7 @@ class Camera:
         """Angular size of the centre pixel, ``atan(1 / fx)`` (deg/px)."""
         return float(np.degrees(np.arctan(1.0 / self.fx_px)))
 
-    def scaled(self, factor: float) -> "Camera":
+    def scaled(self, factor: float) -> Camera:
         """The same lens on a sensor with ``factor`` times the pixels in each direction.
 
         Resolution and ``K`` scale together (HFOV kept); a custom principal point is scaled about the
@@ -98,8 +98,8 @@ class Camera:
         """
         if not float(factor) > 0:
             raise ValueError(f"factor: {factor!r} is not allowed; expected > 0")
-        w = max(2, int(round(self.width_px * factor)))
-        h = max(2, int(round(self.height_px * factor)))
+        w = max(2, round(self.width_px * factor))
+        h = max(2, round(self.height_px * factor))
         sx, sy = w / self.width_px, h / self.height_px
         return dataclasses.replace(
             self, width_px=w, height_px=h,
@@ -116,7 +116,7 @@ class Camera:
                 "cpar_centre_deg_per_px": self.cpar_centre_deg_per_px}
 
     # -- projection -------------------------------------------------------------------------------
-    def project(self, points_cam) -> "Projection":
+    def project(self, points_cam) -> Projection:
         """Project points given in the camera (OpenCV) frame.
 
         Parameters
@@ -140,7 +140,7 @@ class Camera:
         in_image = in_front & uv_inside_image(np.nan_to_num(uv, nan=-1e9), self.width_px, self.height_px)
         return Projection(uv=uv, in_front=in_front, in_image=in_image, depth_m=z)
 
-    def project_world(self, points_world, cam_from_world: RigidTransform) -> "Projection":
+    def project_world(self, points_world, cam_from_world: RigidTransform) -> Projection:
         """Project world (NED) points through ``cam_from_world``."""
         return self.project(cam_from_world.apply(np.atleast_2d(points_world)))
 

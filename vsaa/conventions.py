@@ -32,13 +32,29 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = [
-    "rot_x", "rot_y", "rot_z", "world_from_body_rotation", "euler_zyx_from_rotation",
-    "BODY_FROM_CAM_FORWARD", "body_from_cam_rotation", "ENU_FROM_NED", "NED_FROM_ENU",
-    "BLENDERCAM_FROM_CAM", "CAM_FROM_BLENDERCAM", "RigidTransform",
-    "blender_matrix_world_from_cam_from_world", "cam_from_world_from_blender_matrix_world",
-    "PIXEL_CENTRE_OF_TOP_LEFT", "image_extent_px", "pixel_index", "uv_inside_image",
-    "uv_to_normalised_texture", "normalised_texture_to_uv", "wrap_angle_rad", "fold_line_angle_deg",
+    "BLENDERCAM_FROM_CAM",
+    "BODY_FROM_CAM_FORWARD",
+    "CAM_FROM_BLENDERCAM",
     "CONVENTIONS",
+    "ENU_FROM_NED",
+    "NED_FROM_ENU",
+    "PIXEL_CENTRE_OF_TOP_LEFT",
+    "RigidTransform",
+    "blender_matrix_world_from_cam_from_world",
+    "body_from_cam_rotation",
+    "cam_from_world_from_blender_matrix_world",
+    "euler_zyx_from_rotation",
+    "fold_line_angle_deg",
+    "image_extent_px",
+    "normalised_texture_to_uv",
+    "pixel_index",
+    "rot_x",
+    "rot_y",
+    "rot_z",
+    "uv_inside_image",
+    "uv_to_normalised_texture",
+    "world_from_body_rotation",
+    "wrap_angle_rad",
 ]
 
 
@@ -163,11 +179,11 @@ class RigidTransform:
         object.__setattr__(self, "t", t)
 
     @classmethod
-    def identity(cls) -> "RigidTransform":
+    def identity(cls) -> RigidTransform:
         return cls(np.eye(3), np.zeros(3))
 
     @classmethod
-    def from_matrix(cls, M) -> "RigidTransform":
+    def from_matrix(cls, M) -> RigidTransform:
         """From a (4, 4) or (3, 4) homogeneous matrix."""
         M = np.asarray(M, dtype=np.float64)
         if M.shape not in ((4, 4), (3, 4)):
@@ -181,11 +197,11 @@ class RigidTransform:
         M[:3, 3] = self.t
         return M
 
-    def inverse(self) -> "RigidTransform":
+    def inverse(self) -> RigidTransform:
         """``b_from_a`` from ``a_from_b``."""
         return RigidTransform(self.R.T, -self.R.T @ self.t)
 
-    def __matmul__(self, other: "RigidTransform") -> "RigidTransform":
+    def __matmul__(self, other: RigidTransform) -> RigidTransform:
         """Composition: ``(a_from_b @ b_from_c) == a_from_c``."""
         return RigidTransform(self.R @ other.R, self.R @ other.t + self.t)
 

@@ -28,8 +28,17 @@ import pandas as pd
 from .camera import Camera
 from .conventions import RigidTransform
 
-__all__ = ["FORMAT_VERSION", "frame_name", "atomic_write_bytes", "atomic_write_text", "write_metadata",
-           "sha256_file", "Dataset", "DatasetError", "LABEL_COLUMNS"]
+__all__ = [
+    "FORMAT_VERSION",
+    "LABEL_COLUMNS",
+    "Dataset",
+    "DatasetError",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "frame_name",
+    "sha256_file",
+    "write_metadata",
+]
 
 FORMAT_VERSION = "1.0"
 LABEL_COLUMNS = ["frame", "left_u", "left_v", "right_u", "right_v", "left_visible", "right_visible",
@@ -127,7 +136,7 @@ class Dataset:
     camera: Camera
 
     @classmethod
-    def open(cls, folder) -> "Dataset":
+    def open(cls, folder) -> Dataset:
         root = Path(folder)
         if not root.is_dir():
             raise DatasetError(f"{root}: not a dataset folder (does not exist)")

@@ -59,7 +59,7 @@ def _vsaa(*args, log_path: Path) -> subprocess.CompletedProcess:
     with open(log_path, "a", encoding="utf-8") as fh:
         fh.write(f"$ vsaa {' '.join(map(str, args))}\n")
         fh.flush()
-        proc = subprocess.run(cmd, stdout=fh, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+        proc = subprocess.run(cmd, stdout=fh, stderr=subprocess.PIPE, text=True, cwd=ROOT, check=False)
         fh.write(proc.stderr)
     return proc
 
@@ -114,7 +114,7 @@ def run(args) -> int:
             st.html += (f"<tr><td>{k}</td><td><code>datasets/{TINY[k]}</code></td>"
                         f"<td><img src='{_rel(out, ds[k] / 'frames' / '000000.png')}' width=320></td>"
                         f"<td><img src='{_rel(out, ds[k] / 'masks' / '000000.png')}' width=160></td>"
-                        f"<td>{'passed' if rc == 0 else 'FAILED (exit %d)' % rc} &mdash; "
+                        f"<td>{'passed' if rc == 0 else f'FAILED (exit {rc})'} &mdash; "
                         f"<a href='check-{k}.txt'>report</a></td></tr>")
         st.html += "</table>"
         stages.append(st)
@@ -126,7 +126,7 @@ def run(args) -> int:
     if rendered:
         label_csv = ds["sweep"] / "labels" / "scripted-expert.csv"
         proc = subprocess.run([sys.executable, "-m", "labeltool.scripted", str(ds["sweep"]), "--seed", str(seed),
-                               "--overwrite"], capture_output=True, text=True, cwd=ROOT)
+                               "--overwrite"], capture_output=True, text=True, cwd=ROOT, check=False)
         if proc.returncode != 0:
             st.ok = False
             st.errors.append("scripted annotator failed:\n" + proc.stderr[-2000:])
@@ -135,7 +135,7 @@ def run(args) -> int:
                    "--out", out / "thesis1" / "direction-sweep-automatic.csv"],
                   ["direction-study", "--quick", "--out", out / "thesis1" / "study", "--dataset", ds["sweep"],
                    "--labels", label_csv, "--seed", seed],
-                  ["label-report", ds["sweep"], "--out", out / "thesis1" / "label-report.csv"]]
+                  ["label-report", ds["sweep"], "--out", out / "thesis1" / "label-report.md"]]
     else:
         steps += [["direction-study", "--quick", "--out", out / "thesis1" / "study", "--seed", seed]]
     (out / "thesis1").mkdir(parents=True, exist_ok=True)
@@ -146,7 +146,7 @@ def run(args) -> int:
                "expert's file replaces it." if rendered else "none (render skipped).") + "</p>"
                + _claims_table(out / "thesis1" / "study" / "summary.csv")
                + _images(out, sorted((out / "thesis1" / "study").glob("fig_*.png")))
-               + (_csv_table(out / "thesis1" / "label-report.csv") if rendered else ""))
+               + (_markdown(out / "thesis1" / "label-report.md") if rendered else ""))
     stages.append(st)
 
     # 4. thesis 2 ----------------------------------------------------------------------------------------
@@ -182,7 +182,7 @@ def run(args) -> int:
         t0 = time.time()
         nb_args = [sys.executable, str(ROOT / "notebooks" / "run.py"), "--quick", "--out", str(out / "notebooks")]
         nb_args += ["--datasets", *map(str, ds.values())] if rendered else ["--fixtures"]
-        proc = subprocess.run(nb_args, capture_output=True, text=True, cwd=ROOT)
+        proc = subprocess.run(nb_args, capture_output=True, text=True, cwd=ROOT, check=False)
         st.seconds = time.time() - t0
         if proc.returncode != 0:
             st.ok = False

@@ -9,7 +9,7 @@ import numpy as np
 from .camera import Camera
 from .paths import CameraMount, Trajectory
 
-__all__ = ["PrismOptions", "prism_points", "ProjectedScene", "project_along"]
+__all__ = ["PrismOptions", "ProjectedScene", "prism_points", "project_along"]
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -9,8 +9,15 @@ from .aircraft import CESSNA172, AircraftGeometry
 from .camera import Camera
 from .conventions import BODY_FROM_CAM_FORWARD, RigidTransform, fold_line_angle_deg, rot_z
 
-__all__ = ["GROUNDTRUTH_COLUMNS", "OWN_COLUMNS", "level_from_cam_rotation", "camera_yaw_rad",
-           "intruder_geometry", "groundtruth_table", "own_pose_table"]
+__all__ = [
+    "GROUNDTRUTH_COLUMNS",
+    "OWN_COLUMNS",
+    "camera_yaw_rad",
+    "groundtruth_table",
+    "intruder_geometry",
+    "level_from_cam_rotation",
+    "own_pose_table",
+]
 
 OWN_COLUMNS = ["frame", "t_s", "own_n_m", "own_e_m", "own_d_m", "own_roll_deg", "own_pitch_deg", "own_yaw_deg"]
 INTRUDER_COLUMNS = ["intr_n_m", "intr_e_m", "intr_d_m", "intr_roll_deg", "intr_pitch_deg", "intr_yaw_deg",

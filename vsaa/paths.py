@@ -22,12 +22,21 @@ from typing import Literal
 
 import numpy as np
 
-from .conventions import (RigidTransform, body_from_cam_rotation, world_from_body_rotation)
+from .conventions import RigidTransform, body_from_cam_rotation, world_from_body_rotation
 
 G_MPS2 = 9.80665
 
-__all__ = ["G_MPS2", "OwnPathOptions", "CameraMount", "Trajectory", "own_trajectory", "intruder_track",
-           "encounter_from_geometry", "encounter_from_cpa", "closest_approach"]
+__all__ = [
+    "G_MPS2",
+    "CameraMount",
+    "OwnPathOptions",
+    "Trajectory",
+    "closest_approach",
+    "encounter_from_cpa",
+    "encounter_from_geometry",
+    "intruder_track",
+    "own_trajectory",
+]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -170,7 +179,7 @@ class Trajectory:
         R_cw = np.transpose(R_wc, (0, 2, 1))
         return R_cw, -np.einsum("nij,nj->ni", R_cw, C)
 
-    def slice(self, idx) -> "Trajectory":
+    def slice(self, idx) -> Trajectory:
         return Trajectory(self.t_s[idx], self.pos_ned_m[idx], self.vel_ned_mps[idx], self.acc_ned_mps2[idx],
                           self.roll_rad[idx], self.pitch_rad[idx], self.yaw_rad[idx],
                           self.body_rates_radps[idx], dict(self.info))
@@ -247,7 +256,7 @@ def own_trajectory(opts: OwnPathOptions | None = None) -> Trajectory:
         With ``info`` holding derived figures (peak bank, turn time, options).
     """
     opts = opts or OwnPathOptions()
-    n = int(round(opts.duration_s * opts.rate_hz)) + 1
+    n = round(opts.duration_s * opts.rate_hz) + 1
     t = np.arange(n) / opts.rate_hz
     V, g = opts.speed_mps, G_MPS2
     psi0 = np.radians(opts.heading_deg)

@@ -33,10 +33,16 @@ from .aircraft import CESSNA172
 from .camera import PRESETS, Camera
 from .conventions import RigidTransform, world_from_body_rotation
 from .groundtruth import groundtruth_table, level_from_cam_rotation, own_pose_table
-from .paths import (CameraMount, OwnPathOptions, Trajectory, encounter_from_cpa, encounter_from_geometry,
-                    own_trajectory)
+from .paths import (
+    CameraMount,
+    OwnPathOptions,
+    Trajectory,
+    encounter_from_cpa,
+    encounter_from_geometry,
+    own_trajectory,
+)
 
-__all__ = ["ScenarioError", "Scenario", "load_scenario", "parse_scenario", "FramePlan", "plan_frames"]
+__all__ = ["FramePlan", "Scenario", "ScenarioError", "load_scenario", "parse_scenario", "plan_frames"]
 
 
 class ScenarioError(ValueError):
@@ -65,8 +71,8 @@ class CameraSpec(_Model):
         base = PRESETS[self.preset]
         over = {k: getattr(self, k) for k in ("hfov_deg", "width_px", "height_px", "cx_px", "cy_px")
                 if getattr(self, k) is not None}
-        cam = Camera(**{**dict(width_px=base.width_px, height_px=base.height_px, hfov_deg=base.hfov_deg,
-                               name=base.name), **over})
+        cam = Camera(**{"width_px": base.width_px, "height_px": base.height_px, "hfov_deg": base.hfov_deg,
+                        "name": base.name, **over})
         return cam if self.scale == 1.0 else cam.scaled(self.scale)
 
     def mount(self) -> CameraMount:
@@ -255,7 +261,7 @@ class Scenario(_Model):
         """Every value, defaults filled in (what datasets record)."""
         return self.model_dump(mode="json")
 
-    def with_overrides(self, **sections) -> "Scenario":
+    def with_overrides(self, **sections) -> Scenario:
         """A copy with some fields replaced, e.g. ``with_overrides(render={"samples": 4})``; revalidated."""
         data = self.model_dump()
         for key, val in sections.items():
@@ -350,7 +356,7 @@ class FramePlan:
 
 def _sample_indices(sc: Scenario) -> np.ndarray:
     f = sc.frames
-    start = int(round(f.start_s * sc.own.rate_hz))
+    start = round(f.start_s * sc.own.rate_hz)
     return start + f.step * np.arange(f.count)
 
 
@@ -362,8 +368,8 @@ def _plan_trajectory(sc: Scenario, camera: Camera, mount: CameraMount) -> FrameP
     intr, iwb = None, None
     if sc.kind == "encounter":
         spec = sc.intruder
-        kw = dict(speed_mps=spec.speed_mps, accel_noise_mps2=spec.accel_noise_mps2,
-                  attitude_jitter_deg=spec.attitude_jitter_deg, jitter_tau_s=spec.jitter_tau_s, seed=sc.seed + 1)
+        kw = {"speed_mps": spec.speed_mps, "accel_noise_mps2": spec.accel_noise_mps2,
+              "attitude_jitter_deg": spec.attitude_jitter_deg, "jitter_tau_s": spec.jitter_tau_s, "seed": sc.seed + 1}
         if spec.cpa is not None:
             c = spec.cpa
             intr = encounter_from_cpa(own, t_cpa_s=c.t_cpa_s, miss_distance_m=c.miss_distance_m,

@@ -48,6 +48,8 @@ def register(subparsers, parents):
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--quick", action="store_true", help="a seconds-long grid (6 s path, steps 1,5,20, one camera)")
     p.add_argument("--workers", type=int, default=1, help="processes for the grid (default 1)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run the grid's tasks on a running Dask scheduler instead (tcp://host:8786)")
     p.add_argument("--paths", type=_strs, default=None, help="comma list: sinusoidal,zigzag")
     p.add_argument("--conditions", type=_strs, default=None, help="comma list of measurement conditions")
     p.add_argument("--steps", type=_ints, default=None, help="comma list of frame steps (default 1,2,5,10,20)")
@@ -96,7 +98,7 @@ def _atomic_csv(df: pd.DataFrame, path: Path):
     os.replace(tmp, path)
 
 
-def sensitivity(opts: StudyOptions, quick: bool, workers: int) -> pd.DataFrame:
+def sensitivity(opts: StudyOptions, quick: bool, workers: int, scheduler: str | None = None) -> pd.DataFrame:
     base = dataclasses.replace(opts, paths=("sinusoidal",), conditions=("exact", "rounded"), steps=(1,),
                                scales=(1.0,), pair_stride=max(opts.pair_stride, 100 if quick else 50))
     runs = [("default", "-", base)]
@@ -105,7 +107,7 @@ def sensitivity(opts: StudyOptions, quick: bool, workers: int) -> pd.DataFrame:
             runs.append((name, v, dataclasses.replace(base, **{name: v})))
     frames = []
     for name, v, o in runs:
-        s = summarise(run_grid(o, workers=workers))
+        s = summarise(run_grid(o, workers=workers, scheduler=scheduler))
         s.insert(0, "value", v)
         s.insert(0, "parameter", name)
         frames.append(s)
@@ -150,11 +152,11 @@ def run(args) -> int:
         return run_dataset(args, out)
     opts = _options(args)
     t0 = time.perf_counter()
-    pairs = run_grid(opts, workers=args.workers)
+    pairs = run_grid(opts, workers=args.workers, scheduler=args.scheduler)
     summary = summarise(pairs)
     _atomic_csv(pairs, out / "pairs.csv")
     _atomic_csv(summary, out / "summary.csv")
-    sens = None if args.no_sensitivity else sensitivity(opts, args.quick, args.workers)
+    sens = None if args.no_sensitivity else sensitivity(opts, args.quick, args.workers, args.scheduler)
     if sens is not None:
         _atomic_csv(sens, out / "sensitivity.csv")
     runtime = time.perf_counter() - t0

@@ -170,8 +170,11 @@ def _cell(args):
     return rows
 
 
-def run_grid(opts: StudyOptions, workers: int = 1) -> pd.DataFrame:
+def run_grid(opts: StudyOptions, workers: int = 1, scheduler: str | None = None) -> pd.DataFrame:
     """Evaluate the grid; one task per (path, camera scale), fanned out over ``workers`` processes.
+
+    With ``scheduler`` (a Dask scheduler address) the tasks go to that cluster through
+    :func:`vsaa.fanout.run_tasks` instead (start its workers with ``OPENBLAS_NUM_THREADS=1``).
 
     Returns
     -------
@@ -180,7 +183,10 @@ def run_grid(opts: StudyOptions, workers: int = 1) -> pd.DataFrame:
         False, the reason, and NaN errors.
     """
     tasks = [(opts, kind, float(s)) for kind in opts.paths for s in opts.scales]
-    if workers <= 1 or len(tasks) == 1:
+    if scheduler is not None:
+        from vsaa.fanout import FanoutOptions, run_tasks
+        parts = run_tasks(_cell, tasks, FanoutOptions(scheduler=scheduler, progress=False), desc="rotation grid")
+    elif workers <= 1 or len(tasks) == 1:
         parts = [_cell(t) for t in tasks]
     else:
         # Fresh interpreters with one BLAS thread each: forked workers inherit the parent's BLAS
