@@ -40,3 +40,15 @@ def test_rotation_grid_on_a_dask_cluster_equals_serial():
     b = dist[cols].sort_values(cols[:6]).reset_index(drop=True)
     import pandas as pd
     pd.testing.assert_frame_equal(a, b)
+
+
+def test_track_study_on_two_local_workers_equals_serial(tmp_path):
+    import pandas as pd
+
+    from evaluation.tracking.study import StudyOptions, run_study
+    opts = StudyOptions(quick=True, runs=2)
+    run_study(opts, tmp_path / "serial")
+    run_study(opts, tmp_path / "dask", FanoutOptions(workers=2, progress=False))
+    a = pd.read_csv(tmp_path / "serial" / "tracking_summary.csv")
+    b = pd.read_csv(tmp_path / "dask" / "tracking_summary.csv")
+    pd.testing.assert_frame_equal(a, b)

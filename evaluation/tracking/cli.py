@@ -72,6 +72,8 @@ def register(subparsers, parents):
     p.add_argument("--size-model", default="range", choices=["range", "wing"],
                    help="the filter's size model: fx b / range (default) or the projected wing with its "
                         "direction from alpha (foreshortening)")
+    p.add_argument("--workers", type=int, default=1, help="encounters in N local processes (Dask LocalCluster)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run the encounters on a Dask scheduler")
     p.set_defaults(func=run_study)
 
 
@@ -228,7 +230,10 @@ def run_study(args) -> int:
     opts = StudyOptions(quick=args.quick, runs=args.runs, condition=args.condition,
                         size_source=args.size_source, size_model=args.size_model,
                         seed=0 if args.seed is None else int(args.seed))
-    files, summary = _run(opts, out)
+    from vsaa.fanout import FanoutOptions
+
+    fan = FanoutOptions(workers=args.workers, scheduler=args.scheduler, progress=False)
+    files, summary = _run(opts, out, fan)
     if not getattr(args, "quiet", False):
         for f in files:
             print(f)

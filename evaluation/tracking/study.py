@@ -256,9 +256,18 @@ def _plots(steps: pd.DataFrame, runs: pd.DataFrame, out: Path) -> list[Path]:
     return files
 
 
-def run_study(opts: StudyOptions, out) -> tuple[list[Path], str]:
+def _encounter_task(task):
+    """One encounter's Monte Carlo runs (a picklable unit for :func:`vsaa.fanout.run_tasks`)."""
+    spec, opts, seed0 = task
+    return run_encounter_mc(spec, opts, seed0=seed0)
+
+
+def run_study(opts: StudyOptions, out, fanout=None) -> tuple[list[Path], str]:
     """Run the study and write ``tracking_summary.csv``, ``tracking_steps.csv``, ``tracking_runs.csv``,
     ``tracking_summary.json`` and two PNGs into ``out``.
+
+    ``fanout`` (:class:`vsaa.fanout.FanoutOptions`) spreads the encounters over local processes or a
+    Dask cluster; every encounter has its own seed, so the result does not depend on where it ran.
 
     Returns
     -------
@@ -270,9 +279,12 @@ def run_study(opts: StudyOptions, out) -> tuple[list[Path], str]:
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    from vsaa.fanout import FanoutOptions, run_tasks
+
     all_steps, all_runs, summ = [], [], []
-    for i, spec in enumerate(STANDARD_ENCOUNTERS):
-        steps, runs = run_encounter_mc(spec, opts, seed0=i)
+    results = run_tasks(_encounter_task, [(spec, opts, i) for i, spec in enumerate(STANDARD_ENCOUNTERS)],
+                        fanout or FanoutOptions(progress=False), desc="track-study", unit="encounter")
+    for spec, (steps, runs) in zip(STANDARD_ENCOUNTERS, results):
         all_steps.append(steps)
         all_runs.append(runs)
         summ.append(_summary(spec, steps, runs))
