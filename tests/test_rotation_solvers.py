@@ -277,3 +277,24 @@ def test_mlesac_sampson_refinement_helps_on_rounded_points_with_outliers(scene):
             acc.append(np.degrees(rotation_angle_rad(r.R_cam2_from_cam1 @ R_true.T)) / CPAR)
     assert np.median(refined) < np.median(plain)
     assert np.median(refined) < 1.0
+
+
+def test_eight_point_opencv_backend_agrees_with_ours():
+    import numpy as np
+
+    from evaluation.rotation.solvers import EightPointOptions, solve
+    from vsaa.camera import preset
+    from vsaa.features import PrismOptions, prism_points, project_along
+    from vsaa.paths import OwnPathOptions, own_trajectory
+    cam = preset("wvga_70")
+    own = own_trajectory(OwnPathOptions(kind="sinusoidal", duration_s=2))
+    sc = project_along(prism_points(PrismOptions()), own, cam, frames=[0, 20])
+    vis = sc.visible.all(axis=0)
+    uv1, uv2 = sc.uv[0, vis], sc.uv[1, vis]
+    a = solve("eight_point", uv1, uv2, cam.K)
+    b = solve("eight_point", uv1, uv2, cam.K, EightPointOptions(method="opencv"))
+    assert a.ok and b.ok
+    d = a.R_cam2_from_cam1 @ b.R_cam2_from_cam1.T
+    assert np.degrees(np.arccos(np.clip((np.trace(d) - 1) / 2, -1, 1))) < 0.1 * cam.cpar_deg_per_px
+    bad = solve("eight_point", uv1[:7], uv2[:7], cam.K, EightPointOptions(method="opencv"))
+    assert not bad.ok and "too few" in bad.reason

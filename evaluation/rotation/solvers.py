@@ -268,17 +268,19 @@ class EightPointOptions:
     ----------
     min_conditioning : float
         Reject as degenerate when s[-2]/s[0] of the normalised system is below this.
-    method : {'svd', 'eigh'}
-        Null space by an SVD of the N x 9 system (default, exact data to ~1e-14 deg) or by the 9 x 9
-        normal equations (faster; exact data to ~1e-7 deg).
+    method : {'svd', 'eigh', 'opencv'}
+        Null space by an SVD of the N x 9 system (default, exact data to ~1e-14 deg), by the 9 x 9
+        normal equations (faster; exact data to ~1e-7 deg), or OpenCV's own normalised 8-point
+        (``cv2.findFundamentalMat`` with ``FM_8POINT``: the fastest; no conditioning figure, so a
+        degenerate set is reported only when OpenCV returns no F).
     """
 
     min_conditioning: float = 1e-12
     method: str = "svd"
 
     def __post_init__(self):
-        if self.method not in ("svd", "eigh"):
-            raise ValueError(f"method: {self.method!r} is not allowed; expected 'svd' or 'eigh'")
+        if self.method not in ("svd", "eigh", "opencv"):
+            raise ValueError(f"method: {self.method!r} is not allowed; expected 'svd', 'eigh' or 'opencv'")
 
 
 def eight_point_rotation(uv1, uv2, K, options: EightPointOptions | None = None) -> RotationResult:
@@ -301,6 +303,12 @@ def eight_point_rotation(uv1, uv2, K, options: EightPointOptions | None = None) 
     uv1, uv2, K = validate_inputs(uv1, uv2, K)
     if len(uv1) < 8:
         return failure(name, f"too few points: {len(uv1)} < 8")
+    if opts.method == "opencv":
+        F, _ = cv2.findFundamentalMat(uv1, uv2, cv2.FM_8POINT)
+        if F is None or F.shape != (3, 3):
+            return failure(name, "degenerate configuration: OpenCV's 8-point returned no F")
+        R, angles = rotation_from_essential(K.T @ F @ K)
+        return success(name, R, len(uv1), conditioning=float("nan"), candidate_angles_deg=angles)
     F, cond = fit_fundamental_8point(uv1, uv2, method=opts.method)
     if not cond > opts.min_conditioning:
         return failure(name, f"degenerate configuration: 8-point conditioning {cond:.3g}", conditioning=cond)
