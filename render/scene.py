@@ -232,32 +232,30 @@ class BlenderScene:
         self.scene.camera = obj
         self.cam_obj = obj
 
+    def _exr_output_node(self, ng, color_mode: str):
+        """A File Output node writing 32-bit ZIP EXR passes (``pass_*``) into the run's temp folder."""
+        node = ng.nodes.new("CompositorNodeOutputFile")
+        node.format.media_type = "IMAGE"  # bpy 5.0: before file_format
+        node.format.file_format = "OPEN_EXR"
+        node.format.color_mode = color_mode
+        node.format.color_depth = "32"
+        node.format.exr_codec = "ZIP"
+        node.directory = self._tmp + os.sep
+        node.file_name = "pass_"
+        return node
+
     def _setup_compositor(self):
         ng = bpy.data.node_groups.new("vsaa_compositor", "CompositorNodeTree")
         ng.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
         rl = ng.nodes.new("CompositorNodeRLayers")
         out = ng.nodes.new("NodeGroupOutput")
         ng.links.new(rl.outputs["Image"], out.inputs[0])
-        fo = ng.nodes.new("CompositorNodeOutputFile")
-        fo.format.media_type = "IMAGE"
-        fo.format.file_format = "OPEN_EXR"
-        fo.format.color_mode = "BW"
-        fo.format.color_depth = "32"
-        fo.format.exr_codec = "ZIP"
-        fo.directory = self._tmp + os.sep
-        fo.file_name = "pass_"
+        fo = self._exr_output_node(ng, "BW")
         fo.file_output_items.new("FLOAT", "index")
         fo.file_output_items.new("FLOAT", "mist")
         ng.links.new(rl.outputs["Object Index"], fo.inputs["index"])
         ng.links.new(rl.outputs["Mist"], fo.inputs["mist"])
-        fc = ng.nodes.new("CompositorNodeOutputFile")
-        fc.format.media_type = "IMAGE"
-        fc.format.file_format = "OPEN_EXR"
-        fc.format.color_mode = "RGBA"
-        fc.format.color_depth = "32"
-        fc.format.exr_codec = "ZIP"
-        fc.directory = self._tmp + os.sep
-        fc.file_name = "pass_"
+        fc = self._exr_output_node(ng, "RGBA")
         fc.file_output_items.new("RGBA", "crypto")
         ng.links.new(rl.outputs["CryptoObject00"], fc.inputs["crypto"])
         self.scene.compositing_node_group = ng

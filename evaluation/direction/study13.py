@@ -22,6 +22,30 @@ from .geometry import CESSNA_SPAN_M
 from .io import level_rotations, match_unordered, read_tips
 from .studies import write_csv
 
+
+def moving_line_average_deg(alpha_deg, window: int):
+    """Moving average of a line angle over ``window`` frames (doubled-angle mean, robust to the +-90 wrap).
+
+    Parameters
+    ----------
+    alpha_deg : (N,) ndarray
+        Line angles in degrees; NaN marks a frame without an estimate.
+    window : int
+
+    Returns
+    -------
+    avg_deg : (N - window + 1,) ndarray
+    full : (N - window + 1,) bool ndarray
+        Windows in which every frame had an estimate.
+    """
+    ang = np.radians(2 * np.asarray(alpha_deg, dtype=np.float64))
+    ok = np.isfinite(ang)
+    k = np.ones(window)
+    c = np.convolve(np.where(ok, np.cos(ang), 0), k, "valid")
+    s = np.convolve(np.where(ok, np.sin(ang), 0), k, "valid")
+    full = np.convolve(ok.astype(float), k, "valid") == window
+    return np.degrees(np.arctan2(s, c)) / 2, full
+
 __all__ = ["BOOKLET_13", "Study13Options", "bin_table", "evaluate_dataset", "rounding_bound_frames", "run_study13",
            "time_average_encounter", "time_average_study"]
 
@@ -245,13 +269,7 @@ def time_average_study(opts: Study13Options, *, alpha_deg=30.0, rate_hz=25.0, du
         alpha = estimate_alpha(uvr, uvl, uvc, cam.K).alpha_deg
         series[cond] = alpha
         for w in windows:
-            # moving average of the line angle (doubled-angle average, robust to the +-90 wrap)
-            ang = np.radians(2 * alpha)
-            ok = np.isfinite(ang)
-            c = np.convolve(np.where(ok, np.cos(ang), 0), np.ones(w), "valid")
-            s_ = np.convolve(np.where(ok, np.sin(ang), 0), np.ones(w), "valid")
-            full = np.convolve(ok.astype(float), np.ones(w), "valid") == w  # windows with every frame valid
-            avg = np.degrees(np.arctan2(s_, c)) / 2
+            avg, full = moving_line_average_deg(alpha, w)
             e = fold_line_angle_deg(avg - alpha_deg)[full]
             rows.append({"condition": cond, "window_frames": w, "window_s": w / rate_hz,
                          "rms_error_deg": float(np.sqrt(np.mean(e ** 2))), "mean_error_deg": float(np.mean(e)),
@@ -450,15 +468,8 @@ def time_average_encounter(opts: Study13Options, *, jitter_deg: float = 2.0, jit
         alpha = estimate_alpha(m[:, 0:2], m[:, 2:4], m[:, 4:6], cam.K, R_level_from_cam=R_lc).alpha_deg
         series[cond] = alpha
         for w in windows:
-            ang = np.radians(2 * alpha)
-            ok = np.isfinite(ang)
-            c = np.convolve(np.where(ok, np.cos(ang), 0), np.ones(w), "valid")
-            s_ = np.convolve(np.where(ok, np.sin(ang), 0), np.ones(w), "valid")
-            full = np.convolve(ok.astype(float), np.ones(w), "valid") == w  # windows with every frame valid
-            avg = np.degrees(np.arctan2(s_, c)) / 2
-            t2 = np.radians(2 * truth)
-            ref = np.degrees(np.arctan2(np.convolve(np.sin(t2), np.ones(w), "valid"),
-                                        np.convolve(np.cos(t2), np.ones(w), "valid"))) / 2
+            avg, full = moving_line_average_deg(alpha, w)
+            ref, _ = moving_line_average_deg(truth, w)
             e = fold_line_angle_deg(avg - ref)[full]
             out.append({"condition": label, "window_frames": w, "window_s": w / rate,
                         "rms_error_deg": float(np.sqrt(np.mean(e ** 2))), "mean_error_deg": float(np.mean(e)),
