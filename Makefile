@@ -17,7 +17,7 @@ DATASET     ?=
 ANNOTATOR   ?= $(USER)
 OUT         ?=
 
-.PHONY: help venv test test-fast demo dataset fixtures check label label-export label-report bench bench-label notebooks reproduce clean lint chromium track track-study bench-eval direction-study bench-rotation rotation-study reproduce check-sweep-1km bench-render bench-scale
+.PHONY: help venv assets test test-fast demo dataset fixtures check label label-export label-report bench bench-label notebooks reproduce clean lint chromium track track-study track-benchmark bench-eval direction-study bench-rotation rotation-study reproduce check-sweep-1km bench-render bench-scale bench-fg bench-realism bench-detect detect-benchmark
 
 help: ## Show this help
 	@echo "Visual sense-and-avoid workbench. Targets:"
@@ -37,12 +37,19 @@ $(STAMP): pyproject.toml constraints.txt
 
 venv: $(STAMP) ## Create the virtual environment (.venv) with pinned versions
 
+# FlightGear data (Debian flightgear-data-base 1:2020.3.16+dfsg-1, GPL-2+): downloaded and cut to the used subset.
+FG_MANIFEST := assets/cache/flightgear-2020.3.16/manifest.json
+$(FG_MANIFEST): $(STAMP) assets/fgdata.py
+	$(PY) -m assets.fgdata && touch $@
+
+assets: $(FG_MANIFEST) ## FlightGear c172p + Hawaii scenery into assets/cache/ (apt-get download, one-pass extract, sha256 manifest)
+
 chromium: ## Install Debian's chromium for the browser tests (when missing)
 	@if [ ! -x "$(CHROMIUM)" ]; then \
 	  if [ "$$(id -u)" = 0 ]; then apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; \
 	  else echo "note: $(CHROMIUM) missing; run 'sudo apt-get install chromium' for the browser tests"; fi; fi
 
-test: $(STAMP) chromium ## Run the whole test suite (renders tiny scenes, drives chromium, runs notebooks)
+test: $(STAMP) chromium assets ## Run the whole test suite (renders tiny scenes, drives chromium, runs notebooks)
 	$(PY) -m pytest $(PYTEST_ARGS)
 
 test-fast: $(STAMP) ## Tests without Blender renders, browser or notebooks
@@ -51,7 +58,7 @@ test-fast: $(STAMP) ## Tests without Blender renders, browser or notebooks
 lint: $(STAMP) ## ruff
 	$(VENV)/bin/ruff check vsaa render evaluation labeltool assets tests notebooks bench
 
-demo: $(STAMP) ## The main job on small defaults: paths, renders, evaluations -> reports/demo/index.html
+demo: $(STAMP) assets ## The main job on small defaults: paths, renders, evaluations -> reports/demo/index.html
 	$(VSAA) demo --out reports/demo
 
 dataset: $(STAMP) ## Render SCENARIO into datasets/rendered/<name> (or OUT=dir)
@@ -84,6 +91,11 @@ reports/tracking/tracking_summary.csv: $(STAMP)
 
 track-study: reports/tracking/tracking_summary.csv ## Tracking EKF Monte Carlo study (NEES/NIS, range error, alerts) -> reports/tracking
 
+reports/tracking-suite/tracking.md: $(STAMP) $(wildcard datasets/suite/*.toml)
+	$(VSAA) track-benchmark datasets/suite --runs 6 --noise-scales 1.5 2 3 --out reports/tracking-suite
+
+track-benchmark: reports/tracking-suite/tracking.md ## Encounter-level tracking + alerts on the suite (issue 14) -> reports/tracking-suite
+
 track: $(STAMP) ## Track the intruder in DATASET -> reports/tracking/<name>.csv
 	$(VSAA) track $(DATASET) --out reports/tracking/$(notdir $(DATASET)).csv
 
@@ -98,7 +110,7 @@ notebooks: $(STAMP) ## Run the five notebooks on the full datasets -> reports/no
 	$(PY) notebooks/run.py --datasets datasets/rendered --out reports/notebooks \
 	  -p results_dir=reports/rotation-study -p workers=2
 
-bench-rotation: $(STAMP) ## Rotation solvers: time per call vs OpenCV/pycolmap/PoseLib, multiplication counts
+bench-rotation: $(STAMP) ## Rotation solvers: speed and accuracy targets vs OpenCV/pycolmap/PoseLib (same run), real photos
 	$(PY) bench/bench_rotation.py
 
 reports/rotation/table1.md: $(STAMP)
@@ -132,16 +144,30 @@ reproduce: $(STAMP) ## Everything behind the thesis results at full size (about 
 	$(MAKE) notebooks
 
 # --- fixtures and benchmarks ------------------------------------------------------------------------------
-fixtures: $(STAMP) ## Re-render the missing test fixtures (tests/fixtures/README.md lists command and seed of each)
+fixtures: $(STAMP) assets ## Re-render the missing test fixtures (tests/fixtures/README.md lists command and seed of each)
 	$(PY) -m render.fixtures
 
 check-sweep-1km: $(RENDERED)/sweep-1km/metadata.json ## Render the shipped 1 km sweep at 1920x1080 and run vsaa check on it
 	$(VSAA) check $(RENDERED)/sweep-1km
 
-bench-render: $(STAMP) ## Seconds per frame for the presets vs a naive Cycles setup (same run)
+bench-render: $(STAMP) assets ## Seconds per frame: the FlightGear world beside the old DEM world, and vs a naive Cycles setup (same run)
 	$(PY) bench/bench_render.py
+
+bench-realism: $(STAMP) assets ## Old vs new world: SIFT keypoints/matches, image rotation error vs pixelized points, vsaa check, s/frame -> reports/realism
+	$(PY) bench/bench_realism.py --out reports/realism --picture docs/render_old_vs_new.png
+
+bench-fg: $(STAMP) assets ## FlightGear asset start-up: .ac/BTG parse vs the .npz cache, no-op `make assets`
+	$(PY) bench/bench_fg_assets.py
 
 bench-scale: $(STAMP) ## Frames per hour with 1 and 2 local workers and a Dask cluster, memory growth per frame
 	$(PY) bench/bench_scale.py
 
-bench: bench-rotation bench-eval bench-label bench-render bench-scale ## All benchmarks (ratios against baselines measured in the same run)
+bench-detect: $(STAMP) ## Detection per 752x480 frame on one core: every detector vs the baseline (goal < 10 ms)
+	$(PY) bench/bench_detect.py --frames 12 --repeat 3 --out reports/bench/bench_detect.json
+
+reports/suite/table.md: $(STAMP) datasets/suite/suite.toml $(wildcard datasets/suite/*.toml) ## Detection benchmark on the encounter suite (renders what is missing)
+	$(VSAA) benchmark datasets/suite --out reports/suite
+
+detect-benchmark: reports/suite/table.md ## Alias: the encounter-suite detection benchmark -> reports/suite
+
+bench: bench-rotation bench-eval bench-label bench-render bench-scale bench-fg bench-detect ## All benchmarks (ratios against baselines measured in the same run)

@@ -2,13 +2,19 @@
 analytic multiplication counts (thesis 2.4). Run: ``.venv/bin/python bench/bench_rotation.py``.
 
 A typical 100 Hz pair (step 1, rounded pixels, wvga_70) with 350 correspondences: the booklet's prism
-is made denser so that 350 of its points are visible in both frames. Timings are the median of
-``--repeat`` calls (after a warm-up), all measured in this run on this machine; the ratios, not the
-microseconds, are what carries over between machines.
+is made denser so that 350 of its points are visible in both frames. Timings are the median CPU time of
+this thread (``time.thread_time``; BLAS and OpenCV pinned to one thread) over ``--repeat`` calls after a
+warm-up, all measured in this run: on a shared machine the CPU time is not inflated by the time the
+process waits for a core, and the ratios, not the microseconds, are what carries over between machines.
 
-Targets (issue 5): each of our solvers within 1.5x of the OpenCV core estimator (8-point ->
-findFundamentalMat FM_8POINT, five point -> findEssentialMat RANSAC, homography -> findHomography
-(least squares) + decomposeHomographyMat), MLESAC under 2 ms.
+Targets (issues 5 and 15), each printed with its figure and ``ok`` / ``MISSED``:
+
+* speed: eight_point and the default five point within 1.5x of the OpenCV core estimator (8-point ->
+  findFundamentalMat FM_8POINT, five point -> findEssentialMat RANSAC; homography -> findHomography least
+  squares + decomposeHomographyMat), MLESAC with its final refinement under 2 ms;
+* accuracy: the default five point at pycolmap's accuracy (exact points <= 1e-8 deg; real photographs);
+  MLESAC at least as accurate as OpenCV's USAC_MAGSAC fundamental matrix on real photographs with a known
+  rotation (:mod:`evaluation.rotation.photos`) and on the outlier benchmark (30 % outliers, 100 Hz pairs).
 """
 
 from __future__ import annotations
@@ -29,13 +35,10 @@ import pycolmap
 
 from evaluation.rotation import rotation_angle_rad, solve
 from evaluation.rotation.cost import multiplications, svd_mults
+from evaluation.rotation.linear import rotation_from_essential
+from evaluation.rotation.photos import motorcycle_pairs
 from evaluation.rotation.robust import RobustOptions
-from evaluation.rotation.solvers import (
-    EightPointOptions,
-    FivePointOptions,
-    _pycolmap_camera,
-    rotation_from_essential,
-)
+from evaluation.rotation.solvers import EightPointOptions, FivePointOptions, _pycolmap_camera
 from vsaa.camera import measure, preset
 from vsaa.features import PrismOptions, prism_points, project_along
 from vsaa.paths import OwnPathOptions, own_trajectory
@@ -54,11 +57,43 @@ def typical_pair(n=350, seed=0):
     return uv1, uv2, cam, R_true
 
 
+def _angle_deg(A, B):
+    return float(np.degrees(rotation_angle_rad(A @ B.T)))
+
+
+def _references(uv1, uv2, K, thr):
+    """Rotations of the library estimators on one pair (closest to identity)."""
+    out = {}
+    o = pycolmap.estimate_fundamental_matrix(uv1, uv2, pycolmap.RANSACOptions(max_error=thr, random_seed=0))
+    out["pycolmap_F"] = rotation_from_essential(K.T @ o["F"] @ K)[0]
+    F, _ = cv2.findFundamentalMat(uv1, uv2, cv2.USAC_ACCURATE, thr, 0.999)
+    out["opencv_usac_accurate_F"] = rotation_from_essential(K.T @ F[:3] @ K)[0]
+    cv2.setRNGSeed(0)
+    F, _ = cv2.findFundamentalMat(uv1, uv2, cv2.USAC_MAGSAC, thr, 0.999, 10000)
+    out["opencv_magsac_F"] = rotation_from_essential(K.T @ F[:3] @ K)[0]
+    E, _ = cv2.findEssentialMat(uv1, uv2, K, cv2.USAC_MAGSAC, 0.999, thr)
+    out["opencv_magsac_E"] = rotation_from_essential(E[:3])[0]
+    camc = _pycolmap_camera(K, np.vstack([uv1, uv2]))
+    o = pycolmap.estimate_essential_matrix(uv1, uv2, camc, camc, pycolmap.RANSACOptions(max_error=thr, random_seed=0))
+    out["pycolmap_E"] = rotation_from_essential(o["E"])[0]
+    return out
+
+
+def _ours(uv1, uv2, K, sigma):
+    thr = 2 * sigma
+    return {
+        "mlesac": solve("mlesac", uv1, uv2, K, RobustOptions(sigma_px=sigma)).R_cam2_from_cam1,
+        "mlesac (no refinement)": solve("mlesac", uv1, uv2, K,
+                                        RobustOptions(sigma_px=sigma, sampson_refine=False)).R_cam2_from_cam1,
+        "five_point": solve("five_point", uv1, uv2, K, FivePointOptions(threshold_px=thr)).R_cam2_from_cam1,
+    }
+
+
 def agreement(n_pairs=20, outlier_fraction=0.3, seed=0):
-    """Median angle (in CPAR) between MLESAC and the robust F / E estimators of pycolmap and OpenCV.
+    """Outlier benchmark: median angle to the truth (CPAR) of MLESAC, the five point and the references.
 
     Pairs i -> i + 1 along a 3 s sinusoidal path, prism points, with ``outlier_fraction`` of the second
-    frame's points replaced by uniform random pixels; conditions exact and rounded.
+    frame's points replaced by uniform random pixels; conditions exact and rounded (threshold 2 sigma).
     """
     own = own_trajectory(OwnPathOptions(kind="sinusoidal", duration_s=3.0))
     cam = preset("wvga_70")
@@ -67,9 +102,7 @@ def agreement(n_pairs=20, outlier_fraction=0.3, seed=0):
     rng = np.random.default_rng(seed)
     out = {}
     for cond, sigma in (("exact", 0.05), ("rounded", 0.41)):
-        d = {k: [] for k in ("mlesac-truth", "mlesac_sampson-truth", "pycolmap_F-truth", "opencv_usac_F-truth", "pycolmap_E-truth",
-                             "mlesac-pycolmap_F", "mlesac-opencv_usac_F", "mlesac_sampson-pycolmap_F",
-                             "mlesac_sampson-opencv_usac_F", "pycolmap_F-opencv_usac_F")}
+        d = {}
         for i in np.linspace(0, 280, n_pairs).astype(int):
             v = sc.visible[i] & sc.visible[i + 1]
             uv1 = measure(sc.uv[i][v], cond)
@@ -77,44 +110,49 @@ def agreement(n_pairs=20, outlier_fraction=0.3, seed=0):
             bad = rng.random(len(uv2)) < outlier_fraction
             uv2[bad] = rng.uniform([0, 0], [cam.width_px - 1, cam.height_px - 1], (bad.sum(), 2))
             R_true = sc.R_cam_from_world[i + 1] @ sc.R_cam_from_world[i].T
-            thr = 2 * sigma
-            Rm = solve("mlesac", uv1, uv2, K, RobustOptions(sigma_px=sigma)).R_cam2_from_cam1
-            Rs = solve("mlesac", uv1, uv2, K, RobustOptions(sigma_px=sigma, sampson_refine=True)).R_cam2_from_cam1
-            o = pycolmap.estimate_fundamental_matrix(uv1, uv2, pycolmap.RANSACOptions(max_error=thr, random_seed=0))
-            Rp = rotation_from_essential(K.T @ o["F"] @ K)[0]
-            F, _ = cv2.findFundamentalMat(uv1, uv2, cv2.USAC_ACCURATE, thr, 0.999)
-            Ro = rotation_from_essential(K.T @ F[:3] @ K)[0]
-            camc = _pycolmap_camera(K, np.vstack([uv1, uv2]))
-            o = pycolmap.estimate_essential_matrix(uv1, uv2, camc, camc,
-                                                   pycolmap.RANSACOptions(max_error=thr, random_seed=0))
-            Re = rotation_from_essential(o["E"])[0]
-
-            def ang(A, B):
-                return float(np.degrees(rotation_angle_rad(A @ B.T))) / cam.cpar_deg_per_px
-            for k, (A, B) in {"mlesac-truth": (Rm, R_true), "mlesac_sampson-truth": (Rs, R_true),
-                              "mlesac_sampson-pycolmap_F": (Rs, Rp), "mlesac_sampson-opencv_usac_F": (Rs, Ro),
-                              "pycolmap_F-truth": (Rp, R_true),
-                              "opencv_usac_F-truth": (Ro, R_true), "pycolmap_E-truth": (Re, R_true),
-                              "mlesac-pycolmap_F": (Rm, Rp), "mlesac-opencv_usac_F": (Rm, Ro),
-                              "pycolmap_F-opencv_usac_F": (Rp, Ro)}.items():
-                d[k].append(ang(A, B))
+            for k, R in {**_ours(uv1, uv2, K, sigma), **_references(uv1, uv2, K, 2 * sigma)}.items():
+                d.setdefault(k, []).append(_angle_deg(R, R_true) / cam.cpar_deg_per_px)
         out[cond] = {k: float(np.median(v)) for k, v in d.items()}
     return out
+
+
+def photographs(n_pairs=10, sigma=0.5):
+    """Real photographs with a known rotation (:func:`evaluation.rotation.photos.motorcycle_pairs`):
+    median, mean and max angle to the truth, degrees."""
+    d = {}
+    n_matches = []
+    for p in motorcycle_pairs(n_pairs):
+        n_matches.append(len(p.uv1))
+        for k, R in {**_ours(p.uv1, p.uv2, p.K, sigma), **_references(p.uv1, p.uv2, p.K, 2 * sigma)}.items():
+            d.setdefault(k, []).append(_angle_deg(R, p.R_cam2_from_cam1))
+    stats = {k: {"median": float(np.median(v)), "mean": float(np.mean(v)), "max": float(np.max(v))} for k, v in d.items()}
+    return stats, int(np.median(n_matches))
 
 
 def timeit(fn, repeat):
     fn()
     ts = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         fn()
-        ts.append(time.perf_counter() - t0)
+        ts.append(time.thread_time() - t0)
     return float(np.median(ts))
+
+
+def _exact_pairs():
+    """The unit tests' exact-data pairs (3 s sinusoidal path, steps 1-20)."""
+    own = own_trajectory(OwnPathOptions(kind="sinusoidal", duration_s=3.0))
+    cam = preset("wvga_70")
+    sc = project_along(prism_points(), own, cam)
+    for i, step in [(0, 1), (60, 1), (120, 5), (200, 2), (250, 20)]:
+        v = sc.visible[i] & sc.visible[i + step]
+        yield sc.uv[i][v], sc.uv[i + step][v], cam.K, sc.R_cam_from_world[i + step] @ sc.R_cam_from_world[i].T
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=200)
+    ap.add_argument("--photo-pairs", type=int, default=10, help="real-photograph pairs for the accuracy targets")
     ap.add_argument("--json", default=None, help="also write the results here")
     a = ap.parse_args(argv)
     uv1, uv2, cam, R_true = typical_pair()
@@ -124,26 +162,27 @@ def main(argv=None):
     rows = {}
 
     def add(name, fn, kind):
-        t = timeit(fn, a.repeat if "ransac" not in name and "pycolmap" not in name else max(20, a.repeat // 5))
-        rows[name] = {"seconds": t, "kind": kind}
+        slow = any(w in name for w in ("ransac", "pycolmap", "five_point", "mlesac", "msac", "poselib", "recoverPose"))
+        rows[name] = {"seconds": timeit(fn, max(20, a.repeat // 5) if slow else a.repeat), "kind": kind}
 
     ours = {
         "homography": lambda: solve("homography", uv1, uv2, K),
         "homography_decomp": lambda: solve("homography_decomp", uv1, uv2, K),
         "eight_point": lambda: solve("eight_point", uv1, uv2, K),
+        "eight_point (svd of the N x 9 system)": lambda: solve("eight_point", uv1, uv2, K, EightPointOptions(method="svd")),
         "eight_point (eigh normal equations)": lambda: solve("eight_point", uv1, uv2, K,
                                                              EightPointOptions(method="eigh")),
         "eight_point (opencv backend)": lambda: solve("eight_point", uv1, uv2, K,
                                                       EightPointOptions(method="opencv")),
-        "five_point (pycolmap, default)": lambda: solve("five_point", uv1, uv2, K),
-        "five_point (opencv ransac)": lambda: solve("five_point", uv1, uv2, K, FivePointOptions(backend="opencv")),
-        "mlesac": lambda: solve("mlesac", uv1, uv2, K, RobustOptions(sigma_px=0.41)),
+        "five_point (default: opencv ransac + refine)": lambda: solve("five_point", uv1, uv2, K),
+        "five_point (opencv ransac, unrefined)": lambda: solve("five_point", uv1, uv2, K,
+                                                               FivePointOptions(refine=False)),
+        "five_point (pycolmap backend)": lambda: solve("five_point", uv1, uv2, K, FivePointOptions(backend="pycolmap")),
+        "mlesac (default, with refinement)": lambda: solve("mlesac", uv1, uv2, K, RobustOptions(sigma_px=0.41)),
+        "mlesac (no refinement)": lambda: solve("mlesac", uv1, uv2, K,
+                                                RobustOptions(sigma_px=0.41, sampson_refine=False)),
         "msac": lambda: solve("msac", uv1, uv2, K, RobustOptions(scoring="msac", sigma_px=0.41)),
-        "mlesac + sampson_refine": lambda: solve("mlesac", uv1, uv2, K,
-                                                 RobustOptions(sigma_px=0.41, sampson_refine=True)),
     }
-    for k, f in ours.items():
-        add(k, f, "ours")
     camc = _pycolmap_camera(K, np.vstack([uv1, uv2]))
     ro = pycolmap.RANSACOptions(max_error=1.0, random_seed=0, min_num_trials=50, max_num_trials=1000)
     E_cv = cv2.findEssentialMat(uv1, uv2, K, cv2.RANSAC, 0.999, 1.0)[0][:3]
@@ -151,6 +190,7 @@ def main(argv=None):
     refs = {
         "cv2.findFundamentalMat FM_8POINT": lambda: cv2.findFundamentalMat(uv1, uv2, cv2.FM_8POINT),
         "cv2.findFundamentalMat FM_RANSAC": lambda: cv2.findFundamentalMat(uv1, uv2, cv2.FM_RANSAC, 1.0, 0.99),
+        "cv2.findFundamentalMat USAC_MAGSAC": lambda: cv2.findFundamentalMat(uv1, uv2, cv2.USAC_MAGSAC, 0.82, 0.999),
         "cv2.findEssentialMat RANSAC": lambda: cv2.findEssentialMat(uv1, uv2, K, cv2.RANSAC, 0.999, 1.0),
         "cv2.findHomography least squares": lambda: cv2.findHomography(uv1, uv2, 0),
         "cv2.decomposeHomographyMat": lambda: cv2.decomposeHomographyMat(H_ls, K),
@@ -170,69 +210,105 @@ def main(argv=None):
             uv1, uv2, {"max_reproj_error": 1.0, "seed": 0, "min_iterations": 50, "max_iterations": 1000})
     except ImportError:
         pass
-    for k, f in refs.items():
-        add(k, f, "reference")
+    # interleave ours and the references twice so that a change of load hits both alike
+    for _ in range(2):
+        for k, f in ours.items():
+            add(k, f, "ours")
+        for k, f in refs.items():
+            add(k, f, "reference")
     # Accuracy of each on this pair (deg, against ground truth), for context.
     err = {}
     for k, fn in ours.items():
         r = fn()
-        err[k] = float(np.degrees(rotation_angle_rad(r.R_cam2_from_cam1 @ R_true.T))) if r.ok else float("nan")
-    r = ours["mlesac"]()
+        err[k] = _angle_deg(r.R_cam2_from_cam1, R_true) if r.ok else float("nan")
+    r = ours["mlesac (default, with refinement)"]()
     diag = dict(r.diagnostics)
+    m_ml = multiplications("mlesac", n, n_samples=diag["n_samples"], n_hypotheses=diag["n_hypotheses"],
+                           n_inliers=r.n_inliers)
+    lm = diag["refine_iterations"] * (2 * 27 * r.n_inliers + 5 * 6 * r.n_inliers + 5 * 5 * r.n_inliers + 200)
     mults = {
         "homography": multiplications("homography", n),
         "homography_decomp": multiplications("homography_decomp", n),
         "eight_point": multiplications("eight_point", n),
+        "eight_point (svd of the N x 9 system)": multiplications("eight_point", n),
         "eight_point (eigh normal equations)": multiplications("eight_point", n) - svd_mults(n, 9) + n * 45 + 9 * 9 ** 3,
-        "eight_point (opencv backend)": multiplications("eight_point", n),
-        "five_point (pycolmap, default)": multiplications("five_point", n),
-        "five_point (opencv ransac)": multiplications("five_point", n),
-        "mlesac": multiplications("mlesac", n, n_samples=diag["n_samples"], n_hypotheses=diag["n_hypotheses"],
-                                  n_inliers=r.n_inliers),
+        "eight_point (opencv backend)": multiplications("eight_point", n) - svd_mults(n, 9) + n * 45 + 9 * 9 ** 3,
+        "five_point (default: opencv ransac + refine)": multiplications("five_point", n),
+        "five_point (opencv ransac, unrefined)": multiplications("five_point", n),
+        "five_point (pycolmap backend)": multiplications("five_point", n),
+        "mlesac (default, with refinement)": m_ml + lm,  # LM: 2 x (12 x 9) products per point, Jacobian, J J^T
+        "mlesac (no refinement)": m_ml,
         "msac": multiplications("msac", n, n_samples=diag["n_samples"], n_hypotheses=diag["n_hypotheses"],
                                 n_inliers=r.n_inliers),
-        "mlesac + sampson_refine": multiplications("mlesac", n, n_samples=diag["n_samples"],
-                                                   n_hypotheses=diag["n_hypotheses"], n_inliers=r.n_inliers)
-        + 10 * (6 * 40 * r.n_inliers + 5 * 5 * r.n_inliers + 200),  # 10 LM iterations, 6 residual passes
     }
     t = {k: v["seconds"] for k, v in rows.items()}
-    targets = [
-        ("eight_point", "cv2.findFundamentalMat FM_8POINT", None),
-        ("eight_point (eigh normal equations)", "cv2.findFundamentalMat FM_8POINT", None),
-        ("eight_point (opencv backend)", "cv2.findFundamentalMat FM_8POINT", None),
-        ("five_point (pycolmap, default)", "cv2.findEssentialMat RANSAC", None),
-        ("five_point (opencv ransac)", "cv2.findEssentialMat RANSAC", None),
-        ("homography", "cv2.findHomography least squares", None),
-        ("homography_decomp", "cv2.findHomography least squares", "cv2.decomposeHomographyMat"),
-    ]
-    print(f"# bench_rotation: N = {n} correspondences (rounded pixels, step 1, wvga_70), median of "
-          f"{a.repeat} calls, {cv2.getNumThreads()} OpenCV thread(s)\n")
-    print(f"{'estimator':40s} {'time/call':>12s} {'mults':>10s} {'err deg':>10s}")
+    print(f"# bench_rotation: N = {n} correspondences (rounded pixels, step 1, wvga_70), median thread CPU time "
+          f"of {a.repeat} calls (pycolmap/RANSAC/robust: {max(20, a.repeat // 5)}), "
+          f"{cv2.getNumThreads()} OpenCV thread(s)\n")
+    print(f"{'estimator':46s} {'time/call':>12s} {'mults':>10s} {'err deg':>10s}")
     for k, v in rows.items():
         m = f"{mults[k]:10d}" if k in mults else " " * 10
         e = f"{err[k]:10.4f}" if k in err else ""
-        print(f"{k:40s} {v['seconds'] * 1e6:10.1f}us {m} {e}")
-    print("\n# ratios to the OpenCV core estimator (target <= 1.5)")
-    verdict = {}
-    for ours_k, ref_k, ref2 in targets:
-        ref_t = t[ref_k] + (t[ref2] if ref2 else 0.0)
-        ratio = t[ours_k] / ref_t
-        verdict[ours_k] = ratio
-        print(f"{ours_k:32s} / {ref_k + (' + decompose' if ref2 else ''):45s} = {ratio:6.2f}"
-              f"  {'ok' if ratio <= 1.5 else 'MISSED'}")
-    print(f"mlesac: {t['mlesac'] * 1e3:.2f} ms (target < 2 ms: {'ok' if t['mlesac'] < 2e-3 else 'MISSED'}); "
-          f"{diag['n_samples']} samples, {diag['n_hypotheses']} hypotheses")
-    print(f"multiplications five point / homography: {mults['five_point (pycolmap, default)'] / mults['homography']:.0f}x "
+        print(f"{k:46s} {v['seconds'] * 1e6:10.1f}us {m} {e}")
+
+    verdict = []
+
+    def target(label, value, limit, unit="", fmt="{:.2f}", lower_is_better=True):
+        ok = value <= limit if lower_is_better else value >= limit
+        verdict.append({"target": label, "value": value, "limit": limit, "ok": bool(ok)})
+        print(f"  {label:78s} {fmt.format(value)}{unit}  (target <= {fmt.format(limit)}{unit})  {'ok' if ok else 'MISSED'}")
+
+    print("\n# speed targets (ratios to the OpenCV core estimator measured in this run)")
+    c8, c5 = t["cv2.findFundamentalMat FM_8POINT"], t["cv2.findEssentialMat RANSAC"]
+    target("eight_point (default) / cv2.findFundamentalMat FM_8POINT", t["eight_point"] / c8, 1.5, "x")
+    target("eight_point (opencv backend) / cv2.findFundamentalMat FM_8POINT",
+           t["eight_point (opencv backend)"] / c8, 1.5, "x")
+    target("five_point (default) / cv2.findEssentialMat RANSAC",
+           t["five_point (default: opencv ransac + refine)"] / c5, 1.5, "x")
+    target("homography / cv2.findHomography least squares", t["homography"] / t["cv2.findHomography least squares"],
+           1.5, "x")
+    target("homography_decomp / (cv2.findHomography + decomposeHomographyMat)",
+           t["homography_decomp"] / (t["cv2.findHomography least squares"] + t["cv2.decomposeHomographyMat"]), 1.5, "x")
+    t_ml = t["mlesac (default, with refinement)"]
+    target("mlesac with its final refinement, 350 points (ms)", t_ml * 1e3, 2.0, " ms")
+    print(f"  (mlesac / cv2.findEssentialMat RANSAC = {t_ml / c5:.2f}x; without refinement "
+          f"{t['mlesac (no refinement)'] * 1e3:.2f} ms; {diag['n_samples']} samples, {diag['n_hypotheses']} "
+          f"hypotheses, {diag['refine_iterations']} LM iterations)")
+    print(f"  multiplications five point / homography: {mults['five_point (pycolmap backend)'] / mults['homography']:.0f}x "
           "(booklet: two orders of magnitude)")
+
+    print("\n# accuracy targets")
+    worst = {"five_point": 0.0, "pycolmap": 0.0}
+    for p1, p2, Kp, Rt in _exact_pairs():
+        worst["five_point"] = max(worst["five_point"], _angle_deg(solve("five_point", p1, p2, Kp).R_cam2_from_cam1, Rt))
+        worst["pycolmap"] = max(worst["pycolmap"], _angle_deg(
+            solve("five_point", p1, p2, Kp, FivePointOptions(backend="pycolmap")).R_cam2_from_cam1, Rt))
+    target(f"five_point (default) worst error on the tests' exact pairs, deg (pycolmap {worst['pycolmap']:.1e})",
+           worst["five_point"], 1e-8, fmt="{:.1e}")
+    photo, n_match = photographs(a.photo_pairs)
+    ph = {k: v["median"] for k, v in photo.items()}
+    target("photographs: five_point (default) / pycolmap five point, median error",
+           ph["five_point"] / ph["pycolmap_E"], 1.0, "x")
+    target("photographs: mlesac / opencv USAC_MAGSAC F, median error", ph["mlesac"] / ph["opencv_magsac_F"], 1.0, "x")
     agree = agreement()
-    print("\n# agreement with pycolmap / OpenCV robust estimators, 30 % outliers, 20 pairs at 100 Hz: median angle "
-          "in CPAR (target <= 0.1 between MLESAC and the references)")
+    for cond in ("exact", "rounded"):
+        target(f"outlier benchmark ({cond}): mlesac / opencv USAC_MAGSAC F, median error",
+               agree[cond]["mlesac"] / agree[cond]["opencv_magsac_F"], 1.0, "x")
+    print(f"\n# photographs: Middlebury 2014 Motorcycle (skimage), right image rotated by known rotations "
+          f"(0.2-3 deg), {a.photo_pairs} pairs, median {n_match} SIFT matches; MLESAC sigma 0.5 px, thresholds 1 px; "
+          "angle to the truth, deg")
+    for k, v in photo.items():
+        print(f"  {k:28s} median {v['median']:.4f}  mean {v['mean']:.4f}  max {v['max']:.4f}")
+    print("\n# outlier benchmark: 30 % outliers, 20 pairs at 100 Hz, median angle to the truth in CPAR "
+          "(thresholds 2 sigma)")
     for cond, d in agree.items():
-        print(f"{cond:8s} " + ", ".join(f"{k} {v:.3g}" for k, v in d.items()))
+        print(f"  {cond:8s} " + ", ".join(f"{k} {v:.3g}" for k, v in d.items()))
+    n_missed = sum(not v["ok"] for v in verdict)
+    print(f"\n{len(verdict) - n_missed} of {len(verdict)} targets met" + (f"; MISSED: {n_missed}" if n_missed else ""))
     if a.json:
         with open(a.json, "w") as f:
-            json.dump({"rows": rows, "mults": mults, "err_deg": err, "ratios": verdict, "n_points": n,
-                       "agreement_cpar": agree}, f, indent=1)
+            json.dump({"rows": rows, "mults": mults, "err_deg": err, "targets": verdict, "n_points": n,
+                       "photographs_deg": photo, "outlier_benchmark_cpar": agree}, f, indent=1)
     return 0
 
 

@@ -2,7 +2,8 @@
 
 import importlib
 
-_MODULES = ["evaluation.direction.cli", "evaluation.rotation.cli", "evaluation.tracking.cli"]
+_MODULES = ["evaluation.direction.cli", "evaluation.rotation.cli", "evaluation.tracking.cli",
+            "evaluation.detection.cli"]
 
 
 def register(subparsers, parents):

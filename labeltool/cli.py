@@ -31,6 +31,9 @@ def register(subparsers, parents):
     p.add_argument("--automatic", action="append", default=[], metavar="FILE.csv",
                    help="automatic tips (`vsaa wingtips` output or a label CSV) to show in review mode only "
                         "(repeatable; DIR/labels/auto*.csv are shown too)")
+    p.add_argument("--detections", default=None, metavar="FILE.csv",
+                   help="a `vsaa detect` file: each frame's crop is centred on its best declared detection "
+                        "(default: click the intruder in the overview to place the crop)")
     p.set_defaults(func=run_label)
 
     p = subparsers.add_parser(
@@ -55,7 +58,7 @@ def register(subparsers, parents):
 def run_label(args) -> int:
     from .server import LOOPBACK_HOSTS, make_server
     server = make_server(args.dataset, args.annotator, host=args.host, port=args.port,
-                         automatic=args.automatic)
+                         automatic=args.automatic, detections=args.detections)
     if args.host not in LOOPBACK_HOSTS:
         log.warning("binding %s: anyone who can reach this address can read the frames and write labels",
                     args.host)
@@ -97,6 +100,9 @@ def run_export(args) -> int:
 
 def run_report(args) -> int:
     from .report import agreement_report, format_report, write_json
+    if args.out:
+        from vsaa.dataset import check_output_file
+        check_output_file(args.out)
     rep = agreement_report(args.dataset, args.annotators)
     text = format_report(rep)
     if args.out:

@@ -10,7 +10,6 @@ centre is (0, 0), a W x H image spans [-0.5, W-0.5] x [-0.5, H-0.5].
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import re
@@ -71,8 +70,10 @@ class CropWindow:
     magnification : int
         Screen (CSS) pixels per image pixel.
     source : str
-        What centred it: ``"mask"`` (silhouette bounding box), ``"centroid"`` (ground-truth centroid)
-        or ``"image_centre"`` (nothing known).
+        What centred it: ``"click"`` (the annotator's own click in the overview), ``"detection"`` (the
+        frame's best declared detection from a ``vsaa detect`` file) or ``"image_centre"`` (neither: the
+        annotator clicks the intruder in the overview). Never the ground truth: centring on the mask
+        or the true centroid would show the annotator where the answer is.
 
     Notes
     -----
@@ -119,7 +120,7 @@ class LabelDataset:
     groundtruth : pandas.DataFrame or None, indexed by ``frame``
     """
 
-    def __init__(self, root, crop: CropOptions | None = None):
+    def __init__(self, root, crop: CropOptions | None = None, detections=None):
         root_path = Path(root)
         if not root_path.is_dir():
             raise ValueError(f"DIR: {str(root)!r} is not a folder; expected a dataset folder (SPEC §5)")
@@ -128,17 +129,28 @@ class LabelDataset:
         meta_path = self.root / "metadata.json"
         if not meta_path.is_file():
             raise ValueError(f"DIR: {str(root)!r} has no metadata.json; expected a dataset folder (SPEC §5)")
-        with open(meta_path, encoding="utf-8") as fh:
-            self.metadata = json.load(fh)
-        cam = self.metadata.get("camera") or {}
-        try:
-            self.width_px = int(cam["width_px"])
-            self.height_px = int(cam["height_px"])
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ValueError(f"metadata.json: camera.width_px / height_px missing or invalid ({exc!r})") from None
-        if self.width_px < 2 or self.height_px < 2:
-            raise ValueError(f"metadata.json: image size {self.width_px}x{self.height_px} is not allowed")
-        self.K = np.asarray(cam["K"], dtype=np.float64) if "K" in cam else None
+        from vsaa.dataset import read_json_object
+
+        self.metadata = read_json_object(meta_path)
+        cam = self.metadata.get("camera")
+        if not isinstance(cam, dict):
+            raise ValueError(f"{meta_path}: camera is missing or not an object")  # noqa: TRY004 - exit 2
+        for key in ("width_px", "height_px"):
+            v = cam.get(key)
+            if isinstance(v, bool) or not isinstance(v, int) or not 2 <= v <= 65536:
+                raise ValueError(f"{meta_path}: camera.{key} = {v!r} is not allowed; expected an integer 2..65536")
+        self.width_px = int(cam["width_px"])
+        self.height_px = int(cam["height_px"])
+        self.K = None
+        if "K" in cam:
+            try:
+                K = np.asarray(cam["K"], dtype=np.float64)
+            except (TypeError, ValueError):
+                K = None
+            if K is None or K.shape != (3, 3) or not np.all(np.isfinite(K)):
+                raise ValueError(f"{meta_path}: camera.K = {str(cam['K'])[:60]} is not allowed; expected a 3x3 "
+                                 "matrix of finite numbers")
+            self.K = K
         self.frames_dir = self.root / "frames"
         self.masks_dir = self.root / "masks"
         if not self.frames_dir.is_dir():
@@ -153,13 +165,17 @@ class LabelDataset:
         gt_path = self.root / "groundtruth.csv"
         self.groundtruth = None
         if gt_path.is_file():
-            import pandas as pd
-            gt = pd.read_csv(gt_path)
+            from vsaa.dataset import read_csv_checked, require_numeric
+            gt = read_csv_checked(gt_path, "groundtruth.csv")
             if "frame" not in gt.columns:
-                raise ValueError(f"groundtruth.csv: no 'frame' column (columns: {list(gt.columns)[:8]}...)")
+                raise ValueError(f"{gt_path}: no 'frame' column (columns: {list(gt.columns)[:8]}...)")
+            require_numeric(gt, gt_path, [c for c in ("frame", "left_u", "left_v", "right_u", "right_v",
+                                                       "centroid_u", "centroid_v") if c in gt.columns],
+                            integer=("frame",))
             self.groundtruth = gt.set_index("frame", drop=False)
         self._crop_cache: dict[int, CropWindow] = {}
         self._lock = threading.Lock()
+        self.detections = self._read_detections(detections) if detections is not None else {}
 
     @property
     def name(self) -> str:
@@ -206,52 +222,67 @@ class LabelDataset:
         return left, right, lv, rv
 
     # -- crop window ------------------------------------------------------------------------------
-    def _mask_bbox(self, frame: int):
-        path = self._inside(self.masks_dir / frame_file_name(frame))
-        if path is None:
-            return None
-        import cv2
-        mask = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-        if mask is None:
-            return None
-        if mask.ndim == 3:
-            mask = mask.max(axis=2)
-        rows = np.flatnonzero(mask.max(axis=1) > 0)
-        cols = np.flatnonzero(mask.max(axis=0) > 0)
-        if rows.size == 0:
-            return None
-        return int(cols[0]), int(rows[0]), int(cols[-1]), int(rows[-1])
+    def _read_detections(self, path) -> dict:
+        """Frame -> (u, v, size_px) of the best declared candidate of a ``vsaa detect`` file."""
+        import pandas as pd
+        p = Path(path)
+        if not p.is_file():
+            raise ValueError(f"--detections: {str(path)!r} is not a file")
+        df = pd.read_csv(p)
+        need = ["frame", "u", "v", "size_px", "score", "detected"]
+        missing = [c for c in need if c not in df.columns]
+        if missing:
+            raise ValueError(f"--detections: {p} lacks columns {missing}; expected a `vsaa detect` file")
+        d = df[df["detected"].astype(int) == 1].sort_values(["frame", "score"], ascending=[True, False])
+        d = d.drop_duplicates("frame")
+        bad = sorted({int(f) for f in d["frame"]} - self._frame_set)
+        if bad:
+            raise ValueError(f"--detections: {p} has frames {bad[:5]} that are not in {self.root} (detections of "
+                             "another dataset?)")
+        out = {}
+        for r in d.itertuples():
+            if (_finite(r.u) and _finite(r.v) and -0.5 <= float(r.u) < self.width_px - 0.5
+                    and -0.5 <= float(r.v) < self.height_px - 0.5):
+                out[int(r.frame)] = (float(r.u), float(r.v), float(r.size_px) if _finite(r.size_px) else 0.0)
+        return out
 
-    def crop_window(self, frame: int) -> CropWindow:
-        """The magnified window around the intruder for ``frame``.
+    def crop_window(self, frame: int, centre_uv=None) -> CropWindow:
+        """The magnified window for ``frame``.
 
-        Centred on the silhouette's bounding box from ``masks/`` when there is one, else on the
-        ground-truth centroid (the *region* may be known to the tool; the tips are never used), else on
-        the image centre. The side is the bounding box plus a margin, at least ``min_size_px``, rounded
-        up to a multiple of 16 and clipped to the image; the magnification is the largest integer that
-        fits ``view_px`` (at most ``max_magnification``).
+        Centred on ``centre_uv`` (the annotator's own click in the overview) when given, else on the
+        frame's best declared detection (``detections``), else on the image centre, where the annotator
+        is expected to click the intruder in the overview. The ground truth never places the crop. The
+        side is the detection's size plus a margin, at least ``min_size_px``, rounded up to a multiple of
+        16 and clipped to the image; the magnification is the largest integer that fits ``view_px`` (at
+        most ``max_magnification``).
+
+        Parameters
+        ----------
+        frame : int
+        centre_uv : (float, float) or None
+            Pixel (u, v) inside the image.
         """
         if not self.has_frame(frame):
             raise ValueError(f"frame: {frame!r} is not in this dataset")
+        if centre_uv is not None:
+            cu, cv = centre_uv
+            if not (_finite(cu) and _finite(cv) and -0.5 <= float(cu) < self.width_px - 0.5
+                    and -0.5 <= float(cv) < self.height_px - 0.5):
+                raise ValueError(f"centre_uv: {centre_uv!r} is not allowed; expected a pixel inside the "
+                                 f"{self.width_px}x{self.height_px} image")
         with self._lock:
-            if frame in self._crop_cache:
+            if centre_uv is None and frame in self._crop_cache:
                 return self._crop_cache[frame]
         opts = self.crop_options
-        bbox = self._mask_bbox(frame)
         extent = 0
-        if bbox is not None:
-            u0, v0, u1, v1 = bbox
-            cu, cv = (u0 + u1) / 2.0, (v0 + v1) / 2.0
-            extent = max(u1 - u0 + 1, v1 - v0 + 1)
-            source = "mask"
+        det = self.detections.get(frame)
+        if centre_uv is not None:
+            cu, cv, source = float(centre_uv[0]), float(centre_uv[1]), "click"
+        elif det is not None:
+            cu, cv, source = det[0], det[1], "detection"
+            extent = math.ceil(det[2])
         else:
-            row = self.groundtruth_row(frame) or {}
-            cu, cv = row.get("centroid_u"), row.get("centroid_v")
-            if (_finite(cu) and _finite(cv) and -0.5 <= float(cu) < self.width_px - 0.5
-                    and -0.5 <= float(cv) < self.height_px - 0.5):
-                cu, cv, source = float(cu), float(cv), "centroid"
-            else:
-                cu, cv, source = (self.width_px - 1) / 2.0, (self.height_px - 1) / 2.0, "image_centre"
+            cu, cv, source = (self.width_px - 1) / 2.0, (self.height_px - 1) / 2.0, "image_centre"
         side = max(opts.min_size_px, extent + 2 * opts.margin_px)
         side = int(math.ceil(side / 16.0) * 16)
         w = min(side, self.width_px)
@@ -262,6 +293,7 @@ class LabelDataset:
         y0 = min(max(y0, 0), self.height_px - h)
         mag = max(1, min(opts.max_magnification, opts.view_px // max(w, h)))
         win = CropWindow(x0, y0, w, h, mag, source)
-        with self._lock:
-            self._crop_cache[frame] = win
+        if centre_uv is None:
+            with self._lock:
+                self._crop_cache[frame] = win
         return win

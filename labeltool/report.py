@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .data import LabelDataset, frame_file_name
+from .data import LabelDataset
 from .store import ANNOTATOR_RE, FrameLabel, labels_dir, read_labels, validate_annotator
 
 __all__ = [
@@ -109,50 +109,34 @@ def _fold_diff_deg(a, b):
 
 # ------------------------------------------------------------------------------------------- COCO
 def coco_keypoints(dataset: LabelDataset, labels: dict[int, FrameLabel], annotator: str) -> dict:
-    """COCO keypoints document of one annotator's labels.
+    """COCO keypoints document of one annotator's labels, by the project's one COCO writer.
 
-    One image per dataset frame (``file_name`` ``frames/NNNNNN.png``), one ``aircraft`` annotation per
+    One image per dataset frame (``file_name`` ``frames/NNNNNN.png``), one ``intruder`` annotation per
     labelled frame with keypoints ``[left_wingtip, right_wingtip]`` as ``[u, v, vis]``: vis 2 placed and
-    visible, 1 placed but hidden (estimated), 0 not placed or out of frame (then u = v = 0). Keypoint
-    coordinates keep the pixel-centre convention (integer = pixel centre), as stated in ``info``.
+    visible, 1 placed but hidden (estimated), 0 not placed or out of frame (then u = v = 0). The
+    keypoints are the annotator's (pixel-centre convention, as COCO keypoints); ``bbox`` is the
+    pixel-sized squares around the placed tips in COCO's corner convention and there is no
+    ``segmentation`` (the labels carry no mask). See :mod:`vsaa.export.coco`.
     """
-    images, anns = [], []
-    for f in dataset.frames:
-        images.append({"id": f, "file_name": f"frames/{frame_file_name(f)}",
-                       "width": dataset.width_px, "height": dataset.height_px})
+    from vsaa.export.coco import CocoInstance, coco_document
+
+    instances = []
     for f in sorted(labels):
         if not dataset.has_frame(f):
             continue
         lab = labels[f]
-        kps, pts = [], []
+        kps = []
         for t in (lab.left, lab.right):
-            if t.placed and t.state in ("visible", "hidden"):
-                kps += [round(t.u, 4), round(t.v, 4), 2 if t.state == "visible" else 1]
-                pts.append((t.u, t.v))
-            else:
-                kps += [0, 0, 0]
-        if not pts:
-            continue
-        us, vs = [p[0] for p in pts], [p[1] for p in pts]
-        x0, y0 = min(us) - 0.5, min(vs) - 0.5
-        bbox = [round(x0, 4), round(y0, 4), round(max(us) + 0.5 - x0, 4), round(max(vs) + 0.5 - y0, 4)]
-        anns.append({"id": len(anns) + 1, "image_id": f, "category_id": 1, "keypoints": kps,
-                     "num_keypoints": sum(1 for i in range(2, len(kps), 3) if kps[i] > 0),
-                     "bbox": bbox, "area": round(bbox[2] * bbox[3], 4), "iscrowd": 0,
-                     "attributes": {"annotator": annotator, "done": lab.done,
-                                    "seconds_spent": lab.seconds_spent, "labelled_at": lab.labelled_at}})
-    return {
-        "info": {"description": f"vsaa wingtip labels of {dataset.name} by {annotator}",
-                 "date_created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-                 "pixel_convention": "keypoint (u, v): integer = pixel centre, top-left pixel centre (0, 0); "
-                                     "bbox [x, y, w, h] in edge coordinates (x = u_min - 0.5)",
-                 "annotator": annotator, "version": "1"},
-        "licenses": [],
-        "images": images,
-        "annotations": anns,
-        "categories": [{"id": 1, "name": "aircraft", "supercategory": "aircraft",
-                        "keypoints": ["left_wingtip", "right_wingtip"], "skeleton": [[1, 2]]}],
-    }
+            placed = t.placed and t.state in ("visible", "hidden")
+            kps += [t.u, t.v, 2 if t.state == "visible" else 1] if placed else [0, 0, 0]
+        instances.append(CocoInstance(f, kps, None, {"annotator": annotator, "done": lab.done,
+                                                     "seconds_spent": lab.seconds_spent,
+                                                     "labelled_at": lab.labelled_at}))
+    return coco_document(
+        dataset.frames, dataset.width_px, dataset.height_px, instances,
+        description=f"vsaa wingtip labels of {dataset.name} by {annotator}", keypoint_decimals=4,
+        info={"annotator": annotator, "keypoint_source": "annotator labels (not the ground truth)",
+              "date_created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")})
 
 
 # ------------------------------------------------------------------------------------------- report

@@ -27,7 +27,7 @@ def take(dataset_root, out_png, *, annotator="screenshot", frame=None) -> None:
         frames = [f for f in ds.frames if ds.groundtruth_tips(f) is not None
                   and all(abs(x) < 1e9 for x in ds.groundtruth_tips(f)[0])]
         if frame is None:
-            frame = next((f for f in frames if ds.crop_window(f).source == "mask"), ds.frames[0])
+            frame = frames[0] if frames else ds.frames[0]
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True)
             page = browser.new_page(viewport={"width": 1240, "height": 860}, bypass_csp=True)
@@ -38,6 +38,11 @@ def take(dataset_root, out_png, *, annotator="screenshot", frame=None) -> None:
                 page.keyboard.press("n")
             page.wait_for_function(f"window.labeltool.state.frame === {frame} && window.labeltool.idle()")
             tips = ds.groundtruth_tips(frame)
+            # as the annotator does: click the intruder in the whole-frame view to centre the crop
+            mid = [(tips[0][k] + tips[1][k]) / 2 for k in (0, 1)]
+            pt = page.evaluate(f"window.labeltool.contextPoint({mid[0]}, {mid[1]})")
+            page.mouse.click(pt["x"], pt["y"])
+            page.wait_for_function("window.labeltool.idle() && window.labeltool.crop().source === 'click'")
             box = page.locator("#view").bounding_box()
             crop = page.evaluate("window.labeltool.crop()")
             m = crop["magnification"]

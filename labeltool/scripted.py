@@ -119,8 +119,17 @@ def annotate(dataset_root, annotator: str = DEFAULT_ANNOTATOR, *, sigma_px: floa
             if item["done"] and not overwrite:
                 continue
             info = _request(conn, "GET", f"/api/frame/{f}", host=host)
-            mag = max(1, int(info["crop"]["magnification"]))
             row = gt.loc[f]
+            if info["crop"]["source"] == "image_centre":
+                # as a person does: find the intruder in the whole-frame view and click it there (the
+                # tool never centres its crop on the ground truth); a click in the overview lands on
+                # whole pixels of the image
+                seen = [np.array([row[f"{s}_u"], row[f"{s}_v"]], float) for s in ("left", "right")
+                        if bool(row.get(f"{s}_visible", True)) and np.isfinite(row[f"{s}_u"])]
+                if seen:
+                    c = np.clip(np.round(np.mean(seen, axis=0)), 0, [W - 1, H - 1])
+                    info = _request(conn, "GET", f"/api/frame/{f}?u={c[0]:.0f}&v={c[1]:.0f}", host=host)
+            mag = max(1, int(info["crop"]["magnification"]))
             tips = []
             for side in ("left", "right"):
                 vis = bool(row.get(f"{side}_visible", True)) and np.isfinite(row[f"{side}_u"])

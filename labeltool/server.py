@@ -9,9 +9,10 @@ Routes (everything else is refused):
     inside the dataset: a symlink out of it is refused).
 ``GET /api/session``
     Annotator, image size, frame list with done/labelled flags, the frame to resume at.
-``GET /api/frame/N``
-    The frame's crop window (centred on the intruder's region, never on its tips) and this annotator's
-    label. Ground truth is *not* included.
+``GET /api/frame/N`` (optionally ``?u=..&v=..``)
+    The frame's crop window -- centred on the annotator's click in the overview (``u, v``), else on the
+    frame's best declared detection (``--detections``), else on the image centre; never on the ground
+    truth -- and this annotator's label. Ground truth is *not* included.
 ``PUT /api/labels/N``
     Store this annotator's label of frame N (validated; a bad body is a 400 with a message and nothing
     is written).
@@ -59,6 +60,9 @@ class _Refused(Exception):
         self.message = message
 
 
+REQUEST_TIMEOUT_S = 20.0
+
+
 class LabelServer(ThreadingHTTPServer):
     """A ``ThreadingHTTPServer`` holding the dataset, the annotator's store and the static files."""
 
@@ -90,6 +94,8 @@ class LabelServer(ThreadingHTTPServer):
 class _Handler(BaseHTTPRequestHandler):
     server: LabelServer
     server_version = "vsaa-label/1"
+    # A request that stalls (e.g. a Content-Length larger than its body) frees its thread after this.
+    timeout = REQUEST_TIMEOUT_S
     sys_version = ""
     protocol_version = "HTTP/1.1"
 
@@ -188,7 +194,7 @@ class _Handler(BaseHTTPRequestHandler):
             if not srv.dataset.has_frame(frame):
                 raise _Refused(HTTPStatus.NOT_FOUND, f"frame {frame} is not in this dataset")
             if kind == "frame":
-                return self._json(HTTPStatus.OK, self._frame(frame))
+                return self._json(HTTPStatus.OK, self._frame(frame, self._centre_query()))
             if kind == "labels":
                 lab = srv.store.get(frame)
                 return self._json(HTTPStatus.OK, {"ok": True, "label": lab.to_dict() if lab else None})
@@ -224,12 +230,28 @@ class _Handler(BaseHTTPRequestHandler):
                 "frames": frames, "resume_frame": resume,
                 "seconds_spent_done": float(sum(done_secs))}
 
-    def _frame(self, frame):
+    def _centre_query(self):
+        """(u, v) of ``?u=..&v=..`` (the annotator's click in the overview), or None."""
+        from urllib.parse import parse_qs
+        q = parse_qs(self.path.split("?", 1)[1]) if "?" in self.path else {}
+        if not q:
+            return None
+        try:
+            u, v = float(q["u"][0]), float(q["v"][0])
+        except (KeyError, ValueError, IndexError):
+            raise _Refused(HTTPStatus.BAD_REQUEST, "u, v: expected numbers (?u=..&v=..)") from None
+        return u, v
+
+    def _frame(self, frame, centre=None):
         srv = self.server
         lab = srv.store.get(frame)
+        try:
+            crop = srv.dataset.crop_window(frame, centre)
+        except ValueError as exc:
+            raise _Refused(HTTPStatus.BAD_REQUEST, str(exc)) from None
         return {"ok": True, "frame": frame, "image": f"/frames/{frame:06d}.png",
                 "width_px": srv.dataset.width_px, "height_px": srv.dataset.height_px,
-                "crop": srv.dataset.crop_window(frame).to_dict(),
+                "crop": crop.to_dict(),
                 "label": lab.to_dict() if lab else None}
 
     def _review(self, frame):
@@ -238,6 +260,11 @@ class _Handler(BaseHTTPRequestHandler):
         if lab is None or not lab.done:
             raise _Refused(HTTPStatus.FORBIDDEN,
                            f"frame {frame}: review shows ground truth only after you mark the frame done")
+        if not lab.decided:
+            raise _Refused(HTTPStatus.FORBIDDEN,
+                           f"frame {frame}: review shows ground truth only once both tips are placed or marked "
+                           "out of frame")
+        srv.store.mark_reviewed(frame)  # from now on, edits of this frame's label are recorded as such
         gt = srv.dataset.groundtruth_tips(frame)
         automatic = []
         sources = list(srv.automatic_files) + sorted(srv.store.dir.glob(f"{_AUTO_PREFIX}*.csv"))
@@ -316,11 +343,12 @@ def _reject_constant(name):
 
 
 def make_server(dataset_root, annotator: str, *, host: str = "127.0.0.1", port: int = 0,
-                automatic=()) -> LabelServer:
+                automatic=(), detections=None) -> LabelServer:
     """Open ``dataset_root`` for ``annotator`` and bind the server (``port=0`` picks a free port).
 
     ``automatic``: CSV files of automatic tips (``vsaa wingtips`` output or label CSVs) shown in review
-    mode only; ``DIR/labels/auto*.csv`` are shown too.
+    mode only; ``DIR/labels/auto*.csv`` are shown too. ``detections``: a ``vsaa detect`` file whose best
+    declared detection centres each frame's crop (otherwise the annotator clicks the overview).
 
     Raises
     ------
@@ -333,7 +361,7 @@ def make_server(dataset_root, annotator: str, *, host: str = "127.0.0.1", port: 
     for p in automatic:
         if not Path(p).is_file():
             raise ValueError(f"--automatic: {str(p)!r} is not a file")
-    dataset = LabelDataset(dataset_root)
+    dataset = LabelDataset(dataset_root, detections=detections)
     store = LabelStore(dataset.root, annotator)
     try:
         return LabelServer((host, port), dataset, store, automatic)

@@ -10,6 +10,9 @@ seconds_spent, labelled_at`` (the SPEC §5 set), then the tool's own ``done, lef
   any, is the annotator's estimate) or ``out_of_frame`` (no position).
 - ``seconds_spent``: active time on the frame; ``labelled_at``: UTC ISO 8601 time of the last change;
   ``done``: 1 when the annotator marked the frame finished.
+- ``reviewed_at``: UTC time the ground truth of the frame was first shown to this annotator (review
+  mode; set by the server, never by the page, and kept through every later save);
+  ``edited_after_review``: 1 once the tips or ``done`` changed after that (the label is no longer blind).
 
 Every change rewrites the whole file into a temporary file in the same folder, fsyncs it and
 ``os.replace``s it over the old one, so a crash leaves either the old or the new file, never a torn one.
@@ -46,7 +49,7 @@ __all__ = [
 
 SPEC_COLUMNS = ["frame", "left_u", "left_v", "right_u", "right_v", "left_visible", "right_visible",
                 "annotator", "seconds_spent", "labelled_at"]
-COLUMNS = SPEC_COLUMNS + ["done", "left_state", "right_state"]
+COLUMNS = SPEC_COLUMNS + ["done", "left_state", "right_state", "reviewed_at", "edited_after_review"]
 TIP_STATES = ("visible", "hidden", "out_of_frame")
 ANNOTATOR_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
 MAX_SECONDS = 1e7
@@ -99,11 +102,19 @@ class FrameLabel:
     seconds_spent: float = 0.0
     labelled_at: str = ""
     annotator: str = ""
+    reviewed_at: str = ""
+    edited_after_review: bool = False
+
+    @property
+    def decided(self) -> bool:
+        """Both tips placed or marked out of frame (what a frame needs before its ground truth is shown)."""
+        return all(t.placed or t.state == "out_of_frame" for t in (self.left, self.right))
 
     def to_dict(self) -> dict:
         return {"frame": self.frame, "left": self.left.to_dict(), "right": self.right.to_dict(),
                 "done": self.done, "seconds_spent": self.seconds_spent, "labelled_at": self.labelled_at,
-                "annotator": self.annotator}
+                "annotator": self.annotator, "reviewed_at": self.reviewed_at,
+                "edited_after_review": self.edited_after_review}
 
     def to_row(self) -> dict:
         def num(x, nd=4):
@@ -113,7 +124,8 @@ class FrameLabel:
                 "left_visible": str(self.left.visible_flag), "right_visible": str(self.right.visible_flag),
                 "annotator": self.annotator, "seconds_spent": num(self.seconds_spent, 2),
                 "labelled_at": self.labelled_at, "done": str(int(self.done)),
-                "left_state": self.left.state, "right_state": self.right.state}
+                "left_state": self.left.state, "right_state": self.right.state,
+                "reviewed_at": self.reviewed_at, "edited_after_review": str(int(self.edited_after_review))}
 
 
 class _Bad(ValueError):
@@ -202,29 +214,54 @@ def read_labels(path) -> dict[int, FrameLabel]:
     A tip without ``*_state`` is ``visible`` when ``*_visible`` is 1, else ``hidden`` (placed) or
     ``out_of_frame`` (not placed).
     """
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            return _read_label_rows(path, csv.DictReader(fh))
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a text (UTF-8) label CSV") from None
+    except csv.Error as exc:
+        raise ValueError(f"{path}: not a readable label CSV ({exc})") from None
+
+
+def _read_label_rows(path, reader) -> dict[int, FrameLabel]:
     out: dict[int, FrameLabel] = {}
-    with open(path, newline="", encoding="utf-8") as fh:
-        reader = csv.DictReader(fh)
-        missing = [c for c in SPEC_COLUMNS if c not in (reader.fieldnames or [])]
-        if missing:
-            raise ValueError(f"{path}: missing columns {missing}")
-        for row in reader:
+    missing = [c for c in SPEC_COLUMNS if c not in (reader.fieldnames or [])]
+    if missing:
+        raise ValueError(f"{path}: missing columns {missing}")
+    for n, row in enumerate(reader, start=2):
+        if None in row or any(v is None for v in row.values()):
+            raise ValueError(f"{path}: row {n} has {'more' if None in row else 'fewer'} cells than the header")
+        try:
             frame = int(row["frame"])
-            tips = []
-            for side in ("left", "right"):
-                u, v = _cell_float(row[f"{side}_u"]), _cell_float(row[f"{side}_v"])
-                if u is None or v is None:
-                    u = v = None
-                state = (row.get(f"{side}_state") or "").strip()
-                if state not in TIP_STATES:
-                    vis = (row.get(f"{side}_visible") or "0").strip().lower() in ("1", "true", "2")
-                    state = "visible" if vis else ("hidden" if u is not None else "out_of_frame")
-                tips.append(Tip(u=u, v=v, state=state))
-            secs = _cell_float(row.get("seconds_spent")) or 0.0
-            done = (row.get("done") or "0").strip().lower() in ("1", "true")
-            out[frame] = FrameLabel(frame=frame, left=tips[0], right=tips[1], done=done,
-                                    seconds_spent=secs, labelled_at=row.get("labelled_at") or "",
-                                    annotator=row.get("annotator") or "")
+            if frame < 0:
+                raise ValueError
+        except ValueError:
+            raise ValueError(f"{path}: row {n}, column frame: {row['frame']!r} is not allowed; expected an "
+                             "integer >= 0") from None
+        for c in ("left_u", "left_v", "right_u", "right_v", "seconds_spent"):
+            try:
+                _cell_float(row.get(c))
+            except ValueError:
+                raise ValueError(f"{path}: row {n}, column {c}: {row[c]!r} is not allowed; expected a number "
+                                 "or empty") from None
+        tips = []
+        for side in ("left", "right"):
+            u, v = _cell_float(row[f"{side}_u"]), _cell_float(row[f"{side}_v"])
+            if u is None or v is None:
+                u = v = None
+            state = (row.get(f"{side}_state") or "").strip()
+            if state not in TIP_STATES:
+                vis = (row.get(f"{side}_visible") or "0").strip().lower() in ("1", "true", "2")
+                state = "visible" if vis else ("hidden" if u is not None else "out_of_frame")
+            tips.append(Tip(u=u, v=v, state=state))
+        secs = _cell_float(row.get("seconds_spent")) or 0.0
+        done = (row.get("done") or "0").strip().lower() in ("1", "true")
+        out[frame] = FrameLabel(frame=frame, left=tips[0], right=tips[1], done=done,
+                                seconds_spent=secs, labelled_at=row.get("labelled_at") or "",
+                                annotator=row.get("annotator") or "",
+                                reviewed_at=(row.get("reviewed_at") or "").strip(),
+                                edited_after_review=(row.get("edited_after_review") or "0").strip().lower()
+                                in ("1", "true"))
     return out
 
 
@@ -237,9 +274,23 @@ def _csv_line(label: FrameLabel) -> str:
 _HEADER = ",".join(COLUMNS) + "\n"
 
 
+def _file_mode(path: Path) -> int:
+    """The label file's own permissions, else the dataset's (its metadata.json), else the umask's."""
+    for p in (path, path.parent.parent / "metadata.json", path.parent.parent / "groundtruth.csv"):
+        try:
+            return p.stat().st_mode & (0o7777 if p == path else 0o666)
+        except OSError:
+            continue
+    um = os.umask(0)
+    os.umask(um)
+    return 0o666 & ~um
+
+
 def _atomic_write_text(path: Path, text: str) -> None:
+    mode = _file_mode(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.chmod(tmp, mode)  # mkstemp makes 0600 files; keep the dataset's mode
         with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
             fh.write(text)
             fh.flush()
@@ -276,8 +327,10 @@ class LabelStore:
     def __init__(self, dataset_root, annotator: str, *, lock: bool = True):
         self.annotator = validate_annotator(annotator)
         self.dir = labels_dir(dataset_root)
-        self.dir.mkdir(exist_ok=True)
         self.path = self.dir / f"{annotator}.csv"
+        if self.path.exists():
+            read_labels(self.path)  # a damaged file is refused before anything is created beside it
+        self.dir.mkdir(exist_ok=True)
         self._mutex = threading.Lock()
         self._lock_fh = None
         if lock:
@@ -311,18 +364,37 @@ class LabelStore:
 
     def put(self, label: FrameLabel) -> FrameLabel:
         """Store ``label`` (annotator forced to this store's) and rewrite the file atomically."""
-        label = replace(label, annotator=self.annotator)
-        line = _csv_line(label)
         with self._mutex:
-            for f, lab in self.labels.items():  # rows added behind the store's back (tests, tools)
-                if f not in self._lines:
-                    self._lines[f] = _csv_line(lab)
-            lines = dict(self._lines)
-            lines[label.frame] = line
-            _atomic_write_text(self.path, _HEADER + "".join(lines[f] for f in sorted(lines)))
-            self._lines = lines
-            self.labels = {**self.labels, label.frame: label}
+            old = self.labels.get(label.frame)
+            label = replace(label, annotator=self.annotator)
+            if old is not None and old.reviewed_at:  # the page cannot clear the trace of a review
+                changed = (old.left, old.right, old.done) != (label.left, label.right, label.done)
+                label = replace(label, reviewed_at=old.reviewed_at,
+                                edited_after_review=old.edited_after_review or changed)
+            self._write_with(label)
         return label
+
+    def mark_reviewed(self, frame: int) -> FrameLabel:
+        """Record (once) that the ground truth of ``frame`` was shown; returns the label."""
+        with self._mutex:
+            lab = self.labels[frame]
+            if not lab.reviewed_at:
+                now = _dt.datetime.now(_dt.UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+                lab = replace(lab, reviewed_at=now)
+                self._write_with(lab)
+            return lab
+
+    def _write_with(self, label: FrameLabel) -> None:
+        """Rewrite the file with ``label`` in place of its frame's row (caller holds the mutex)."""
+        line = _csv_line(label)
+        for f, lab in self.labels.items():  # rows added behind the store's back (tests, tools)
+            if f not in self._lines:
+                self._lines[f] = _csv_line(lab)
+        lines = dict(self._lines)
+        lines[label.frame] = line
+        _atomic_write_text(self.path, _HEADER + "".join(lines[f] for f in sorted(lines)))
+        self._lines = lines
+        self.labels = {**self.labels, label.frame: label}
 
     def snapshot(self) -> dict[int, FrameLabel]:
         with self._mutex:

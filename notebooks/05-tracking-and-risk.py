@@ -32,6 +32,7 @@ dataset_dirs = ["tests/fixtures", "datasets/rendered"]
 quick = True
 out_dir = "reports/notebooks/05-tracking-and-risk"
 condition = "subpixel"     # pixel condition of the simulated measurements (vsaa.camera.measure)
+track_benchmark_dir = "reports/tracking-suite"  # written by `vsaa track-benchmark datasets/suite` (section 5)
 runs = None                # Monte Carlo runs per encounter (None: 4 quick, 50 full)
 seed = 0
 
@@ -264,3 +265,77 @@ if nbu.needs("encounter", "Tracking on rendered frames", enc, dataset_dirs):
                  "end to end on rendered data, not how well the filter converges.")
 for p in problems:
     print("note:", p)
+
+# %% [markdown]
+# ## 5. Encounter-level evaluation on the suite (issue 14)
+# `vsaa track-benchmark datasets/suite --out reports/tracking-suite` runs the tracker on every encounter of the
+# suite and writes `tracking.md` and its tables; this section only loads and plots them. The booklet gives no
+# tracking figure; beside ours stand the statements it does make (thesis 1.2 on α near the horizon) and the
+# literature's alert figures: an NMAC (500 ft horizontal, 100 ft vertical) must be alerted ≥ 12.5 s before CPA
+# (the FAA's human-pilot response time); QUT's flight trials gave 8–10 s of warning at 400–900 m.
+# Measurement sources: ground-truth tips rounded to pixels with the plain (`gt_tips`) or the wing size model
+# (`gt_tips_wing`, α with its own σ), the size-free method of Bauer et al. (`bauer`), and automatic
+# measurements on rendered frames where the benchmark has them. Without a report (the quick test run) a tiny one
+# is made here on two encounters by the same package function.
+
+# %%
+from pathlib import Path as _Path
+
+from evaluation.tracking.benchmark import run_track_benchmark
+from evaluation.tracking.encounters import EncounterEvalOptions
+
+tb = nbu.resolve(track_benchmark_dir)
+if not (tb / "tracking.json").is_file():
+    tb = _Path(out) / "track-benchmark"
+    nbu.note(f"No report in `{track_benchmark_dir}`: a quick one (2 runs, 2 encounters) is written to `{tb}`.")
+    run_track_benchmark(nbu.resolve("datasets/suite"), tb,
+                        EncounterEvalOptions(runs=2, risk_samples=100, sources=("gt_tips", "gt_tips_wing", "bauer")),
+                        only=["nmac-headon-straight-wvga", "nearmiss-headon-straight-wvga"],
+                        command="(notebook 05, quick)")
+tb_steps = pd.read_csv(tb / "steps.csv.gz")
+tb_conf = pd.read_csv(tb / "confusion.csv")
+tb_enc = pd.read_csv(tb / "encounters.csv")
+tb_goals = pd.read_csv(tb / "goals.csv")
+tb_wing = pd.read_csv(tb / "wing_vs_plain.csv")
+nbu.show(tb_goals, "{:.3g}")
+nbu.show(tb_conf, "{:.3g}")
+
+# %%
+fig, axes = plt.subplots(1, 2, figsize=(13, 4.2))
+edges = np.array([100, 200, 300, 400, 500, 700, 1000, 1400, 2000, 3000])
+for src, g in tb_steps.groupby("source", sort=False):
+    g = g[g.range_err_pct.notna()]
+    b = np.digitize(g.true_range_m, edges)
+    x = [np.sqrt(edges[i - 1] * edges[i]) for i in range(1, len(edges)) if (b == i).sum() >= 5]
+    r = [np.median(np.abs(g.range_err_pct[b == i])) for i in range(1, len(edges)) if (b == i).sum() >= 5]
+    t = [np.nanmedian(np.abs(g.ttc_err_s[b == i])) for i in range(1, len(edges)) if (b == i).sum() >= 5]
+    axes[0].plot(x, r, "o-", label=src)
+    axes[1].plot(x, t, "o-", label=src)
+axes[0].axhline(5, c="k", ls="--", lw=0.8, label="goal 5 %")
+axes[1].axhline(1, c="k", ls="--", lw=0.8, label="goal 1 s")
+axes[0].set(xscale="log", yscale="log", xlabel="true range (m)", ylabel="median |range error| (%)",
+            title="range error vs true range")
+axes[1].set(xscale="log", yscale="log", xlabel="true range (m)", ylabel="median |TTC error| (s)",
+            title="time-to-CPA error vs true range")
+for ax in axes:
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3, which="both")
+nbu.savefig(fig, "fig_suite_error_vs_range")
+plt.show()
+
+# %%
+fig, ax = plt.subplots(figsize=(11, 3.8))
+g = tb_enc[tb_enc.source == "gt_tips"].reset_index(drop=True)
+colors = np.where(g.nmac_truth, "tab:red", "tab:blue")
+ax.bar(range(len(g)), g.median_ttc_at_first_alert_s.fillna(0), color=colors)
+ax.axhline(12.5, c="k", ls="--", lw=0.8, label="alert due >= 12.5 s before CPA (NMAC)")
+ax.set_xticks(range(len(g)), g.encounter, rotation=30, ha="right", fontsize=7)
+ax.set(ylabel="time to CPA at first alert (s); 0 = none",
+       title="gt_tips: first alert per encounter (red: NMAC, blue: no NMAC)")
+ax.legend(fontsize=7)
+nbu.savefig(fig, "fig_suite_alerts")
+plt.show()
+nbu.show(tb_wing, "{:.3g}")
+gt = tb_conf[(tb_conf.source == "gt_tips") & (tb_conf.role == "all")]
+nbu.record(suite_true_alerts=int(gt.true_alerts.sum()), suite_nmac_runs=int(gt.nmac_runs.sum()),
+           suite_false_alerts=int(gt.false_alerts.sum()), suite_report=str(tb))

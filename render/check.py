@@ -303,11 +303,53 @@ def check_flyover(root: Path, max_step: int = 3, tol_cpar: float = 0.1, max_pair
                         "errors_deg": [float(e) for e in errs]}, details)
 
 
+def _check_readable(root: Path) -> None:
+    """Files the checks parse must parse: else one DatasetError naming the file and field (exit 2), not a
+    traceback half-way through the checks."""
+    import pandas as pd
+
+    from vsaa.dataset import DatasetError, read_csv_checked, read_json_object
+
+    meta_p = root / "metadata.json"
+    if meta_p.is_file():
+        meta = read_json_object(meta_p)
+        cs = meta.get("checksums")
+        if not isinstance(cs, dict) or not isinstance(cs.get("files"), dict) or not all(
+                isinstance(k, str) and isinstance(v, str) for k, v in cs["files"].items()):
+            raise DatasetError(f"{meta_p}: checksums.files is missing or not an object of path: sha256 strings")
+        if not isinstance(meta.get("kind", ""), str):
+            raise DatasetError(f"{meta_p}: kind = {meta['kind']!r} is not allowed; expected a string")
+    gt_p = root / "groundtruth.csv"
+    if not gt_p.is_file():
+        raise DatasetError(f"{gt_p}: groundtruth.csv is missing")
+    gt = read_csv_checked(gt_p, "groundtruth.csv")
+    need = ["frame"]
+    if meta_p.is_file() and meta.get("kind") in ("encounter", "sweep"):
+        need += ["left_u", "left_v", "right_u", "right_v", "left_visible", "right_visible", "alpha_true_deg"]
+    missing = [c for c in need if c not in gt.columns]
+    if missing:
+        raise DatasetError(f"{gt_p}: missing columns {missing}")
+    for c in need:
+        v = pd.to_numeric(gt[c], errors="coerce")
+        bad = v.isna() & gt[c].notna()
+        if c == "frame":
+            bad |= v.isna() | (v % 1 != 0) | (v < 0)
+        if bad.any():
+            i = int(np.argmax(bad.to_numpy()))
+            raise DatasetError(f"{gt_p}: row {i + 2}, column {c}: {gt[c].iloc[i]!r} is not a number")
+    if (root / "targets.csv").is_file():
+        tp = read_csv_checked(root / "targets.csv", "targets.csv")
+        missing = [c for c in ("frame", "target_id", "u", "v") if c not in tp.columns]
+        if missing:
+            raise DatasetError(f"{root / 'targets.csv'}: missing columns {missing}")
+
+
 def check_dataset(root, flyover_tol_cpar: float = 0.1) -> CheckReport:
     """All checks that apply to the dataset's kind (``flyover_tol_cpar``: SPEC §6.3 default 0.1)."""
     root = Path(root)
     if not root.is_dir():
         raise FileNotFoundError(f"{root}: no such dataset folder")
+    _check_readable(root)
     results = [check_files(root)]
     if not results[0].ok and not (root / "metadata.json").is_file():
         return CheckReport(root, results)

@@ -59,6 +59,8 @@ def run_render(args) -> int:
     sc = apply_overrides(sc, RenderOverrides(samples=args.samples, resolution_scale=args.resolution_scale,
                                              device=args.device, seed=args.seed, threads=args.threads))
     progress = not (args.no_progress or getattr(args, "quiet", False))
+    if not (args.workers > 1 or args.scheduler):
+        return _render_supervised(sc, args.out, args.frames, progress)
     try:
         if args.workers > 1 or args.scheduler:
             from vsaa.fanout import FanoutOptions
@@ -79,6 +81,41 @@ def run_render(args) -> int:
     state = "complete" if res.complete else "incomplete (other shards missing)"
     print(f"vsaa render: {len(res.rendered)} frames rendered, {len(res.skipped)} already there, dataset "
           f"{state}: {res.out} ({res.seconds_per_frame:.2f} s/frame)", file=sys.stderr)
+    return 0
+
+
+def _render_supervised(sc, out, frames, progress) -> int:
+    """Serial render in a Blender child this process supervises (Ctrl-C stops it cleanly: exit 130)."""
+    import signal
+    from pathlib import Path
+
+    from vsaa.scenario import plan_frames
+
+    from . import writer
+    from .engine import parse_frame_range, renderer_settings
+    from .supervise import Interrupted, render_in_child
+
+    out = Path(out)
+    plan = plan_frames(sc)
+    parse_frame_range(frames, plan.n_frames)
+    # Refuse another dataset's folder here already, before a Blender process starts.
+    writer.check_dataset_identity(out, sc.resolved(), renderer_settings(sc), writer.groundtruth_text(plan))
+    try:
+        res = render_in_child(sc.resolved(), out, frames=frames, progress=progress)
+    except Interrupted as exc:
+        print(f"vsaa render: interrupted ({exc}); finished frames are kept in {out}, nothing half-written; "
+              "rerun the same command to resume", file=sys.stderr)
+        return exc.exit_code
+    if res.returncode < 0:
+        print(f"vsaa render: error: the Blender process died ({signal.Signals(-res.returncode).name}); finished "
+              f"frames are kept in {out}; rerun to resume", file=sys.stderr)
+        return 1
+    if res.returncode != 0 or res.result is None:
+        return res.returncode or 1
+    r = res.result
+    state = "complete" if r["complete"] else "incomplete (other shards missing)"
+    print(f"vsaa render: {len(r['rendered'])} frames rendered, {len(r['skipped'])} already there, dataset "
+          f"{state}: {r['out']} ({r['seconds_per_frame']:.2f} s/frame)", file=sys.stderr)
     return 0
 
 

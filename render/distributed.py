@@ -106,11 +106,12 @@ def render_distributed(sc: Scenario, out, *, frames: str | None = None, fanout: 
 
     from vsaa.commands import _drop_none
 
-    from .engine import parse_frame_range, render_dataset
+    from .engine import parse_frame_range, render_dataset, renderer_settings
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     plan = plan_frames(sc)
+    writer.check_dataset_identity(out, sc.resolved(), renderer_settings(sc), writer.groundtruth_text(plan))
+    out.mkdir(parents=True, exist_ok=True)
     rng = parse_frame_range(frames, plan.n_frames)
     todo = [i for i in rng if not writer.frame_done(out, i)]
     workers = max(1, fanout.workers)

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vsaa.dataset import remove_stale_temp_files
 from vsaa.scenario import Scenario, plan_frames
 
 from . import writer
@@ -135,68 +136,21 @@ class RenderResult:
 
 
 def build_scene(sc: Scenario, plan, settings_dict: dict):
-    """Create the one Blender scene of a run (imports bpy)."""
-    from assets.cessna172 import build_cessna172
-    from assets.terrain import (
-        TerrainOptions,
-        build_detail_textures,
-        build_heightfield,
-        build_landcover_texture,
-        scatter_objects,
-    )
-
-    from .scene import BlenderScene, RenderSettings, SkyOptions
+    """Create the one Blender scene of a run (imports bpy); its content is :func:`render.world.build_world`."""
+    from .scene import BlenderScene, RenderSettings
+    from .world import build_world
 
     rs = RenderSettings(samples=settings_dict["samples"], adaptive_threshold=settings_dict["adaptive_threshold"],
                         denoise=settings_dict["denoise"], device=settings_dict["device"],
                         seed=int(settings_dict["seed"]), threads=settings_dict["threads"],
                         max_bounces=settings_dict["max_bounces"], filter_width_px=settings_dict["filter_width_px"])
     bs = BlenderScene(plan.camera, rs)
-    s = sc.scene
-    sky = SkyOptions(sun_elevation_deg=s.sun_elevation_deg, sun_azimuth_deg=s.sun_azimuth_deg,
-                     sky_type="SINGLE_SCATTERING" if s.sky == "nishita_single" else "MULTIPLE_SCATTERING",
-                     aerosol_density=1.0 + 4.0 * s.haze)
-    alt = float(-np.mean([c.centre[2] for c in plan.cam_from_world]))
-    bs.add_sky(sky, camera_altitude_m=alt, clouds=s.clouds, seed=sc.seed)
-    info = {"sky": sky.to_dict(), "clouds": s.clouds}
-    if sc.kind == "calibration":
-        bs.add_targets(plan.targets)
-    else:
-        if s.terrain:
-            size = float(min(s.terrain_size_m, 24000.0))
-            topts = TerrainOptions(size_m=size, spacing_m=max(5.0, size / 400.0), relief_scale=s.terrain_relief_scale,
-                                   micro_relief_m=s.micro_relief_m, offset_n_m=s.terrain_offset_n_m,
-                                   offset_e_m=s.terrain_offset_e_m)
-            hf = build_heightfield(topts, seed=sc.seed)
-            tex = build_landcover_texture(hf, topts, seed=sc.seed)
-            n_obj = int(min(4000, s.objects_per_km2 * (size / 1000.0) ** 2))
-            scat = scatter_objects(hf, n_trees=int(0.8 * n_obj), n_buildings=n_obj - int(0.8 * n_obj), seed=sc.seed)
-            bs.add_terrain(hf, tex, scatter=scat, detail=build_detail_textures())
-            info["terrain"] = {**topts.__dict__, "dem": "matplotlib jacksboro_fault_dem.npz",
-                               "dem_window_rows_cols": list(hf.dem_window), "n_objects": n_obj,
-                               "height_range_m": [float(hf.height_m.min()), float(hf.height_m.max())]}
-            _warn_low_clearance(plan, hf)
-        else:
-            bs.add_ground_plane()
-            info["terrain"] = "flat ground plane at height 0"
-        if plan.intruder_world_from_body is not None:
-            bs.add_intruder(build_cessna172())
-            info["intruder_model"] = "assets.cessna172 (vsaa.aircraft.CESSNA172 dimensions)"
+    try:
+        info = build_world(bs, sc, plan)
+    except BaseException:
+        bs.close()
+        raise
     return bs, info
-
-
-def _warn_low_clearance(plan, hf):
-    from scipy.interpolate import RegularGridInterpolator
-
-    C = np.array([c.centre for c in plan.cam_from_world])
-    inside = (np.abs(C[:, 0]) < hf.north_m[-1]) & (np.abs(C[:, 1]) < hf.east_m[-1])
-    if not inside.any():
-        return
-    g = RegularGridInterpolator((hf.north_m, hf.east_m), hf.height_m)(C[inside, :2])
-    clearance = -C[inside, 2] - g
-    if clearance.min() < 20.0:
-        log.warning("camera only %.1f m above the terrain at some frames (terrain relief); consider "
-                    "scene.terrain_relief_scale < 1 or a higher own.altitude_m", clearance.min())
 
 
 def render_dataset(sc: Scenario, out, frames: str | None = None, progress: bool = True,
@@ -227,8 +181,11 @@ def render_dataset(sc: Scenario, out, frames: str | None = None, progress: bool 
     resolved = sc.resolved()
     settings = renderer_settings(sc)
     signature = writer.run_signature(resolved, settings)
+    writer.check_dataset_identity(out, resolved, settings, writer.groundtruth_text(plan))  # before any write
     out.mkdir(parents=True, exist_ok=True)
-    writer.check_or_write_manifest(out, signature, {"scenario_name": sc.name, "n_frames": plan.n_frames})
+    remove_stale_temp_files(out)  # left by killed runs; a live writer's are tagged with its pid and kept
+    writer.check_or_write_manifest(out, signature, {"scenario_name": sc.name, "n_frames": plan.n_frames},
+                                   resolved, settings)
     writer.write_static_files(out, plan)
     todo = [i for i in todo_range if not writer.frame_done(out, i)]
     skipped = [i for i in todo_range if i not in set(todo)]
@@ -281,13 +238,12 @@ def _finalise(out: Path, sc: Scenario, plan, settings: dict, info: dict):
     writer.write_coco(out, plan, sc.kind)
     extra = {"scene": info, "camera_model": _camera_model(sc).to_dict(),
              "intruder_geometry": None, "blender_camera": None}
-    from vsaa.aircraft import CESSNA172
-
     from .camera_params import blender_camera_params
 
     extra["blender_camera"] = blender_camera_params(plan.camera).to_dict()
     if plan.intruder_world_from_body is not None:
-        extra["intruder_geometry"] = CESSNA172.to_dict()
+        extra["intruder_geometry"] = {**sc.intruder.aircraft().to_dict(), "model": sc.intruder.model,
+                                      "livery": sc.intruder.livery}
     if (out / writer.SCENE_INFO).is_file():  # the same for every shard
         extra["scene"] = json.loads((out / writer.SCENE_INFO).read_text())
     writer.finalise_metadata(out, plan, sc.resolved(), settings, extra)

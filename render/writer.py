@@ -32,6 +32,7 @@ from vsaa.dataset import (
 __all__ = [
     "MANIFEST",
     "all_frames_done",
+    "check_dataset_identity",
     "check_or_write_manifest",
     "checksum_paths",
     "finalise_metadata",
@@ -64,17 +65,161 @@ def run_signature(resolved_scenario: dict, renderer: dict) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
-def check_or_write_manifest(out: Path, signature: str, info: dict) -> None:
-    """Refuse to mix runs of different scenarios/settings in one folder (shards must agree)."""
+def check_or_write_manifest(out: Path, signature: str, info: dict, resolved_scenario: dict | None = None,
+                            renderer: dict | None = None) -> None:
+    """Refuse to mix runs of different scenarios/settings in one folder (shards must agree).
+
+    The manifest records the signature and, since issue 16, the resolved scenario and renderer settings
+    themselves, so that a resume compares values (defaults of fields added since are filled in) and
+    names the keys that differ.
+    """
     p = out / MANIFEST
     if p.is_file():
         old = json.loads(p.read_text())
-        if old.get("signature") != signature:
+        if resolved_scenario is not None and isinstance(old.get("scenario"), dict):
+            _compare_recorded(out, p, old["scenario"], old.get("renderer"), old["scenario"].get("seed"),
+                              resolved_scenario, renderer or {})
+        elif old.get("signature") != signature and not (out / "metadata.json").is_file():
+            # (a legacy manifest holds only the hash; with metadata.json, check_dataset_identity compared
+            # the recorded values, which survive fields added to the scenario model since)
             raise ValueError(f"--out: {out} holds frames of another scenario or other render settings "
                              f"(signature {old.get('signature', '?')[:12]} != {signature[:12]}); use an empty "
                              "folder, or the same scenario and options to resume")
         return
-    atomic_write_text(p, json.dumps({"signature": signature, **info}, indent=1, sort_keys=True) + "\n")
+    rec = {"signature": signature, **info}
+    if resolved_scenario is not None:
+        rec.update(scenario=resolved_scenario, renderer=renderer or {})
+    atomic_write_text(p, json.dumps(rec, indent=1, sort_keys=True, default=str) + "\n")
+
+
+_HINT = "use an empty folder, or the same scenario, seed and options to resume"
+
+
+def _compare_recorded(out: Path, source: Path, rec_scenario: dict, rec_renderer, rec_seed, resolved_scenario: dict,
+                      renderer: dict) -> None:
+    """Raise ValueError naming the first differing keys when a recorded run is not this run."""
+    mine = json.loads(json.dumps(resolved_scenario, default=str))
+    rec_cmp = json.loads(json.dumps(_re_resolved(rec_scenario), default=str))
+    for d in (mine, rec_cmp):
+        d.get("render", {}).pop("threads", None)
+    rec_rend = rec_renderer if isinstance(rec_renderer, dict) else {}
+    rend_diff = {k for k in set(rec_rend) & set(renderer) if k != "threads" and rec_rend[k] != renderer[k]}
+    seed_diff = rec_seed is not None and rec_seed != resolved_scenario.get("seed")
+    if rec_cmp == mine and not rend_diff and not seed_diff:
+        return
+    if rec_cmp != mine:
+        what = _identity_diff({"scenario": rec_cmp}, {"scenario": mine})
+    elif seed_diff:
+        what = f"seed: recorded {rec_seed!r}, this run {resolved_scenario.get('seed')!r}"
+    else:
+        what = _identity_diff({k: rec_rend[k] for k in rend_diff}, {k: renderer[k] for k in rend_diff})
+    raise ValueError(f"--out: {out} holds another dataset (another scenario, seed or render settings; "
+                     f"{source.name}: {what}); {_HINT}")
+
+
+def _flatten(d, prefix=""):
+    if isinstance(d, dict):
+        items = {}
+        for k, v in d.items():
+            items.update(_flatten(v, f"{prefix}{k}."))
+        return items
+    return {prefix[:-1]: d}
+
+
+def _identity_diff(recorded: dict, requested: dict, limit: int = 3) -> str:
+    """``key: recorded R, this run Q`` for the first few keys that differ."""
+    a, b = _flatten(recorded), _flatten(requested)
+    keys = [k for k in sorted(set(a) | set(b)) if k != "render.threads" and a.get(k, "<absent>") != b.get(k, "<absent>")]
+    parts = [f"{k}: recorded {a.get(k, '<absent>')!r}, this run {b.get(k, '<absent>')!r}" for k in keys[:limit]]
+    if len(keys) > limit:
+        parts.append(f"and {len(keys) - limit} more")
+    return "; ".join(parts) or "render settings differ"
+
+
+def _re_resolved(scenario: dict) -> dict:
+    """A recorded resolved scenario with today's defaults filled in (fields added since it was written)."""
+    from vsaa.scenario import ScenarioError, parse_scenario
+
+    try:
+        return parse_scenario(scenario, source="metadata.json").resolved()
+    except (ScenarioError, TypeError):
+        return scenario
+
+
+def check_dataset_identity(out: Path, resolved_scenario: dict, renderer: dict, groundtruth_text: str) -> None:
+    """Refuse, before any file is touched, to render into a folder that holds another dataset.
+
+    The guard rests on what the dataset itself records (docs/dataset_identity.md): the resolved
+    scenario (seed included) and renderer settings in ``metadata.json``; for an unfinished render the
+    run signature in ``render_manifest.json``; and where neither exists, ``groundtruth.csv`` must be
+    the one this run would write and no frame or mask may be there.
+
+    Raises
+    ------
+    ValueError
+        Naming the folder, the file that says so and the first differing keys.
+    """
+    out = Path(out)
+    if not out.exists():
+        parent = out.parent
+        while not parent.exists() and parent != parent.parent:
+            parent = parent.parent
+        if not parent.is_dir():
+            raise ValueError(f"--out: {out} is not allowed; {parent} is a file, not a folder")
+        return
+    if not out.is_dir():
+        raise ValueError(f"--out: {out} is a file, not a dataset folder")
+    hint = _HINT
+    meta_p = out / "metadata.json"
+    if meta_p.exists():
+        try:
+            meta = json.loads(meta_p.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ValueError(f"--out: {meta_p} is unreadable ({type(exc).__name__}: {str(exc)[:80]}), so what "
+                             f"the folder holds cannot be verified; {hint}") from None
+        if not isinstance(meta, dict) or not isinstance(meta.get("scenario"), dict):
+            raise ValueError(f"--out: {meta_p} records no resolved 'scenario', so what the folder holds cannot "
+                             f"be verified; {hint}")
+        _compare_recorded(out, meta_p, meta["scenario"], meta.get("renderer"), meta.get("seed"),
+                          resolved_scenario, renderer)
+    man = out / MANIFEST
+    if man.exists():
+        try:
+            old = json.loads(man.read_text(encoding="utf-8"))
+            sig = old.get("signature") if isinstance(old, dict) else None
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+            old, sig = None, None
+        if not isinstance(sig, str):
+            raise ValueError(f"--out: {man} is unreadable or has no 'signature', so what the folder holds cannot "
+                             f"be verified; {hint}")
+        signature = run_signature(resolved_scenario, renderer)
+        if isinstance(old.get("scenario"), dict):  # values recorded: compare them (and name the keys)
+            _compare_recorded(out, man, old["scenario"], old.get("renderer"), old["scenario"].get("seed"),
+                              resolved_scenario, renderer)
+        elif sig != signature and not meta_p.exists():  # legacy manifest: metadata.json, if any, decided
+            raise ValueError(f"--out: {out} holds frames of another scenario or other render settings "
+                             f"({man.name}: signature {sig[:12]} != {signature[:12]}); {hint}")
+    if meta_p.exists() or man.exists():
+        return
+    # Neither record: only a folder without frames whose ground truth (if any) is ours may be reused.
+    pngs = sorted(p for d in ("frames", "masks") if (out / d).is_dir() for p in (out / d).glob("*.png"))
+    if pngs:
+        raise ValueError(f"--out: {out} holds frames ({pngs[0].relative_to(out)}) but neither metadata.json nor "
+                         f"{MANIFEST} says which scenario they are of; {hint}")
+    gt = out / "groundtruth.csv"
+    if gt.exists():
+        try:
+            same = gt.read_text(encoding="utf-8") == groundtruth_text
+        except (OSError, UnicodeDecodeError):
+            same = False
+        if not same:
+            raise ValueError(f"--out: {gt} is another dataset's ground truth (it differs from this scenario's); "
+                             f"{hint}")
+
+
+def groundtruth_text(plan) -> str:
+    """The exact ``groundtruth.csv`` text of a plan."""
+    return _csv_text(plan.groundtruth)
 
 
 def write_static_files(out: Path, plan) -> None:
@@ -125,49 +270,22 @@ def all_frames_done(out: Path, frames) -> bool:
 
 
 def write_coco(out: Path, plan, kind: str) -> None:
-    """COCO keypoints (left_wingtip, right_wingtip) from the ground truth and the masks.
+    """``annotations.coco.json`` from the ground truth and the masks, by the project's one COCO writer.
 
-    Visibility: 2 = tip in the image and on the silhouette (mask within 2 px), 1 = in the image but
-    hidden (no intruder pixel within 2 px, e.g. behind terrain), 0 = outside the image or behind the
-    camera (coordinates 0). Pixel coordinates follow the dataset convention (integer = pixel centre),
-    not COCO's corner convention; ``info.pixel_convention`` says so.
+    See :mod:`vsaa.export.coco`: keypoints (left_wingtip, right_wingtip) in the pixel-centre convention
+    with visibility 2/1/0, ``bbox`` in COCO's corner convention, ``segmentation`` as pycocotools RLE of
+    the exact mask and ``area`` its pixel count. Deterministic: shards give byte-identical files.
     """
     import cv2
 
-    cam = plan.camera
-    gt = plan.groundtruth
-    images, anns = [], []
-    for row in gt.itertuples(index=False):
-        f = int(row.frame)
-        images.append({"id": f, "file_name": f"frames/{frame_name(f)}", "width": cam.width_px,
-                       "height": cam.height_px})
-        if kind not in ("encounter", "sweep"):
-            continue
-        mask = cv2.imread(str(out / "masks" / frame_name(f)), cv2.IMREAD_UNCHANGED)
-        ys, xs = np.nonzero(mask > 0)
-        kps = []
-        nvis = 0
-        for side in ("left", "right"):
-            u, v = getattr(row, f"{side}_u"), getattr(row, f"{side}_v")
-            vis_img = bool(getattr(row, f"{side}_visible")) and np.isfinite(u) and np.isfinite(v)
-            if not vis_img:
-                kps += [0.0, 0.0, 0]
-                continue
-            near = len(xs) > 0 and np.min((xs - u) ** 2 + (ys - v) ** 2) <= 4.0
-            kps += [float(u), float(v), 2 if near else 1]
-            nvis += 1
-        if len(xs) == 0 and nvis == 0:
-            continue
-        bbox = ([float(xs.min() - 0.5), float(ys.min() - 0.5), float(xs.max() - xs.min() + 1),
-                 float(ys.max() - ys.min() + 1)] if len(xs) else [0.0, 0.0, 0.0, 0.0])
-        anns.append({"id": len(anns) + 1, "image_id": f, "category_id": 1, "keypoints": kps,
-                     "num_keypoints": nvis, "bbox": bbox, "area": float(len(xs)), "iscrowd": 0})
-    coco = {"info": {"description": f"vsaa {kind} dataset", "version": FORMAT_VERSION,
-                     "pixel_convention": CONVENTIONS["pixels"]},
-            "images": images, "annotations": anns,
-            "categories": [{"id": 1, "name": "intruder", "supercategory": "aircraft",
-                            "keypoints": ["left_wingtip", "right_wingtip"], "skeleton": [[1, 2]]}]}
-    atomic_write_text(out / "annotations.coco.json", json.dumps(coco, indent=1) + "\n")
+    from vsaa.export.coco import coco_from_groundtruth, coco_text
+
+    def read_mask(f):
+        return cv2.imread(str(out / "masks" / frame_name(f)), cv2.IMREAD_UNCHANGED) > 0
+
+    coco = coco_from_groundtruth(plan.groundtruth, plan.camera.width_px, plan.camera.height_px, read_mask,
+                                 has_intruder=kind in ("encounter", "sweep"), description=f"vsaa {kind} dataset")
+    atomic_write_text(out / "annotations.coco.json", coco_text(coco))
 
 
 def checksum_paths(out: Path) -> list:
@@ -177,7 +295,9 @@ def checksum_paths(out: Path) -> list:
         if not p.is_file():
             continue
         rel = p.relative_to(out).as_posix()
-        if rel == "metadata.json" or rel.startswith("labels/") or p.name.startswith(".") or rel in (MANIFEST, SCENE_INFO):
+        # labels/ and exports/ live beside the rendered data (SPEC §5), not in its checksum list
+        if (rel == "metadata.json" or rel.startswith(("labels/", "exports/")) or p.name.startswith(".")
+                or rel in (MANIFEST, SCENE_INFO)):
             continue
         paths.append(rel)
     return paths
@@ -218,6 +338,7 @@ def finalise_metadata(out: Path, plan, scenario_resolved: dict, renderer: dict, 
     meta = {
         "format_version": FORMAT_VERSION,
         "dataset_id": f"{scenario_resolved['name']}-s{scenario_resolved['seed']}-{gt_hash}",
+        "render_signature": run_signature(scenario_resolved, renderer),
         "kind": scenario_resolved["kind"],
         "scenario": scenario_resolved,
         "seed": scenario_resolved["seed"],

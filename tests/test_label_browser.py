@@ -1,7 +1,8 @@
 """The labelling tool in a real browser: Debian's headless chromium driven by Playwright.
 
-A scripted "expert" labels several frames with clicks and keys (ground truth + 0.3 px of noise, at the
-tool's magnification), drags and nudges a tip, undoes, marks tips out of frame, reloads the page, kills
+A scripted "expert" finds the intruder in the whole-frame view and clicks it there (the tool never
+centres its crop on the ground truth), labels several frames with clicks and keys (ground truth + 0.3 px
+of noise, at the tool's magnification), drags and nudges a tip, undoes, marks tips out of frame, reloads the page, kills
 the server process (SIGKILL) mid-session and restarts it, and a second annotator labels side by side;
 after every step the CSV on disk is checked.
 """
@@ -158,10 +159,26 @@ def expert_target(rng, uv):
     return np.asarray(uv) + NOISE_PX * np.array([np.cos(phi), np.sin(phi)])
 
 
+def centre_on(page, u, v):
+    """Click image point (u, v) in the whole-frame view, as an expert who has found the intruder there;
+    the tool centres its crop on that click (never on the ground truth)."""
+    p = page.evaluate(f"window.labeltool.contextPoint({u}, {v})")
+    page.mouse.click(float(np.floor(p["x"])), float(np.floor(p["y"])))
+    page.wait_for_function("window.labeltool.idle() && window.labeltool.crop().source === 'click'")
+    return page.evaluate("window.labeltool.crop()")
+
+
+def find_intruder(page, t):
+    """The expert's look at the overview: the intruder's midpoint (the overview is too coarse for tips)."""
+    mid = (np.asarray(t["left"]) + np.asarray(t["right"])) / 2
+    return centre_on(page, *mid)
+
+
 def label_frame_by_clicks(page, truth, rng):
     f = current_frame(page)
     t = truth[f]
     targets = [expert_target(rng, t["left"]), expert_target(rng, t["right"])]
+    find_intruder(page, t)
     crop = click_uv(page, *targets[0])   # first click: left tip
     click_uv(page, *targets[1])          # then the right tip becomes active
     return f, targets, crop
@@ -184,6 +201,8 @@ def test_label_session_reload_kill_restart(browser, dataset):
     try:
         page, requests = open_page(browser, srv.url)
         assert current_frame(page) == 0
+        # the crop is not placed by the ground truth: it waits for the expert's click in the overview
+        assert page.evaluate("window.labeltool.crop().source") == "image_centre"
         clicked = {}
         for _ in range(3):  # frames 0, 1, 2 by clicks, Enter = done and next unlabelled
             f, targets, crop = label_frame_by_clicks(page, truth, rng)
@@ -260,6 +279,7 @@ def test_label_session_reload_kill_restart(browser, dataset):
         page.keyboard.press("u")
         page.wait_for_function("window.labeltool.state.frame === 3 && window.labeltool.idle()")
         t3 = [expert_target(rng, truth[3]["left"]), expert_target(rng, truth[3]["right"])]
+        find_intruder(page, truth[3])   # after the reload the page has forgotten the earlier clicks
         crop3 = click_uv(page, *t3[0])
         before_kill = srv.csv.read_bytes()
         srv.kill()
@@ -274,6 +294,7 @@ def test_label_session_reload_kill_restart(browser, dataset):
         page, requests = open_page(browser, srv2.url)
         assert current_frame(page) == 3
         assert page.evaluate("window.labeltool.state.active") == "right"
+        find_intruder(page, truth[3])
         click_uv(page, *t3[1])
         press(page, "Enter")
         labs = read_labels(srv2.csv)

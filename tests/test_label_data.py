@@ -30,23 +30,68 @@ def _dataset(root, boxes, W=1920, H=1080, gt_centroids=None):
     return LabelDataset(root)
 
 
-def test_crop_sizes_and_clamping(tmp_path):
-    ds = _dataset(tmp_path / "ds", [(950, 530, 964, 536),      # 15 px wide: 64 px at 12x
-                                    (700, 400, 899, 459),      # 200 px wide: 224 px at 3x
-                                    (0, 0, 10, 4),             # in the corner: clamped to the image
-                                    (1900, 1070, 1919, 1079),
-                                    None],                     # no mask, centroid from ground truth
-                  gt_centroids={4: (100.0, 1000.0)})
+def _detections_file(path, boxes):
+    """A `vsaa detect` file with one declared candidate per box (centre, larger side) and a weaker one."""
+    rows = ["frame,candidate_id,u,v,size_px,score,above_horizon,detected"]
+    for f, box in enumerate(boxes):
+        if box is None:
+            continue
+        u0, v0, u1, v1 = box
+        rows.append(f"{f},0,{(u0 + u1) / 2},{(v0 + v1) / 2},{max(u1 - u0 + 1, v1 - v0 + 1)},9.0,1,1")
+        rows.append(f"{f},1,5.0,5.0,3.0,1.0,1,0")   # not declared: never centres the crop
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+BOXES = [(950, 530, 964, 536),      # 15 px wide: 64 px at 12x
+         (700, 400, 899, 459),      # 200 px wide: 224 px at 3x
+         (0, 0, 10, 4),             # in the corner: clamped to the image
+         (1900, 1070, 1919, 1079),
+         None]                      # no detection (mask and centroid exist but must not be used)
+
+
+def test_crop_centred_on_detection_sizes_and_clamping(tmp_path):
+    ds0 = _dataset(tmp_path / "ds", BOXES, gt_centroids={4: (100.0, 1000.0)})
+    ds = LabelDataset(ds0.root, detections=_detections_file(tmp_path / "det.csv", BOXES))
     w = [ds.crop_window(f) for f in range(5)]
-    assert (w[0].width_px, w[0].magnification, w[0].source) == (64, 12, "mask")
+    assert (w[0].width_px, w[0].magnification, w[0].source) == (64, 12, "detection")
     assert w[0].x0_px <= 950 and w[0].x0_px + 63 >= 964
     assert abs((w[0].x0_px + 31.5) - 957) <= 0.5 and abs((w[0].y0_px + 31.5) - 533) <= 0.5
     assert (w[1].width_px, w[1].magnification) == (224, 3)
     assert w[1].x0_px <= 700 - 12 and w[1].x0_px + 223 >= 899 + 12
     assert (w[2].x0_px, w[2].y0_px) == (0, 0)
     assert (w[3].x0_px + w[3].width_px, w[3].y0_px + w[3].height_px) == (1920, 1080)
-    assert w[4].source == "centroid" and w[4].x0_px <= 100 <= w[4].x0_px + 63
-    assert w[4].y0_px + w[4].height_px <= 1080
+    # no detection: the image centre, not the ground-truth centroid (100, 1000) nor a mask
+    assert w[4].source == "image_centre" and abs(w[4].x0_px + 31.5 - 959.5) <= 0.5
+
+
+def test_crop_never_placed_by_ground_truth(tmp_path):
+    """Masks and ground-truth centroids exist, but without detections or a click the crop is centred."""
+    ds = _dataset(tmp_path / "ds", BOXES, gt_centroids={f: (100.0, 1000.0) for f in range(5)})
+    for f in range(5):
+        w = ds.crop_window(f)
+        assert w.source == "image_centre"
+        assert (w.x0_px, w.y0_px) == (928, 508)
+
+
+def test_crop_centred_on_the_annotators_click(tmp_path):
+    ds = _dataset(tmp_path / "ds", BOXES)
+    w = ds.crop_window(1, (300.0, 200.0))
+    assert w.source == "click" and abs(w.x0_px + 31.5 - 300) <= 0.5 and abs(w.y0_px + 31.5 - 200) <= 0.5
+    assert ds.crop_window(1).source == "image_centre"   # a click is not cached as the frame's crop
+    with pytest.raises(ValueError, match="centre_uv"):
+        ds.crop_window(1, (5000.0, 10.0))
+
+
+def test_detections_file_checked(tmp_path):
+    ds = _dataset(tmp_path / "ds", BOXES[:2])
+    bad = tmp_path / "bad.csv"
+    bad.write_text("frame,u,v\n0,1,2\n")
+    with pytest.raises(ValueError, match="lacks columns"):
+        LabelDataset(ds.root, detections=bad)
+    other = _detections_file(tmp_path / "other.csv", BOXES)   # frames 2, 3 are not in this dataset
+    with pytest.raises(ValueError, match="not in"):
+        LabelDataset(ds.root, detections=other)
 
 
 def test_crop_options_validated():

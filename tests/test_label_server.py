@@ -134,8 +134,15 @@ def test_frame_api_hides_ground_truth(server, dataset):
     assert status == 200
     doc = json.loads(body)
     crop = doc["crop"]
-    assert crop["source"] == "mask" and crop["width_px"] == 64 and 10 <= crop["magnification"] <= 16
+    # never centred by the ground truth: without detections, the image centre until the annotator clicks
+    assert crop["source"] == "image_centre"
     t = truth[1]
+    mid = (np.asarray(t["left"]) + np.asarray(t["right"])) / 2
+    status, body = request(server, "GET", f"/api/frame/1?u={mid[0]:.0f}&v={mid[1]:.0f}")
+    assert status == 200
+    doc = json.loads(body)
+    crop = doc["crop"]
+    assert crop["source"] == "click" and crop["width_px"] == 64 and 10 <= crop["magnification"] <= 16
     for tip in (t["left"], t["right"]):  # the intruder is inside the crop, well away from its border
         assert crop["x0_px"] + 4 <= tip[0] <= crop["x0_px"] + crop["width_px"] - 5
         assert crop["y0_px"] + 4 <= tip[1] <= crop["y0_px"] + crop["height_px"] - 5
@@ -143,9 +150,12 @@ def test_frame_api_hides_ground_truth(server, dataset):
     for tip in (t["left"], t["right"]):
         assert f"{tip[0]:.3f}"[:-1] not in text
     assert doc["label"] is None
-    # the frame without an intruder falls back to the image centre
     crop3 = json.loads(request(server, "GET", "/api/frame/3")[1])["crop"]
     assert crop3["source"] == "image_centre"
+    # a click outside the image or a malformed one is a 400 with a message
+    for q in ("u=99999&v=1", "u=abc&v=1", "u=3"):
+        status, body = request(server, "GET", f"/api/frame/1?{q}")
+        assert status == 400, q
 
 
 def test_put_get_review_roundtrip(server, dataset):
@@ -255,9 +265,11 @@ def test_crop_windows_contain_tips_on_rendered_fixture():
     ds = LabelDataset(FIXTURE)   # read-only: nothing is written
     assert ds.frames
     for f in ds.frames:
-        win = ds.crop_window(f)
-        assert win.source == "mask" and win.magnification >= 10
         left, right, _, _ = ds.groundtruth_tips(f)
+        assert ds.crop_window(f).source == "image_centre"
+        # the annotator's click at the intruder (as seen in the overview: whole pixels)
+        win = ds.crop_window(f, tuple(np.round((np.asarray(left) + np.asarray(right)) / 2)))
+        assert win.source == "click" and win.magnification >= 10
         for u, v in (left, right):
             assert win.x0_px + 2 <= u <= win.x0_px + win.width_px - 3
             assert win.y0_px + 2 <= v <= win.y0_px + win.height_px - 3

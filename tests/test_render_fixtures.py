@@ -23,8 +23,10 @@ def _need(name):
     return FIX / name
 
 
-# Flyover: SPEC §6.3 asks for a median below 0.1 CPAR. Measured on this fixture: ~0.27 CPAR with
-# five-point + least-squares refinement (0.98 CPAR for RANSAC five-point alone); on a pure camera
+# Flyover: SPEC §6.3 asks for a median below 0.1 CPAR. Measured on this fixture (FlightGear's Oahu at PHNL,
+# issue 12): 0.418 CPAR with five-point + least-squares refinement (1.85 CPAR for RANSAC five-point alone;
+# the first, procedural DEM fixture gave 0.27 / 0.98: the airport's large uniform grass and asphalt hold
+# few corners 0.5 s apart); on a pure camera
 # rotation rendered by the same scene the optimal (Kabsch) rotation from SIFT matches is 0.12 CPAR off
 # with a 0.07 px mean match bias, i.e. SIFT localisation, not the renderer, sets this floor. The test
 # holds the fixture to 0.5 CPAR so a real pose/render mismatch (>= 1 CPAR) still fails.

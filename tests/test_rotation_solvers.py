@@ -59,9 +59,13 @@ PAIRS = [(0, 1), (60, 1), (120, 5), (200, 2), (250, 20)]
 @pytest.mark.parametrize("i,step", PAIRS)
 def test_exact_data_accuracy(scene, i, step):
     uv1, uv2, _, Rw1, Rw2 = pair(scene, i, step)
-    five = solve("five_point", uv1, uv2, CAM.K)  # default backend: pycolmap
-    assert five.diagnostics["backend"] == "pycolmap"
+    five = solve("five_point", uv1, uv2, CAM.K)  # default: OpenCV's RANSAC + our Sampson refinement
+    # exact points: the linear 8-point on the inliers fits every point, which no refinement can beat
+    assert five.diagnostics["backend"] == "opencv" and five.diagnostics["refine_start"] == "eight_point"
     assert max_axis_error_deg(five, Rw1, Rw2) <= 1e-8
+    colmap = solve("five_point", uv1, uv2, CAM.K, FivePointOptions(backend="pycolmap"))  # kept as an option
+    assert colmap.diagnostics["backend"] == "pycolmap"
+    assert max_axis_error_deg(colmap, Rw1, Rw2) <= 1e-8
     for name in ("eight_point", "mlesac", "msac"):
         assert max_axis_error_deg(solve(name, uv1, uv2, CAM.K), Rw1, Rw2) < 0.01 * CPAR, name
     assert max_axis_error_deg(solve("homography_decomp", uv1, uv2, CAM.K), Rw1, Rw2) < 0.1 * CPAR
@@ -79,13 +83,14 @@ def test_homography_error_grows_with_translation(scene):
 
 
 def test_opencv_ransac_five_point_is_not_precise_on_exact_data(scene):
-    """Why pycolmap is the default: OpenCV's RANSAC returns an unrefined minimal-sample E."""
+    """Why the default refines: OpenCV's RANSAC returns an unrefined minimal-sample E."""
     errs = []
     for i, step in PAIRS:
         uv1, uv2, _, Rw1, Rw2 = pair(scene, i, step)
-        r = solve("five_point", uv1, uv2, CAM.K, FivePointOptions(backend="opencv"))
+        r = solve("five_point", uv1, uv2, CAM.K, FivePointOptions(backend="opencv", refine=False))
+        assert "refine_iterations" not in r.diagnostics
         errs.append(max_axis_error_deg(r, Rw1, Rw2))
-    assert max(errs) > 1e-6  # orders of magnitude above the pycolmap result (<= 1e-8)
+    assert max(errs) > 1e-6  # orders of magnitude above the refined result (<= 1e-8)
 
 
 def test_closest_to_identity_where_recover_pose_fails(scene):
@@ -150,7 +155,9 @@ def test_mlesac_with_30_percent_outliers(scene, i, step):
     assert max_axis_error_deg(ml, Rw1, Rw2) < CPAR
     assert max_axis_error_deg(ms, Rw1, Rw2) < CPAR
     mask = np.asarray(ml.diagnostics["inlier_mask"])
-    assert (~mask & ~out).sum() == 0 and (mask & out).sum() <= 5
+    # The mask is the refined model's: an outlier that happens to lie within 0.1 px of its epipolar line
+    # pulls the least-squares refinement a little, and may push one true inlier out of 1.96 sigma.
+    assert (~mask & ~out).sum() <= 2 and (mask & out).sum() <= 5
     assert 0.6 < ml.diagnostics["gamma"] < 0.8
 
 
@@ -271,8 +278,8 @@ def test_mlesac_sampson_refinement_helps_on_rounded_points_with_outliers(scene):
     for i in (20, 80, 140, 200, 260):
         uv1, uv2, R_true, _, _ = pair(scene, i, 1, "rounded")
         bad, _ = with_outliers(uv2, 0.3, seed=i)
-        for opts, acc in ((RobustOptions(sigma_px=0.41), plain),
-                          (RobustOptions(sigma_px=0.41, sampson_refine=True), refined)):
+        for opts, acc in ((RobustOptions(sigma_px=0.41, sampson_refine=False), plain),
+                          (RobustOptions(sigma_px=0.41), refined)):  # the refinement is on by default
             r = solve("mlesac", uv1, bad, CAM.K, opts)
             acc.append(np.degrees(rotation_angle_rad(r.R_cam2_from_cam1 @ R_true.T)) / CPAR)
     assert np.median(refined) < np.median(plain)
@@ -298,3 +305,82 @@ def test_eight_point_opencv_backend_agrees_with_ours():
     assert np.degrees(np.arccos(np.clip((np.trace(d) - 1) / 2, -1, 1))) < 0.1 * cam.cpar_deg_per_px
     bad = solve("eight_point", uv1[:7], uv2[:7], cam.K, EightPointOptions(method="opencv"))
     assert not bad.ok and "too few" in bad.reason
+
+
+def test_closed_form_rotation_from_essential_matches_the_svd():
+    """E -> R without an SVD (cofactors, closest essential matrix in closed form) = the textbook U W V^T."""
+    from evaluation.rotation.linear import rotation_from_essential as closed_form
+    from evaluation.rotation.linear import rotations_from_essential
+
+    rng = np.random.default_rng(4)
+    Es, refs = [], []
+    for k in range(20):
+        R = cv2.Rodrigues(rng.normal(size=3) * (0.02 if k % 2 else 1.0))[0]
+        E = skew(rng.normal(size=3)) @ R
+        U, s, Vt = np.linalg.svd(E)
+        E = (U * [s[0] * rng.uniform(0.5, 2.0), s[1], 0.0]) @ Vt * rng.choice([-1.0, 1.0])  # unequal, rank 2
+        Rs, _ = essential_rotation_candidates(E)
+        ref = Rs[closest_to_identity(Rs)]
+        got, angles = closed_form(E)
+        assert np.abs(got - ref).max() < 1e-12
+        assert np.abs(got @ got.T - np.eye(3)).max() < 1e-13 and np.isclose(np.linalg.det(got), 1.0)
+        assert np.isclose(min(angles), np.degrees(rotation_angle_rad(ref)), atol=1e-9)
+        Es.append(E)
+        refs.append(ref)
+    batch, ang = rotations_from_essential(np.array(Es))
+    assert np.abs(batch - np.array(refs)).max() < 1e-12 and ang.shape == (20, 2)
+    # rank < 2 determines no rotation: None, not NaN
+    assert closed_form(np.outer([1.0, 2.0, 3.0], [0.0, 1.0, 0.0]))[0] is None
+    assert np.isnan(rotations_from_essential(np.zeros((1, 3, 3)))[0]).all()
+    # a full-rank matrix (not produced by the solvers) falls back to the SVD
+    M = rng.normal(size=(3, 3))
+    Rs, _ = essential_rotation_candidates(M)
+    assert np.abs(closed_form(M)[0] - Rs[closest_to_identity(Rs)]).max() < 1e-12
+
+
+def test_rotation_modules_import_without_a_circle():
+    """robust.py and solvers.py used to import each other; the kernels now live in linear.py / refine.py."""
+    import ast
+    from pathlib import Path
+
+    import evaluation.rotation as pkg
+
+    root = Path(pkg.__file__).parent
+    graph = {}
+    for f in root.glob("*.py"):
+        mods = set()
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level == 1:
+                mods.add(node.module)
+        graph[f.stem] = mods
+
+    def reaches(a, b, seen=()):
+        return any(m == b or (m not in seen and reaches(m, b, (*seen, m))) for m in graph.get(a, ()))
+
+    assert "solvers" not in graph["robust"] and not reaches("robust", "solvers")
+    assert not any(reaches(m, m) for m in graph)
+
+
+def test_photographs_with_a_known_rotation():
+    """Real SIFT matches (Middlebury Motorcycle, right photo rotated by a known R): MLESAC at least as
+    accurate as OpenCV's USAC_MAGSAC F, the default five point at pycolmap's level (bench: 10 pairs)."""
+    from evaluation.rotation.photos import motorcycle_pairs
+
+    err = {k: [] for k in ("mlesac", "magsac_F", "five_point", "pycolmap_E")}
+    for p in motorcycle_pairs(3, seed=1):
+        K = p.K
+        assert len(p.uv1) > 500
+
+        def e(R, p=p):
+            return float(np.degrees(rotation_angle_rad(R @ p.R_cam2_from_cam1.T)))
+        err["mlesac"].append(e(solve("mlesac", p.uv1, p.uv2, K, RobustOptions(sigma_px=0.5)).R_cam2_from_cam1))
+        cv2.setRNGSeed(0)
+        F, _ = cv2.findFundamentalMat(p.uv1, p.uv2, cv2.USAC_MAGSAC, 1.0, 0.999, 10000)
+        err["magsac_F"].append(e(rotation_from_essential(K.T @ F[:3] @ K)[0]))
+        err["five_point"].append(e(solve("five_point", p.uv1, p.uv2, K).R_cam2_from_cam1))
+        r = solve("five_point", p.uv1, p.uv2, K, FivePointOptions(backend="pycolmap"))
+        err["pycolmap_E"].append(e(r.R_cam2_from_cam1))
+    med = {k: float(np.median(v)) for k, v in err.items()}
+    assert med["mlesac"] <= med["magsac_F"], med
+    assert med["five_point"] <= 1.5 * med["pycolmap_E"] + 0.005, med
+    assert max(max(err["mlesac"]), max(err["five_point"])) < 0.1, err

@@ -9,15 +9,29 @@ Shared options, identical in every subcommand: ``--seed``, ``--out``, ``-v/--ver
 
 from __future__ import annotations
 
+import signal
+import sys
+
+
+def _interrupted_while_starting(signum, frame):  # Ctrl-C before main() runs: one line, no traceback
+    sys.stderr.write("vsaa: interrupted while starting; nothing was done\n")
+    sys.stderr.flush()
+    import os
+    os._exit(130)
+
+
+if __name__ == "__main__":  # only the command line (an importer keeps its own SIGINT handling)
+    signal.signal(signal.SIGINT, _interrupted_while_starting)
+
 import argparse
 import importlib
 import logging
-import sys
 
 # Modules that provide subcommands, in the order ``vsaa --help`` lists them.
 SUBCOMMAND_MODULES = [
     "vsaa.commands",
     "vsaa.demo",
+    "vsaa.export.cli",
     "render.cli",
     "evaluation.cli",
     "labeltool.cli",
@@ -65,8 +79,19 @@ def _setup_logging(args) -> None:
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
 
 
+def _one_line(exc: BaseException) -> str:
+    """An error message on one line (a multi-line one is joined: one error, one line)."""
+    return " ".join(str(exc).split("\n")).strip() or type(exc).__name__
+
+
 def main(argv=None) -> int:
-    parser = build_parser()
+    try:
+        parser = build_parser()  # imports every subcommand: seconds, and Ctrl-C may come meanwhile
+    except KeyboardInterrupt:
+        print("vsaa: interrupted while starting; nothing was done", file=sys.stderr)
+        return 130
+    if signal.getsignal(signal.SIGINT) is _interrupted_while_starting:
+        signal.signal(signal.SIGINT, signal.default_int_handler)  # from here on: KeyboardInterrupt, handled
     args = parser.parse_args(argv)
     if not getattr(args, "command", None):
         parser.print_help()
@@ -75,7 +100,11 @@ def main(argv=None) -> int:
     try:
         return int(args.func(args) or 0)
     except (UsageError, ValueError, FileNotFoundError) as exc:
-        print(f"vsaa {args.command}: error: {exc}", file=sys.stderr)
+        print(f"vsaa {args.command}: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # unwritable --out, a folder where a file belongs, ...: name the path, no traceback
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"vsaa {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"vsaa {args.command}: interrupted; finished work is kept, rerun to resume", file=sys.stderr)

@@ -31,7 +31,10 @@ def register(subparsers, parents):
 def run_scenario(args) -> int:
     import tomli_w
 
+    from .dataset import atomic_write_text, check_output_file
     from .scenario import load_scenario, plan_frames
+    if args.out:
+        check_output_file(args.out)
     sc = load_scenario(args.file)
     if args.seed is not None:
         sc = sc.with_overrides(seed=args.seed)
@@ -39,7 +42,7 @@ def run_scenario(args) -> int:
     text = json.dumps(resolved, indent=2) if args.json else tomli_w.dumps(_drop_none(resolved))
     out = sys.stdout
     if args.out:
-        Path(args.out).write_text(text, encoding="utf-8")
+        atomic_write_text(Path(args.out), text)
         log.info("wrote %s", args.out)
     else:
         out.write(text if text.endswith("\n") else text + "\n")

@@ -12,8 +12,9 @@ import pandas as pd
 from vsaa.conventions import fold_line_angle_deg
 
 from .alpha import DirectionOptions, estimate_alpha
-from .io import WINGTIP_COLUMNS, groundtruth_tips, level_rotations, read_tips
+from .io import groundtruth_tips, level_rotations, read_tips
 from .studies import write_csv
+from .tables import wingtips_table  # re-exported (in __all__); lives there so study13 needs no cli import
 
 log = logging.getLogger(__name__)
 
@@ -30,6 +31,9 @@ def register(subparsers, parents):
     p.add_argument("--track", action="store_true",
                    help="seed each frame's region of interest at the previous frame's blob (full-frame search "
                         "when that fails): the fast path for sequences")
+    p.add_argument("--detections", default=None, metavar="FILE.csv",
+                   help="region of interest at each frame's best declared detection (a `vsaa detect` file); a "
+                        "frame without one is reported as ok=False, reason no_detection")
     p.add_argument("--frames", default=None, help="A:B, a slice of frame indices")
     p.set_defaults(func=run_wingtips)
 
@@ -63,49 +67,6 @@ def _frame_slice(frames, spec):
     return frames[(frames >= (a or 0)) & (frames < (b if b is not None else np.iinfo(np.int64).max))]
 
 
-def wingtips_table(ds, frames=None, *, subpixel=False, roi_from_groundtruth=False, track=False, options=None,
-                   progress=True) -> pd.DataFrame:
-    """Run the extractor on the frames of a dataset; one row per frame (columns ``WINGTIP_COLUMNS`` + extras).
-
-    ``roi_from_groundtruth`` seeds the window at the ground-truth centroid; ``track`` at the previous
-    frame's blob centroid, falling back to the full-frame candidate search when that fails.
-    """
-    from .wingtips import extract_wingtips
-
-    frames = ds.frames if frames is None else np.asarray(frames)
-    gt = ds.groundtruth.set_index("frame")
-    rows = []
-    t0 = time.perf_counter()
-    last = None
-    for k, f in enumerate(frames):
-        img = ds.read_frame(int(f))
-        hint = None
-        if roi_from_groundtruth:
-            hint = gt.loc[int(f), ["centroid_u", "centroid_v"]].to_numpy(float)
-            if not np.all(np.isfinite(hint)):
-                hint = None
-        elif track and last is not None:
-            hint = last
-        r = extract_wingtips(img, roi_centre_uv=hint, options=options)
-        if track and hint is not None and not r.ok:
-            r = extract_wingtips(img, options=options)
-        last = r.centroid_uv if r.ok else None
-        a, b = (r.left_subpix_uv, r.right_subpix_uv) if subpixel else (r.left_uv, r.right_uv)
-        rows.append({"frame": int(f), "left_u": a[0], "left_v": a[1], "right_u": b[0], "right_v": b[1],
-                     "centroid_u": r.centroid_uv[0], "centroid_v": r.centroid_uv[1], "span_px": r.span_px,
-                     "ok": r.ok, "reason": r.reason, "area_px": r.area_px, "background": r.background,
-                     "variant": "subpixel" if subpixel else "extreme_pixels",
-                     "alt_left_u": (r.left_uv if subpixel else r.left_subpix_uv)[0],
-                     "alt_left_v": (r.left_uv if subpixel else r.left_subpix_uv)[1],
-                     "alt_right_u": (r.right_uv if subpixel else r.right_subpix_uv)[0],
-                     "alt_right_v": (r.right_uv if subpixel else r.right_subpix_uv)[1]})
-        if progress and (k + 1) % 50 == 0:
-            dt = time.perf_counter() - t0
-            log.info("wingtips: %d/%d frames, %.1f frames/s", k + 1, len(frames), (k + 1) / dt)
-    return pd.DataFrame(rows, columns=WINGTIP_COLUMNS + ["area_px", "background", "variant", "alt_left_u",
-                                                         "alt_left_v", "alt_right_u", "alt_right_v"])
-
-
 def direction_table(ds, tips: pd.DataFrame | None = None, *, options: DirectionOptions | None = None) -> pd.DataFrame:
     """alpha per frame from ``tips`` (see :func:`.io.read_tips`) or from the ground-truth tips."""
     if tips is None:
@@ -135,14 +96,22 @@ def direction_table(ds, tips: pd.DataFrame | None = None, *, options: DirectionO
 
 
 def run_wingtips(args) -> int:
-    from vsaa.dataset import Dataset
+    from vsaa.dataset import Dataset, check_output_file
 
     if not args.out:
         raise ValueError("--out: required (the output CSV)")
+    check_output_file(args.out)  # before minutes of extraction
     ds = Dataset.open(args.dataset)
     frames = _frame_slice(ds.frames, args.frames)
+    if args.detections and (args.roi_from_groundtruth or args.track):
+        raise ValueError("--detections: not allowed together with --roi-from-groundtruth or --track (one source "
+                         "of the region of interest)")
+    dets = None
+    if args.detections:
+        from evaluation.detection.io import read_detections
+        dets = read_detections(args.detections, ds)
     df = wingtips_table(ds, frames, subpixel=args.subpixel, roi_from_groundtruth=args.roi_from_groundtruth,
-                        track=args.track)
+                        track=args.track, detections=dets)
     write_csv(df, Path(args.out))
     n_ok = int(df["ok"].sum())
     if not args.quiet:
@@ -153,10 +122,11 @@ def run_wingtips(args) -> int:
 
 
 def run_direction(args) -> int:
-    from vsaa.dataset import Dataset
+    from vsaa.dataset import Dataset, check_output_file
 
     if not args.out:
         raise ValueError("--out: required (the output CSV)")
+    check_output_file(args.out)
     ds = Dataset.open(args.dataset)
     tips = read_tips(args.wingtips, ds) if args.wingtips else None
     df = direction_table(ds, tips, options=DirectionOptions(min_elevation_deg=args.min_elevation_deg))

@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from vsaa.dataset import LABEL_COLUMNS, Dataset, DatasetError
+from vsaa.dataset import LABEL_COLUMNS, Dataset, DatasetError, read_csv_checked
+from vsaa.dataset import require_numeric as _require_numbers
 
 from .alpha import level_from_cam_rotation
 
@@ -73,7 +74,7 @@ def read_tips(path, ds: Dataset) -> pd.DataFrame:
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"--wingtips: {p} does not exist")
-    head = pd.read_csv(p, nrows=0)
+    head = read_csv_checked(p, "wingtips or label CSV", nrows=0)
     cols = set(head.columns)
     if {"annotator", "left_visible"} <= cols:
         df = ds.read_labels(p)
@@ -87,8 +88,9 @@ def read_tips(path, ds: Dataset) -> pd.DataFrame:
             raise ValueError(f"{p}: frame values are duplicated (one label row per frame expected)")
         return out.reset_index(drop=True)
     if "ok" in cols or "span_px" in cols:
-        df = pd.read_csv(p)
+        df = read_csv_checked(p, "`vsaa wingtips` CSV")
         require_columns(df, WINGTIP_COLUMNS, f"{p} (a `vsaa wingtips` CSV)")
+        _require_numbers(df, p, ["frame", "left_u", "left_v", "right_u", "right_v"], integer=("frame",))
     else:
         raise ValueError(f"{p}: neither a `vsaa wingtips` CSV (columns {WINGTIP_COLUMNS}) nor a label CSV "
                          f"(columns {LABEL_COLUMNS}); has {sorted(cols)}")

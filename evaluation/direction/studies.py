@@ -87,11 +87,11 @@ def _alpha_grid(quick):
 
 def write_csv(df: pd.DataFrame, path: Path) -> Path:
     """Write atomically (temporary file, then rename)."""
+    from vsaa.dataset import atomic_write_text
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    df.to_csv(tmp, index=False, float_format="%.10g")
-    tmp.replace(path)
+    # A unique temporary name beside the target, removed on failure (a fixed OUT.tmp leaked and collided).
+    atomic_write_text(path, df.to_csv(index=False, float_format="%.10g"))
     return path
 
 

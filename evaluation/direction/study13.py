@@ -97,7 +97,7 @@ def evaluate_dataset(ds, *, labels=(), auto: pd.DataFrame | None = None, extract
     ds : vsaa.dataset.Dataset
     labels : sequence of label CSV paths
     auto : DataFrame or None
-        A :func:`.cli.wingtips_table` result; computed when None and ``extract``.
+        A :func:`.tables.wingtips_table` result; computed when None and ``extract``.
 
     Returns
     -------
@@ -105,7 +105,7 @@ def evaluate_dataset(ds, *, labels=(), auto: pd.DataFrame | None = None, extract
     ``gt_rounded`` (the 1.2 rounding bound of that frame), ``auto``, ``auto_subpix`` and
     ``labels_<annotator>``; tip errors ``tip_err_{a,b}_px`` and ``tip_err_sub_{a,b}_px``; ``auto_reason``.
     """
-    from .cli import wingtips_table
+    from .tables import wingtips_table
 
     gt = ds.groundtruth
     need = ["frame", "left_u", "left_v", "right_u", "right_v", "centroid_u", "centroid_v", "alpha_true_deg"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -9,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["RotationResult", "failure", "success", "validate_inputs"]
+__all__ = ["RotationResult", "failure", "success", "success_owned", "validate_inputs"]
 
 _NAN33 = np.full((3, 3), np.nan)
 _NAN33.setflags(write=False)
@@ -61,6 +62,20 @@ def success(solver: str, R, n_inliers: int, **diagnostics) -> RotationResult:
                           diagnostics=diagnostics)
 
 
+def success_owned(solver: str, R: np.ndarray, n_inliers: int, diagnostics: dict) -> RotationResult:
+    """:func:`success` for a fresh finite (3, 3) float64 ``R`` that nobody else holds: no copy, no checks.
+
+    The solvers' hot path (a few microseconds less per call than the dataclass constructor); their
+    closed-form E -> R returns None instead of a non-finite R, so finiteness is the caller's guarantee.
+    """
+    R.setflags(write=False)
+    r = object.__new__(RotationResult)
+    for k, v in (("ok", True), ("reason", ""), ("solver", solver), ("R_cam2_from_cam1", R),
+                 ("n_inliers", int(n_inliers)), ("diagnostics", MappingProxyType(diagnostics))):
+        object.__setattr__(r, k, v)
+    return r
+
+
 def validate_inputs(uv1, uv2, K):
     """Check and convert the common solver inputs.
 
@@ -86,16 +101,19 @@ def validate_inputs(uv1, uv2, K):
     for name, x in (("uv1", a), ("uv2", b)):
         if x.ndim != 2 or x.shape[1] != 2:
             raise ValueError(f"{name}: shape {x.shape} is not allowed; expected (N, 2) pixels")
-        if not np.isfinite(x).all():
-            raise ValueError(f"{name}: contains non-finite values; expected finite pixels")
     if a.shape != b.shape:
         raise ValueError(f"uv2: shape {b.shape} does not match uv1 {a.shape}; expected the same (N, 2)")
+    # one reduction for both arrays instead of (N, 2) boolean arrays: a sum of finite pixels is finite
+    if not math.isfinite(float(np.add.reduce(a, None) + np.add.reduce(b, None))):
+        for name, x in (("uv1", a), ("uv2", b)):
+            if not np.isfinite(x).all():
+                raise ValueError(f"{name}: contains non-finite values; expected finite pixels")
     Km = np.asarray(K, dtype=np.float64)
     if Km.shape != (3, 3):
         raise ValueError(f"K: shape {Km.shape} is not allowed; expected a finite (3, 3) matrix")
     (fx, _s, cx), (k10, fy, cy), (k20, k21, k22) = Km.tolist()
     if not (k22 == 1.0 and k10 == 0.0 and k20 == 0.0 and k21 == 0.0 and fx > 0 and fy > 0
-            and np.isfinite([fx, _s, cx, fy, cy]).all()):
+            and math.isfinite(fx + _s + cx + fy + cy)):
         raise ValueError(f"K: {Km.tolist()} is not allowed; expected [[fx, s, cx], [0, fy, cy], [0, 0, 1]] "
                          "with finite fx, fy > 0")
     return a, b, Km

@@ -9,19 +9,22 @@ refinement, so with the same seed they see the same hypotheses and differ only i
 * MSAC: truncated quadratic ``sum min(e^2, T^2)`` with ``T^2 = 3.84 sigma^2`` (chi-square, 1 dof, 95 %).
 
 [reconstructed] The booklet does not name the MLESAC variant of the thesis; this one follows the
-original paper (7-point samples, EM for gamma, fixed sigma) with an adaptive number of samples and an
-8-point refinement on the inliers.
+original paper (7-point samples, EM for gamma, fixed sigma) with an adaptive number of samples, an
+8-point refit on the inliers and a final Levenberg-Marquardt refinement of (R, t) on the Sampson error
+of those inliers (:mod:`.refine`; the paper refines its F non-linearly too).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .geometry import hartley_normalisation
-from .result import RotationResult, failure, success, validate_inputs
-from .solvers import fit_fundamental_8point, rotation_from_essential
+from .linear import fit_fundamental_8point, rotation_from_essential
+from .refine import refine_pose
+from .result import RotationResult, failure, success_owned, validate_inputs
 
 __all__ = [
     "RobustFit",
@@ -59,12 +62,16 @@ class RobustOptions:
         Maximum EM iterations for gamma per hypothesis (stops earlier at ``em_tol``).
     em_tol : float
     refine_iterations : int
-        8-point re-fits on the inliers of the best hypothesis (inliers recomputed each time).
+        8-point re-fits on the inliers of the best hypothesis (inliers recomputed each time); one is
+        enough before the Sampson refinement.
     min_conditioning : float
         Reject as degenerate when the 8-point system on the inliers has s[-2]/s[0] below this.
     sampson_refine : bool
         After the linear refits, refine (R, t) of ``E = K^T F K`` on the inliers by Levenberg-Marquardt
-        on the Sampson error (:mod:`.refine`). Off by default (costs several ms).
+        on the Sampson error (:mod:`.refine`). On by default: without it the rotation of the linear
+        refit is several times less accurate (the bench's outlier benchmark).
+    sampson_iterations : int
+        Maximum Levenberg-Marquardt iterations of that refinement.
     seed : int
         Seed of the sampler: the same seed gives the same samples for both scorers.
     """
@@ -78,9 +85,10 @@ class RobustOptions:
     batch_size: int = 8
     em_iterations: int = 10
     em_tol: float = 1e-4
-    refine_iterations: int = 2
+    refine_iterations: int = 1
     min_conditioning: float = 1e-12
-    sampson_refine: bool = False
+    sampson_refine: bool = True
+    sampson_iterations: int = 10
     seed: int = 0
 
     def __post_init__(self):
@@ -95,8 +103,9 @@ class RobustOptions:
         if not 1 <= self.min_samples <= self.max_samples:
             raise ValueError(f"min_samples/max_samples: {self.min_samples}/{self.max_samples} not allowed; "
                              "expected 1 <= min_samples <= max_samples")
-        if self.batch_size < 1 or self.em_iterations < 1 or self.refine_iterations < 0:
-            raise ValueError("batch_size, em_iterations: expected >= 1; refine_iterations: expected >= 0")
+        if self.batch_size < 1 or self.em_iterations < 1 or self.refine_iterations < 0 or self.sampson_iterations < 1:
+            raise ValueError("batch_size, em_iterations, sampson_iterations: expected >= 1; "
+                             "refine_iterations: expected >= 0")
 
 
 def seven_point_batch(p, q):
@@ -117,10 +126,11 @@ def seven_point_batch(p, q):
     M = p.shape[0]
     x, y = p[..., 0], p[..., 1]
     u, v = q[..., 0], q[..., 1]
-    A = np.stack([u * x, u * y, u, v * x, v * y, v, x, y, np.ones_like(x)], -1)  # (M, 7, 9)
-    _, _, Vt = np.linalg.svd(A, full_matrices=True)
-    F1 = Vt[:, -1].reshape(M, 3, 3)
-    F2 = Vt[:, -2].reshape(M, 3, 3)
+    At = np.stack([u * x, u * y, u, v * x, v * y, v, x, y, np.ones_like(x)], -2)  # (M, 9, 7) = A^T
+    # The last two columns of the complete Q of A^T = Q R span the null space of A (half an SVD's cost)
+    Q = np.linalg.qr(At, mode="complete")[0]
+    F1 = np.ascontiguousarray(Q[:, :, 8]).reshape(M, 3, 3)
+    F2 = np.ascontiguousarray(Q[:, :, 7]).reshape(M, 3, 3)
     D = F1 - F2
     a_s = np.array([0.0, 1.0, -1.0, 2.0])
     dets = np.linalg.det(F2[:, None] + a_s[None, :, None, None] * D[:, None])  # (M, 4)
@@ -164,7 +174,12 @@ def sampson_sq_px(F, x1h, x2h):
 
 
 def mixture_nll(e2, sigma_px, v_px, *, iterations=10, tol=1e-4):
-    """MLESAC score: EM for the mixing weight and the negative log-likelihood, per hypothesis.
+    """MLESAC score: the maximum-likelihood mixing weight and the negative log-likelihood, per hypothesis.
+
+    The log-likelihood ``L(gamma) = sum log(gamma g + 1 - gamma)`` (``g`` the inlier/outlier density
+    ratio of each residual) is concave in gamma, so EM and Newton's method reach the same maximum;
+    safeguarded Newton steps (``gamma += L' / -L''``, kept inside (0, 1)) get there in 3-4 iterations
+    where EM's fixed-point steps need about 10 (they converge linearly).
 
     Parameters
     ----------
@@ -175,7 +190,7 @@ def mixture_nll(e2, sigma_px, v_px, *, iterations=10, tol=1e-4):
     v_px : float
         Width of the uniform outlier density.
     iterations, tol : int, float
-        EM stopping rule (all hypotheses are iterated together).
+        Stopping rule (all hypotheses are iterated together).
 
     Returns
     -------
@@ -183,20 +198,20 @@ def mixture_nll(e2, sigma_px, v_px, *, iterations=10, tol=1e-4):
     gamma : (H,) ndarray
         Estimated inlier fraction.
     """
-    g = np.exp(e2 * (-0.5 / sigma_px ** 2)) * (v_px / (np.sqrt(2.0 * np.pi) * sigma_px))  # g / p_out
-    # The log-likelihood is concave in gamma, so EM reaches the same maximum from any start; starting
-    # from the 95 % inlier fraction saves most iterations.
-    gamma = np.clip((e2 < _CHI2_1DOF_95 * sigma_px ** 2).mean(axis=1, keepdims=True), 0.05, 0.95)
+    h = np.exp(e2 * (-0.5 / sigma_px ** 2)) * (v_px / (np.sqrt(2.0 * np.pi) * sigma_px)) - 1.0  # g - 1
+    # start from the 95 % inlier fraction (close to the maximum: few iterations)
+    gamma = np.clip(np.count_nonzero(e2 < _CHI2_1DOF_95 * sigma_px ** 2, axis=1)[:, None] / e2.shape[1],
+                    0.05, 0.95)
     for _ in range(iterations):
-        # posterior inlier probability z = gamma g / (gamma g + (1 - gamma)), in units of p_out
-        new = (gamma * g / (gamma * g + (1.0 - gamma))).mean(axis=1, keepdims=True)
+        q = h / (1.0 + gamma * h)  # d log(1 + gamma h) / d gamma
+        new = np.clip(gamma + q.sum(axis=1, keepdims=True) / np.maximum(np.einsum("ij,ij->i", q, q)[:, None],
+                                                                        1e-300), 1e-12, 1.0 - 1e-12)
         done = np.max(np.abs(new - gamma)) < tol
         gamma = new
         if done:
             break
-    nll = -np.log(gamma * g + (1.0 - gamma)).sum(axis=1) + e2.shape[1] * np.log(v_px)
-    gamma = gamma[:, 0]
-    return nll, gamma
+    nll = e2.shape[1] * np.log(v_px) - np.log1p(gamma * h).sum(axis=1)
+    return nll, gamma[:, 0]
 
 
 @dataclass(frozen=True)
@@ -228,7 +243,7 @@ def robust_fundamental(uv1, uv2, opts: RobustOptions) -> RobustFit | str:
         v = float(opts.outlier_range_px)
     s2 = opts.sigma_px ** 2
     t2 = _CHI2_1DOF_95 * s2
-    best = (np.inf, None, 0.0, None)
+    best = (np.inf, None, 0.0, None, None)
     needed, drawn, n_hyp = opts.max_samples, 0, 0
     log_fail = np.log(1.0 - opts.confidence)
     while drawn < min(needed, opts.max_samples):
@@ -250,15 +265,15 @@ def robust_fundamental(uv1, uv2, opts: RobustOptions) -> RobustFit | str:
             gamma = (e2 < t2).mean(axis=1)
         i = int(np.argmin(score))
         if score[i] < best[0]:
-            best = (float(score[i]), Fh[i], float(gamma[i]), idx[sample_of[i]])
+            best = (float(score[i]), Fh[i], float(gamma[i]), idx[sample_of[i]], e2[i])
             # Adaptive count from the inlier fraction of the best hypothesis so far.
             w7 = min(max(best[2], 1e-9), 1.0) ** 7
             needed = opts.min_samples if w7 >= 1.0 - 1e-15 else int(np.ceil(log_fail / np.log1p(-w7)))
             needed = max(needed, opts.min_samples)
     if best[1] is None:
         return "no valid 7-point hypothesis (degenerate configuration)"
-    score, F, gamma, sample = best
-    inl = sampson_sq_px(F[None], x1h, x2h)[0] < t2
+    score, F, gamma, sample, e2_best = best
+    inl = e2_best < t2
     cond = None
     for _ in range(opts.refine_iterations):
         if inl.sum() < 8:
@@ -306,16 +321,15 @@ def robust_rotation(uv1, uv2, K, options: RobustOptions | None = None) -> Rotati
         return failure(name, f"degenerate configuration: inlier 8-point conditioning {fit.conditioning:.3g}")
     E = K.T @ fit.F @ K
     R, angles = rotation_from_essential(E)
-    extra = {}
+    if R is None:
+        return failure(name, "degenerate configuration: essential matrix of rank < 2", gamma=fit.gamma)
+    diag = {}
+    inl = fit.inliers
     if opts.sampson_refine:
-        from .geometry import essential_rotation_candidates
-        from .refine import refine_rotation_sampson
-        inl = fit.inliers
-        Kinv = np.linalg.inv(K)
-        x1 = Kinv @ np.vstack([uv1[inl].T, np.ones(int(inl.sum()))])
-        x2 = Kinv @ np.vstack([uv2[inl].T, np.ones(int(inl.sum()))])
-        R, _t, info = refine_rotation_sampson(R, essential_rotation_candidates(E)[1], x1, x2)
-        extra = {"refine_cost0": info["cost0"], "refine_cost": info["cost"], "refine_iterations": info["iterations"]}
-    return success(name, R, int(fit.inliers.sum()), **extra, gamma=fit.gamma, score=fit.score,
-                   n_samples=fit.n_samples, n_hypotheses=fit.n_hypotheses, candidate_angles_deg=angles,
-                   inlier_mask=fit.inliers.copy())
+        R, inl, info = refine_pose(R, E, uv1, uv2, K, inl, math.sqrt(_CHI2_1DOF_95) * opts.sigma_px,
+                                   max_iterations=opts.sampson_iterations)
+        diag = {"refine_cost0": info["cost0"], "refine_cost": info["cost"], "refine_iterations": info["iterations"],
+                "refine_reselected": info["reselected"]}
+    diag.update(gamma=fit.gamma, score=fit.score, n_samples=fit.n_samples, n_hypotheses=fit.n_hypotheses,
+                candidate_angles_deg=angles, inlier_mask=inl.copy())
+    return success_owned(name, R, int(inl.sum()), diag)

@@ -15,13 +15,18 @@ Solvers (registry :data:`SOLVERS`):
     The same H decomposed (``cv2.decomposeHomographyMat``, Malis-Vargas); the solution whose plane
     normal is closest to the expected ground normal is kept.
 ``eight_point``
-    Hartley-normalised linear 8-point F, ``E = K^T F K``, rank 2, rotation closest to identity.
+    Hartley-normalised linear 8-point F, ``E = K^T F K``, rank 2, rotation closest to identity (in
+    closed form, :func:`.linear.rotation_from_essential`).
 ``five_point``
-    Nister's five-point solver in a robust loop, from pycolmap (default) or OpenCV.
+    Nister's five-point solver in OpenCV's RANSAC, refined on its inliers by our Levenberg-Marquardt
+    on the Sampson error (default), or pycolmap's LO-RANSAC.
 ``mlesac``
     Torr-Zisserman MLESAC over 7-point F samples, implemented here (:mod:`.robust`).
 ``msac``
     The same sampler and refinement scored by truncated quadratic cost (the reference for MLESAC).
+
+Layout: the linear kernels live in :mod:`.linear`, the non-linear refinement in :mod:`.refine`, MLESAC in
+:mod:`.robust`; this module imports those and none of them imports this one.
 
 Rotation from E: both rotations of the twisted pair are formed and the one closest to identity is kept
 (inter-frame motion at 100 Hz is a fraction of a degree); cheirality by triangulation is unreliable
@@ -38,12 +43,16 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .geometry import (
-    essential_rotation_candidates,
-    hartley_normalisation,
-    project_to_so3,
+from .geometry import project_to_so3
+from .linear import (
+    eight_point_normalised,
+    fit_fundamental_8point,
+    fit_homography_dlt,
+    rotation_from_essential,
 )
-from .result import RotationResult, failure, success, validate_inputs
+from .refine import refine_pose
+from .result import RotationResult, failure, success, success_owned, validate_inputs
+from .robust import RobustOptions, robust_rotation
 
 __all__ = [
     "SOLVERS",
@@ -71,108 +80,6 @@ def _check_options(options, cls, name):
         raise ValueError(f"options: {type(options).__name__} is not allowed for solver {name!r}; "  # noqa: TRY004
                          f"expected {cls.__name__}")
     return options
-
-
-# --------------------------------------------------------------------------------------------------
-# Linear kernels
-# --------------------------------------------------------------------------------------------------
-
-def _null_vector(A, method="svd"):
-    """Right null vector of ``A`` (M, 9) and the conditioning ratio s[-2] / s[0] (rank check).
-
-    ``svd`` works on A itself (precise to the rounding of A); ``eigh`` uses the 9 x 9 normal equations
-    (about 2.5x faster, relative precision ~ sqrt of machine epsilon on exact data).
-    """
-    if method == "eigh":
-        w, V = np.linalg.eigh(A.T @ A)
-        return V[:, 0], (float(np.sqrt(max(w[1], 0.0) / w[-1])) if w[-1] > 0 else 0.0)
-    _, s, Vt = np.linalg.svd(A, full_matrices=False)
-    return Vt[-1], (s[-2] / s[0] if s[0] > 0 else 0.0)
-
-
-def fit_homography_dlt(uv1, uv2):
-    """Normalised DLT homography ``x2 ~ H x1`` in pixels (Hartley & Zisserman alg. 4.2).
-
-    Parameters
-    ----------
-    uv1, uv2 : (N, 2) ndarray, N >= 4
-
-    Returns
-    -------
-    H : (3, 3) ndarray
-        In pixel coordinates, ``H[2, 2]`` not normalised.
-    conditioning : float
-        Ratio of the second-smallest to the largest singular value of the normalised system; near 0
-        means the points do not determine H (e.g. collinear).
-    """
-    T1, p = hartley_normalisation(uv1)
-    T2, q = hartley_normalisation(uv2)
-    n = len(p)
-    x, y = p[:, 0], p[:, 1]
-    u, v = q[:, 0], q[:, 1]
-    A = np.zeros((2 * n, 9))
-    A[:n, 0], A[:n, 1], A[:n, 2] = x, y, 1.0
-    A[:n, 6], A[:n, 7], A[:n, 8] = -u * x, -u * y, -u
-    A[n:, 3], A[n:, 4], A[n:, 5] = x, y, 1.0
-    A[n:, 6], A[n:, 7], A[n:, 8] = -v * x, -v * y, -v
-    # Normal equations (9 x 9) instead of an SVD of the 2N x 9 system: the homography's residual is
-    # dominated by the unmodelled translation, not by the squared condition number, and this keeps the
-    # multiplication count at ~106 N (see :mod:`.cost`).
-    w, V = np.linalg.eigh(A.T @ A)
-    h = V[:, 0]
-    cond = float(np.sqrt(max(w[1], 0.0) / w[-1])) if w[-1] > 0 else 0.0
-    Hn = h.reshape(3, 3)
-    return np.linalg.solve(T2, Hn @ T1), cond
-
-
-def fit_fundamental_8point(uv1, uv2, weights=None, method="svd"):
-    """Hartley-normalised linear 8-point fundamental matrix, rank 2 enforced (H&Z alg. 11.1).
-
-    Parameters
-    ----------
-    uv1, uv2 : (N, 2) ndarray, N >= 8
-    weights : (N,) ndarray or None
-        Optional row weights (used by robust refinement).
-    method : {'svd', 'eigh'}
-        Null-space solver, see :func:`_null_vector`.
-
-    Returns
-    -------
-    F : (3, 3) ndarray
-        ``[u2, v2, 1] F [u1, v1, 1]^T = 0``, Frobenius norm 1.
-    conditioning : float
-        s[-2] / s[0] of the normalised system (near 0: F not determined).
-    """
-    T1, p = hartley_normalisation(uv1)
-    T2, q = hartley_normalisation(uv2)
-    x, y = p[:, 0], p[:, 1]
-    u, v = q[:, 0], q[:, 1]
-    A = np.empty((len(x), 9))
-    A[:, 0], A[:, 1], A[:, 2] = u * x, u * y, u
-    A[:, 3], A[:, 4], A[:, 5] = v * x, v * y, v
-    A[:, 6], A[:, 7], A[:, 8] = x, y, 1.0
-    if weights is not None:
-        A = A * weights[:, None]
-    f, cond = _null_vector(A, method)
-    U, s, Vt = np.linalg.svd(f.reshape(3, 3))
-    Fn = (U * np.array([s[0], s[1], 0.0])) @ Vt
-    F = T2.T @ Fn @ T1
-    return F / np.linalg.norm(F), cond
-
-
-def rotation_from_essential(E):
-    """Rotation of ``E`` closest to identity, with the angles of both candidates.
-
-    Returns
-    -------
-    R : (3, 3) ndarray
-    candidate_angles_deg : tuple of float
-        Angles of the two candidate rotations (one near 0, the other near 180 at small motion).
-    """
-    Rs, _ = essential_rotation_candidates(E)
-    tr = [Rs[k, 0, 0] + Rs[k, 1, 1] + Rs[k, 2, 2] for k in (0, 1)]
-    angles = tuple(math.degrees(math.acos(min(1.0, max(-1.0, 0.5 * (x - 1.0))))) for x in tr)
-    return Rs[0 if tr[0] >= tr[1] else 1], angles
 
 
 # --------------------------------------------------------------------------------------------------
@@ -268,19 +175,34 @@ class EightPointOptions:
     ----------
     min_conditioning : float
         Reject as degenerate when s[-2]/s[0] of the normalised system is below this.
-    method : {'svd', 'eigh', 'opencv'}
-        Null space by an SVD of the N x 9 system (default, exact data to ~1e-14 deg), by the 9 x 9
-        normal equations (faster; exact data to ~1e-7 deg), or OpenCV's own normalised 8-point
-        (``cv2.findFundamentalMat`` with ``FM_8POINT``: the fastest; no conditioning figure, so a
-        degenerate set is reported only when OpenCV returns no F).
+    method : {'qr', 'svd', 'eigh', 'opencv'}
+        Null space from the SVD of the 9 x 9 R factor of a QR decomposition of the N x 9 system
+        (default: the precision of an SVD of the system, exact data to ~1e-14 deg, at a fifth of its
+        cost), by an SVD of the N x 9 system itself, by the 9 x 9 normal equations (exact data to
+        ~1e-7 deg), or OpenCV's own normalised 8-point (``cv2.findFundamentalMat`` with ``FM_8POINT``,
+        normal equations; no conditioning figure, so a degenerate set is reported only when OpenCV
+        returns no F).
     """
 
     min_conditioning: float = 1e-12
-    method: str = "svd"
+    method: str = "qr"
 
     def __post_init__(self):
-        if self.method not in ("svd", "eigh", "opencv"):
-            raise ValueError(f"method: {self.method!r} is not allowed; expected 'svd', 'eigh' or 'opencv'")
+        if self.method not in ("qr", "svd", "eigh", "opencv"):
+            raise ValueError(f"method: {self.method!r} is not allowed; expected 'qr', 'svd', 'eigh' or 'opencv'")
+
+
+_EIGHT_POINT_DEFAULT = EightPointOptions()
+
+
+def _essential_from_normalised(Fn, n1, n2, K):
+    """``E = K^T T2^T Fn T1 K`` with the normalisations folded into K (two 3 x 3 products)."""
+    (fx, sk, cx), (_, fy, cy), _ = K.tolist()
+    s1, c1x, c1y = n1
+    s2, c2x, c2y = n2
+    M1 = np.array([[s1 * fx, s1 * sk, s1 * (cx - c1x)], [0.0, s1 * fy, s1 * (cy - c1y)], [0.0, 0.0, 1.0]])
+    M2 = np.array([[s2 * fx, 0.0, 0.0], [s2 * sk, s2 * fy, 0.0], [s2 * (cx - c2x), s2 * (cy - c2y), 1.0]])
+    return M2 @ Fn @ M1
 
 
 def eight_point_rotation(uv1, uv2, K, options: EightPointOptions | None = None) -> RotationResult:
@@ -299,21 +221,25 @@ def eight_point_rotation(uv1, uv2, K, options: EightPointOptions | None = None) 
         Diagnostics: ``conditioning``, ``candidate_angles_deg``.
     """
     name = "eight_point"
-    opts = _check_options(options, EightPointOptions, name)
+    opts = _EIGHT_POINT_DEFAULT if options is None else _check_options(options, EightPointOptions, name)
     uv1, uv2, K = validate_inputs(uv1, uv2, K)
-    if len(uv1) < 8:
-        return failure(name, f"too few points: {len(uv1)} < 8")
+    n = uv1.shape[0]
+    if n < 8:
+        return failure(name, f"too few points: {n} < 8")
     if opts.method == "opencv":
         F, _ = cv2.findFundamentalMat(uv1, uv2, cv2.FM_8POINT)
         if F is None or F.shape != (3, 3):
             return failure(name, "degenerate configuration: OpenCV's 8-point returned no F")
-        R, angles = rotation_from_essential(K.T @ F @ K)
-        return success(name, R, len(uv1), conditioning=float("nan"), candidate_angles_deg=angles)
-    F, cond = fit_fundamental_8point(uv1, uv2, method=opts.method)
-    if not cond > opts.min_conditioning:
-        return failure(name, f"degenerate configuration: 8-point conditioning {cond:.3g}", conditioning=cond)
-    R, angles = rotation_from_essential(K.T @ F @ K)
-    return success(name, R, len(uv1), conditioning=float(cond), candidate_angles_deg=angles)
+        E, cond = K.T @ F @ K, math.nan
+    else:
+        Fn, n1, n2, cond = eight_point_normalised(uv1, uv2, method=opts.method)
+        if Fn is None or not cond > opts.min_conditioning:
+            return failure(name, f"degenerate configuration: 8-point conditioning {cond:.3g}", conditioning=cond)
+        E = _essential_from_normalised(Fn, n1, n2, K)
+    R, angles = rotation_from_essential(E)
+    if R is None:
+        return failure(name, "degenerate configuration: essential matrix of rank < 2", conditioning=cond)
+    return success_owned(name, R, n, {"conditioning": cond, "candidate_angles_deg": angles})
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -322,12 +248,12 @@ class FivePointOptions:
 
     Attributes
     ----------
-    backend : {'pycolmap', 'opencv'}
-        ``pycolmap`` (default): ``pycolmap.estimate_essential_matrix`` (5-point inside LO-RANSAC, whose
-        local optimisation refines E on the inliers: <= 1e-8 deg on exact data). ``opencv``:
-        ``cv2.findEssentialMat`` (5-point inside RANSAC; its RANSAC returns the best minimal-sample E
-        unrefined, which on exact 100 Hz data is off by up to tenths of a degree, and on a 1 px
-        threshold nearly every hypothesis has all points as inliers).
+    backend : {'opencv', 'pycolmap'}
+        ``opencv`` (default): ``cv2.findEssentialMat`` (Nister's 5-point inside RANSAC). Its RANSAC
+        returns the best minimal-sample E unrefined, which on exact 100 Hz data is off by up to tenths
+        of a degree, hence ``refine``. ``pycolmap``: ``pycolmap.estimate_essential_matrix`` (5-point
+        inside LO-RANSAC, whose local optimisation refines E on the inliers: <= 1e-8 deg on exact data;
+        about 15x the cost of the default).
     method : {'ransac', 'lmeds', 'usac_accurate', 'usac_magsac'}
         OpenCV robust method.
     threshold_px : float
@@ -339,22 +265,25 @@ class FivePointOptions:
         pycolmap only: its own default of 1000 costs ~50 ms a call; 20 left one exact-data pure-translation
         pair of the 70 s zigzag path at 0.13 deg, 50 brings every pair of the study to <= 3e-9 deg.
     seed : int
-        pycolmap random seed (OpenCV uses ``cv2.setRNGSeed`` with it).
+        Random seed (OpenCV: ``cv2.setRNGSeed``; pycolmap: ``random_seed``).
     refine : bool
-        Levenberg-Marquardt refinement of (R, t) on the robust inliers (Sampson error, :mod:`.refine`).
-        Off by default: it helps OpenCV's unrefined model on noisy points, but at 100 Hz parallax the
-        cost is so flat that it does not bring that model to numerical precision on exact points, and
-        it costs ~10 x the OpenCV estimator.
+        Levenberg-Marquardt with the analytic Jacobian on the Sampson error of (R, t) over the robust
+        inliers (:mod:`.refine`), started from the robust model. On by default: it brings OpenCV's
+        minimal-sample model to float64 precision on exact points (as pycolmap's LO-RANSAC) at about a
+        third of the OpenCV estimator's cost.
+    refine_iterations : int
+        Maximum Levenberg-Marquardt iterations.
     """
 
-    backend: str = "pycolmap"
+    backend: str = "opencv"
     method: str = "ransac"
     threshold_px: float = 1.0
     confidence: float = 0.999
     max_iterations: int = 1000
     min_iterations: int = 50
     seed: int = 0
-    refine: bool = False
+    refine: bool = True
+    refine_iterations: int = 10
 
     def __post_init__(self):
         if self.backend not in ("opencv", "pycolmap"):
@@ -365,10 +294,13 @@ class FivePointOptions:
             raise ValueError(f"threshold_px: {self.threshold_px!r} is not allowed; expected > 0")
         if not 0 < self.confidence < 1:
             raise ValueError(f"confidence: {self.confidence!r} is not allowed; expected 0 < confidence < 1")
+        if self.refine_iterations < 1:
+            raise ValueError(f"refine_iterations: {self.refine_iterations!r} is not allowed; expected >= 1")
 
 
 _CV_METHODS = {"ransac": cv2.RANSAC, "lmeds": cv2.LMEDS, "usac_accurate": cv2.USAC_ACCURATE,
                "usac_magsac": cv2.USAC_MAGSAC}
+_FIVE_POINT_DEFAULT = FivePointOptions()
 
 
 def _pycolmap_camera(K, uv):
@@ -380,7 +312,7 @@ def _pycolmap_camera(K, uv):
 
 
 def five_point_rotation(uv1, uv2, K, options: FivePointOptions | None = None) -> RotationResult:
-    """Nister's five-point solver in a robust loop; rotation of E closest to identity.
+    """Nister's five-point solver in a robust loop, refined on its inliers; rotation closest to identity.
 
     Parameters
     ----------
@@ -393,13 +325,15 @@ def five_point_rotation(uv1, uv2, K, options: FivePointOptions | None = None) ->
     -------
     RotationResult
         Diagnostics: ``backend``, ``candidate_angles_deg``, ``n_models`` (OpenCV may return several
-        stacked E; all are decomposed and the rotation closest to identity over all is kept).
+        stacked E; all are decomposed and the rotation closest to identity over all is kept), and with
+        ``refine`` ``refine_iterations``, ``refine_cost0``, ``refine_cost``.
     """
     name = "five_point"
-    opts = _check_options(options, FivePointOptions, name)
+    opts = _FIVE_POINT_DEFAULT if options is None else _check_options(options, FivePointOptions, name)
     uv1, uv2, K = validate_inputs(uv1, uv2, K)
-    if len(uv1) < 5:
-        return failure(name, f"too few points: {len(uv1)} < 5")
+    n = uv1.shape[0]
+    if n < 5:
+        return failure(name, f"too few points: {n} < 5")
     if opts.backend == "opencv":
         cv2.setRNGSeed(int(opts.seed))
         E, mask = cv2.findEssentialMat(uv1, uv2, K, method=_CV_METHODS[opts.method], prob=opts.confidence,
@@ -407,8 +341,7 @@ def five_point_rotation(uv1, uv2, K, options: FivePointOptions | None = None) ->
         if E is None or E.shape[0] < 3 or E.shape[0] % 3 or not np.all(np.isfinite(E)):
             return failure(name, "findEssentialMat found no essential matrix", backend="opencv")
         Es = E.reshape(-1, 3, 3)
-        n_in = int(mask.sum()) if mask is not None else len(uv1)
-        out = None
+        inl = mask.ravel().astype(bool) if mask is not None else None
     else:
         import pycolmap
         ro = pycolmap.RANSACOptions(max_error=opts.threshold_px, confidence=opts.confidence,
@@ -420,28 +353,24 @@ def five_point_rotation(uv1, uv2, K, options: FivePointOptions | None = None) ->
         if out is None:
             return failure(name, "pycolmap found no essential matrix", backend="pycolmap")
         Es = np.asarray(out["E"], dtype=np.float64).reshape(1, 3, 3)
-        mask = None
-        n_in = int(out.get("num_inliers", np.sum(out.get("inlier_mask", np.ones(len(uv1))))))
-    best, best_tr, all_angles, best_E = None, -np.inf, [], None
+        inl = np.asarray(out["inlier_mask"], bool) if "inlier_mask" in out else None
+    best, best_tr, all_angles, best_E = None, -math.inf, [], None
     for Ei in Es:
         R, angles = rotation_from_essential(Ei)
         all_angles.extend(angles)
-        tr = float(np.trace(R))
-        if tr > best_tr:
+        if R is not None and (tr := R[0, 0] + R[1, 1] + R[2, 2]) > best_tr:
             best, best_tr, best_E = R, tr, Ei
+    if best is None:
+        return failure(name, "degenerate configuration: essential matrix of rank < 2", backend=opts.backend)
+    n_in = int(inl.sum()) if inl is not None else n
     diag = {"backend": opts.backend, "candidate_angles_deg": tuple(all_angles), "n_models": len(Es)}
-    if opts.refine:
-        from .refine import refine_rotation_sampson
-        inl = np.ones(len(uv1), bool) if opts.backend == "pycolmap" or mask is None else mask.ravel() > 0
-        if opts.backend == "pycolmap":
-            inl = np.asarray(out.get("inlier_mask", inl), bool)
-        Kinv = np.linalg.inv(K)
-        x1 = Kinv @ np.vstack([uv1[inl].T, np.ones(int(inl.sum()))])
-        x2 = Kinv @ np.vstack([uv2[inl].T, np.ones(int(inl.sum()))])
-        t0 = essential_rotation_candidates(best_E)[1]
-        best, _t, info = refine_rotation_sampson(best, t0, x1, x2)
-        diag.update(refine_iterations=info["iterations"], refine_cost0=info["cost0"], refine_cost=info["cost"])
-    return success(name, best, n_in, **diag)
+    if opts.refine and n_in >= 5:
+        best, inl, info = refine_pose(best, best_E, uv1, uv2, K, None if n_in == n else inl, opts.threshold_px,
+                                      eight_point_start=True, max_iterations=opts.refine_iterations)
+        n_in = int(inl.sum())
+        diag.update(refine_iterations=info["iterations"], refine_cost0=info["cost0"], refine_cost=info["cost"],
+                    refine_start=info["start"], refine_reselected=info["reselected"])
+    return success_owned(name, best, n_in, diag)
 
 
 def recover_pose_rotation(uv1, uv2, K, E=None):
@@ -476,7 +405,6 @@ def recover_pose_rotation(uv1, uv2, K, E=None):
 
 def _robust(scoring):
     def run(uv1, uv2, K, options=None):
-        from .robust import RobustOptions, robust_rotation
         opts = _check_options(options, RobustOptions, scoring)
         if opts.scoring != scoring:
             opts = dataclasses.replace(opts, scoring=scoring)
@@ -499,7 +427,6 @@ SOLVER_NAMES = tuple(SOLVERS)
 
 def options_for(name: str, **kwargs):
     """The options object of solver ``name`` built from keyword arguments (unknown keys rejected)."""
-    from .robust import RobustOptions
     cls = {"homography": HomographyOptions, "homography_decomp": HomographyOptions,
            "eight_point": EightPointOptions, "five_point": FivePointOptions,
            "mlesac": RobustOptions, "msac": RobustOptions}.get(name)

@@ -49,12 +49,19 @@ def register(subparsers, parents):
     p.add_argument("--source", choices=["auto", "frames", "groundtruth"], default="auto",
                    help="without --measurements: 'frames' = automatic extraction, 'groundtruth' = "
                         "ground-truth tips rounded; 'auto' (default) uses frames when the dataset has them")
+    p.add_argument("--detections", default=None, metavar="FILE.csv",
+                   help="with --source frames/auto: take each frame's region of interest from a `vsaa detect` "
+                        "file (its best declared detection); a frame without one is a missed measurement")
     p.add_argument("--use-alpha", action="store_true",
                    help="use alpha (the file's alpha_deg column, or computed from the extracted / ground-truth "
                         "tips) for the velocity prior and as a measurement")
-    p.add_argument("--size-model", default="range", choices=["range", "wing"],
-                   help="size model: fx b / range (default, SPEC 7.3) or the projected wing with its direction "
-                        "from alpha (corrects the foreshortened span of an obliquely seen wing)")
+    p.add_argument("--size-model", default="range", choices=["range", "wing", "wing_alpha"],
+                   help="size model: fx b / range (default, SPEC 7.3); 'wing': the projected wing perpendicular "
+                        "to the track's heading, informed by alpha with its own sigma and blended with fx b / "
+                        "range while the heading is unknown (issue 14); 'wing_alpha': the wing direction from "
+                        "each alpha taken as exact (issue 6, for comparison)")
+    p.add_argument("--attitude-sigma-deg", type=float, default=1.0,
+                   help="intruder roll/yaw jitter assumed by alpha's noise model, deg (1.0)")
     _add_filter_options(p)
     p.set_defaults(func=run)
 
@@ -69,12 +76,38 @@ def register(subparsers, parents):
                    choices=["exact", "subpixel", "rounded", "rounded_noisy"], help="pixel condition (subpixel)")
     p.add_argument("--size-source", default="model", choices=["model", "wingtips"],
                    help="simulated size: the filter's model fx b / range (default) or the wingtip span")
-    p.add_argument("--size-model", default="range", choices=["range", "wing"],
-                   help="the filter's size model: fx b / range (default) or the projected wing with its "
-                        "direction from alpha (foreshortening)")
+    p.add_argument("--size-model", default="range", choices=["range", "wing", "wing_alpha"],
+                   help="the filter's size model: fx b / range (default), 'wing' (heading from the track and "
+                        "alpha, issue 14) or 'wing_alpha' (direction from each alpha as exact)")
     p.add_argument("--workers", type=int, default=1, help="encounters in N local processes (Dask LocalCluster)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run the encounters on a Dask scheduler")
     p.set_defaults(func=run_study)
+
+    p = subparsers.add_parser(
+        "track-benchmark", parents=parents, help="encounter-level tracking and alert evaluation on a suite",
+        description="For every encounter of SUITE (a suite TOML or a folder with suite.toml, /work/API_suite.md): "
+                    "range / time-to-CPA / miss-distance errors per range bin, NEES/NIS consistency and the alert "
+                    "outcome (NMAC: alert due >= 12.5 s before CPA; otherwise none) per measurement source: "
+                    "ground-truth tips rounded to pixels (plain and wing size model; no render needed), the "
+                    "size-free method of Bauer et al. (2019), and automatic measurements where --bench-dir "
+                    "holds rendered frames or detections. Alert thresholds are chosen on role=tune encounters "
+                    "and reported on tune and judge. Writes tracking.md, CSV tables and PNGs into --out "
+                    "(default reports/tracking-suite).")
+    p.add_argument("suite", metavar="SUITE", help="suite TOML file or folder holding suite.toml")
+    p.add_argument("--bench-dir", default=None, metavar="DIR",
+                   help="a `vsaa benchmark` output folder (datasets/<name>/frames, detections/<method>/<name>.csv)")
+    p.add_argument("--runs", type=int, default=10, help="Monte Carlo seeds per encounter, ground-truth sources (10)")
+    p.add_argument("--quick", action="store_true", help="2 runs, 100 risk samples (the tests)")
+    p.add_argument("--only", nargs="+", default=None, metavar="NAME", help="evaluate only these encounters")
+    p.add_argument("--sources", nargs="+", default=None, metavar="SRC",
+                   help="measurement sources (default all: gt_tips gt_tips_wing bauer auto_tips auto_det)")
+    p.add_argument("--risk-samples", type=int, default=300, help="Monte Carlo samples of p(NMAC) per step (300)")
+    p.add_argument("--noise-scales", nargs="+", type=float, default=None, metavar="S",
+                   help="candidate factors on the rounding sigmas, chosen on the tune encounters by ANEES "
+                        "(default: the built-in 2)")
+    p.add_argument("--no-extend", action="store_true",
+                   help="ground-truth sources use the scenario's frames only (default: extended to CPA - 1 s)")
+    p.set_defaults(func=run_track_benchmark)
 
 
 def _options(args):
@@ -91,14 +124,25 @@ def _options(args):
 
 def _select_measurements(args, ds):
     from .io import measurements_from_frames, measurements_from_groundtruth, read_measurements
+    if args.measurements and getattr(args, "detections", None):
+        raise ValueError("--detections: not allowed with --measurements (the file already holds the measurements)")
     if args.measurements:
         return read_measurements(args.measurements), None
     frames_dir = ds.root / "frames"
     has_frames = frames_dir.is_dir() and any(frames_dir.glob("*.png"))
+    if getattr(args, "detections", None) and args.source == "groundtruth":
+        raise ValueError("--detections: not allowed with --source groundtruth (detections seed the extraction "
+                         "on frames)")
     if args.source == "frames" or (args.source == "auto" and has_frames):
         if not has_frames:
             raise ValueError(f"--source frames: {frames_dir} has no frames; render them or use --source "
                              "groundtruth")
+        if getattr(args, "detections", None):
+            from evaluation.detection.chain import measurements_from_detections
+            from evaluation.detection.io import read_detections
+            meas, reasons = measurements_from_detections(ds, read_detections(args.detections, ds))
+            missed = len(reasons) - reasons.count("ok")
+            return meas, f"regions of interest from {args.detections}; {missed}/{len(reasons)} frames missed"
         try:
             return measurements_from_frames(ds), None
         except ImportError as exc:  # extraction not installed in this checkout
@@ -138,6 +182,9 @@ def run(args) -> int:
     out = Path(args.out)
     if out.suffix.lower() != ".csv":
         raise ValueError(f"--out: {args.out!r} is not allowed; expected a .csv file name")
+    from vsaa.dataset import check_output_file
+    check_output_file(out)
+    check_output_file(out.with_suffix(".json"), "--out (its .json sidecar)")
     topt, ropt = _options(args)
     ds = Dataset.open(args.dataset)
     inp = dataset_inputs(ds)
@@ -153,17 +200,25 @@ def run(args) -> int:
         i = int(np.argmax(dt_bad))
         raise ValueError(f"measurements: frame {int(meas.frame[i])} has t_s = {meas.t_s[i]!r} but the dataset "
                          f"says {inp.t_s[idx][i]!r} (a measurement file for another dataset?)")
-    need_alpha = args.use_alpha or args.size_model == "wing"
+    need_alpha = args.use_alpha or args.size_model in ("wing", "wing_alpha")
     alpha = meas.alpha_rad
+    alpha_sigma = None
     alpha_source = "file:alpha_deg" if alpha is not None else None
     if need_alpha and alpha is None:
         if meas.tips_uv is None:
-            raise ValueError("--use-alpha/--size-model wing: the measurement file has no alpha_deg column")
-        from .io import alpha_from_tips
-        alpha = alpha_from_tips(meas.tips_uv, inp.R_cam_from_world[idx], ds.camera.K)
-        alpha_source = "evaluation.direction.alpha.estimate_alpha on the measured tips"
+            if args.size_model != "wing":
+                raise ValueError("--use-alpha/--size-model wing_alpha: the measurement file has no alpha_deg "
+                                 "column")
+        else:
+            from .alpha_noise import AlphaNoiseOptions, alpha_with_sigma
+            aw = alpha_with_sigma(meas.tips_uv, inp.R_cam_from_world[idx], ds.camera.K,
+                                  AlphaNoiseOptions(attitude_sigma_deg=args.attitude_sigma_deg))
+            alpha, alpha_sigma = aw.alpha_rad, aw.sigma_rad
+            alpha_source = ("evaluation.direction.alpha.estimate_alpha on the measured tips, sigma from "
+                            "evaluation.tracking.alpha_noise")
     res = run_tracker(meas.t_s, meas.z, inp.R_cam_from_world[idx], ds.camera,
                       own_vel_ned_mps=inp.cam_vel_ned_mps[idx], alpha_rad=alpha if need_alpha else None,
+                      alpha_sigma_rad=alpha_sigma if need_alpha else None,
                       use_alpha_init=args.use_alpha, use_alpha_update=args.use_alpha, size_model=args.size_model,
                       options=topt, risk_options=ropt)
     df = pd.DataFrame({"frame": meas.frame, "t_s": meas.t_s})
@@ -238,4 +293,33 @@ def run_study(args) -> int:
         for f in files:
             print(f)
         print(summary)
+    return 0
+
+
+def run_track_benchmark(args) -> int:
+    from .benchmark import run_track_benchmark as _run
+    from .encounters import EncounterEvalOptions
+
+    kw = {"runs": 2 if args.quick else args.runs, "risk_samples": 100 if args.quick else args.risk_samples,
+          "extend_to_cpa": not args.no_extend, "seed": 0 if args.seed is None else int(args.seed)}
+    if args.sources:
+        kw["sources"] = tuple(args.sources)
+    opts = EncounterEvalOptions(**kw)
+    out = Path(args.out or "reports/tracking-suite")
+    cmd = "vsaa track-benchmark " + " ".join([args.suite] + (["--quick"] if args.quick else [f"--runs {args.runs}"])
+                                             + ([f"--bench-dir {args.bench_dir}"] if args.bench_dir else [])
+                                             + ([f"--only {' '.join(args.only)}"] if args.only else [])
+                                             + [f"--out {out}"])
+    if args.noise_scales:
+        cmd += " --noise-scales " + " ".join(f"{x:g}" for x in args.noise_scales)
+    if args.risk_samples != 300 and not args.quick:
+        cmd += f" --risk-samples {args.risk_samples}"
+    if args.sources:
+        cmd += " --sources " + " ".join(args.sources)
+    files, conf = _run(args.suite, out, opts, bench_dir=args.bench_dir, only=args.only,
+                       noise_scales=args.noise_scales, command=cmd)
+    if not getattr(args, "quiet", False):
+        for f in files:
+            print(f)
+        print(conf.to_string(index=False))
     return 0

@@ -46,12 +46,17 @@ __all__ = [
     "UpdateResult",
     "alpha_function",
     "alpha_jacobian",
+    "blended_size_measurement",
     "camera_yaw_rad",
     "fold_half_turn_rad",
+    "heading_blend_weight",
+    "heading_sigma_rad",
     "measurement_function",
     "measurement_jacobian",
     "process_matrices",
+    "size_heading_derivative",
     "wing_direction_from_alpha",
+    "wing_direction_from_state",
 ]
 
 
@@ -65,6 +70,12 @@ class TrackerOptions:
         Intruder wingspan b (prior mean when estimated). Default 11.0 m (Cessna 172).
     wingspan_sigma_m : float
         0 (default): b is a known parameter. > 0: b is a state with this prior standard deviation.
+    wingspan_consider : bool
+        With ``wingspan_sigma_m > 0``: False (default) estimates b; True makes b a *consider* parameter
+        (Schmidt-Kalman: its gain is held at zero, so b stays at its prior mean while its uncertainty, and
+        its correlation with the position, stay in ``P``). Without an own manoeuvre b is not observable, and
+        the consider form keeps the range covariance honest about a span known to +-sigma while keeping
+        the iterated update (issue 14).
     accel_psd_m2ps3 : float
         White-noise acceleration PSD q of the intruder (m^2/s^3), > 0. Default 0.5.
     sigma_uv_px : float
@@ -91,10 +102,21 @@ class TrackerOptions:
     gate_nis : float
         Innovations with NIS above this are rejected (counted as a missed update, reason
         ``"gated"``); ``inf`` disables gating. Default 30 (chi-square 3 dof: p ~ 1e-6).
+    alpha_gate_nis : float
+        NIS gate of an alpha update (1 dof). Default 9 (chi-square 1 dof: p ~ 0.003): alpha near the
+        horizon is heavy-tailed (thesis 1.2), and a gated alpha costs nothing but its information.
+    alpha_init_max_sigma_deg : float
+        Alpha initialises the velocity prior only when its sigma is below this (default 20 deg).
+    heading_blend_sigma_deg : float
+        The ``"wing"`` size model (wing direction from the state's heading) blends with the plain model by
+        the weight ``exp(-sigma_psi^2 / (2 s^2))`` with ``sigma_psi`` the heading's standard deviation in
+        ``P`` and ``s`` this value (default 12 deg): a heading that is not known yet (a fresh track, no
+        informative alpha) gives the plain model ``fx b / range``, a known one the foreshortened wing.
     """
 
     wingspan_m: float = 11.0
     wingspan_sigma_m: float = 0.0
+    wingspan_consider: bool = False
     accel_psd_m2ps3: float = 0.5
     sigma_uv_px: float = 0.5
     sigma_size_px: float = 0.5
@@ -105,13 +127,17 @@ class TrackerOptions:
     intruder_speed_prior_sigma_mps: float = 15.0
     gate_nis: float = 30.0
     iterations: int = 5
+    alpha_gate_nis: float = 9.0
+    alpha_init_max_sigma_deg: float = 20.0
+    heading_blend_sigma_deg: float = 12.0
 
     def __post_init__(self):
         if not (isinstance(self.iterations, int) and 1 <= self.iterations <= 50):
             raise ValueError(f"iterations: {self.iterations!r} is not allowed; expected an integer in [1, 50]")
         positive = ("wingspan_m", "accel_psd_m2ps3", "sigma_uv_px", "sigma_size_px", "sigma_alpha_deg",
                     "intruder_speed_sigma_mps", "intruder_vertical_sigma_mps",
-                    "intruder_speed_prior_sigma_mps", "gate_nis")
+                    "intruder_speed_prior_sigma_mps", "gate_nis", "alpha_gate_nis", "alpha_init_max_sigma_deg",
+                    "heading_blend_sigma_deg")
         for name in positive:
             val = getattr(self, name)
             if not (isinstance(val, (int, float)) and val > 0):
@@ -269,6 +295,89 @@ def measurement_jacobian(x, R_cam_from_world, camera: Camera, wingspan_m: float 
     return H
 
 
+def _heading_terms(x, own_vel_ned_mps):
+    """Intruder heading psi = atan2(ve_i, vn_i) of the ground velocity ``v + v_own``, the wing direction
+    ``w = [-sin psi, cos psi, 0]``, dw/dpsi and dpsi/d(vn, ve)."""
+    vi = np.asarray(x, dtype=np.float64)[3:6] + np.asarray(own_vel_ned_mps, dtype=np.float64)
+    h2 = vi[0] ** 2 + vi[1] ** 2
+    psi = np.arctan2(vi[1], vi[0])
+    w = np.array([-np.sin(psi), np.cos(psi), 0.0])
+    dw = np.array([-np.cos(psi), -np.sin(psi), 0.0])
+    dpsi = np.array([-vi[1] / h2, vi[0] / h2]) if h2 > 0 else np.zeros(2)
+    return w, dw, dpsi, h2
+
+
+def heading_sigma_rad(x, P, own_vel_ned_mps) -> float:
+    """Standard deviation of the intruder's heading implied by ``P`` (rad; inf below 1 m/s)."""
+    _, _, dpsi, h2 = _heading_terms(x, own_vel_ned_mps)
+    if h2 < 1.0:
+        return float("inf")
+    P = np.asarray(P, dtype=np.float64)
+    return float(np.sqrt(max(dpsi @ P[3:5, 3:5] @ dpsi, 0.0)))
+
+
+def heading_blend_weight(x, P, own_vel_ned_mps, blend_sigma_rad: float) -> float:
+    """Weight of the foreshortened wing in the ``"wing"`` size model: ``exp(-sigma_psi^2 / (2 s^2))``.
+
+    1 when the heading is known, 0 (the plain model ``fx b / range``) when it is not: the model degrades
+    gracefully where neither alpha nor the track carries heading information.
+    """
+    sp = heading_sigma_rad(x, P, own_vel_ned_mps)
+    if not np.isfinite(sp):
+        return 0.0
+    return float(np.exp(-0.5 * (sp / float(blend_sigma_rad)) ** 2))
+
+
+def wing_direction_from_state(x, own_vel_ned_mps) -> np.ndarray:
+    """Unit wing direction (NED) of a wings-level intruder flying along the state's ground velocity."""
+    return _heading_terms(x, own_vel_ned_mps)[0]
+
+
+def blended_size_measurement(x, R_cam_from_world, camera: Camera, wingspan_m: float, wing_dir_world,
+                             weight: float):
+    """h(x) and H of the ``"wing"`` size model [reconstructed].
+
+    ``s = (1 - lam) fx b / |p| + lam b |A(X_c) R w|``: the plain size model blended with the projected
+    length of a wing along ``w`` (from the state's heading before the update, see
+    :func:`wing_direction_from_state`) by ``lam`` = ``weight`` (:func:`heading_blend_weight`). The wing
+    direction is held fixed within an update: a size does not inform the heading (near a broadside wing
+    the size is flat in the heading, and letting it pull the velocity was seen to wreck the track); the
+    heading's own uncertainty enters the size noise instead (:meth:`IntruderEKF.update`).
+
+    Returns
+    -------
+    z_pred : (3,) ndarray ``[u_px, v_px, size_px]``
+    H : (3, len(x)) ndarray
+    """
+    lam = float(weight)
+    z0 = measurement_function(x, R_cam_from_world, camera, wingspan_m)
+    H0 = measurement_jacobian(x, R_cam_from_world, camera, wingspan_m)
+    if lam <= 0.0:
+        return z0, H0
+    z1 = measurement_function(x, R_cam_from_world, camera, wingspan_m, wing_dir_world=wing_dir_world)
+    H1 = measurement_jacobian(x, R_cam_from_world, camera, wingspan_m, wing_dir_world=wing_dir_world)
+    z, H = z0.copy(), H0.copy()
+    z[2] = (1 - lam) * z0[2] + lam * z1[2]
+    H[2] = (1 - lam) * H0[2] + lam * H1[2]
+    return z, H
+
+
+def size_heading_derivative(x, R_cam_from_world, camera: Camera, wingspan_m: float, own_vel_ned_mps) -> float:
+    """d(projected wing length)/d(heading) at the state (px/rad), for the heading's share of the size noise."""
+    x = np.asarray(x, dtype=np.float64)
+    R = np.asarray(R_cam_from_world, dtype=np.float64)
+    b = x[6] if x.shape[0] == 7 else wingspan_m
+    w, dw, _, h2 = _heading_terms(x, own_vel_ned_mps)
+    if h2 < 1e-6:
+        return 0.0
+    Xc = R @ x[:3]
+    X, Y, Z = Xc
+    fx, fy = camera.fx_px, camera.fy
+    g, _ = _wing_g(Xc, R @ w, fx, fy)
+    A = np.array([[fx / Z, 0.0, -fx * X / Z**2], [0.0, fy / Z, -fy * Y / Z**2]])
+    return float(b * (g / np.linalg.norm(g)) @ A @ R @ dw)
+
+
 def wing_direction_from_alpha(alpha_rad: float, R_cam_from_world) -> np.ndarray:
     """Unit wing direction (NED, horizontal) of a wings-level intruder from alpha.
 
@@ -356,6 +465,7 @@ class IntruderEKF:
         self.S = np.eye(3)
         self.K = np.zeros((self.dim_x, 3))
         self.nis = float("nan")
+        self.last_heading_weight = float("nan")
         self.initialised = False
 
     # -- helpers ----------------------------------------------------------------------------------
@@ -380,7 +490,7 @@ class IntruderEKF:
 
     # -- initialisation -----------------------------------------------------------------------------
     def initialise(self, z, R_cam_from_world, *, own_vel_ned_mps=None, alpha_rad=None,
-                   wing_dir_world=None) -> InitResult:
+                   wing_dir_world=None, alpha_sigma_rad: float | None = None) -> InitResult:
         """Initialise from one measurement: direction from the centroid ray, range from the size.
 
         Parameters
@@ -398,6 +508,9 @@ class IntruderEKF:
             prior of the options.
         wing_dir_world : (3,) ndarray or None
             Wing direction for the foreshortened size model (see :func:`measurement_function`).
+        alpha_sigma_rad : float or None
+            Standard deviation of ``alpha_rad`` (default ``options.sigma_alpha_deg``); it sets the spread of
+            the heading prior.
 
         Returns
         -------
@@ -449,7 +562,7 @@ class IntruderEKF:
                     best = (closing, h)
             h = best[1]
             lat = np.array([-h[1], h[0], 0.0])
-            sa = np.radians(o.sigma_alpha_deg)
+            sa = np.radians(o.sigma_alpha_deg) if alpha_sigma_rad is None else float(alpha_sigma_rad)
             vi = o.intruder_speed_prior_mps * h
             Pvv = (o.intruder_speed_prior_sigma_mps**2 * np.outer(h, h)
                    + (o.intruder_speed_prior_mps * sa) ** 2 * np.outer(lat, lat)
@@ -486,23 +599,74 @@ class IntruderEKF:
         nis = float(y @ Sinv @ y)
         return S, Sinv, nis
 
-    def _commit(self, y, H, R, S, Sinv):
+    @property
+    def _consider(self) -> bool:
+        return self.dim_x == 7 and self.options.wingspan_consider
+
+    def _gain(self, H, Sinv):
         K = self.P @ H.T @ Sinv
+        if self._consider:
+            K[6] = 0.0  # Schmidt: the consider parameter is never updated
+        return K
+
+    def _commit(self, y, H, R, S, Sinv):
+        K = self._gain(H, Sinv)
         self.x = self.x + K @ y
         I_KH = np.eye(self.dim_x) - K @ H
         self.P = I_KH @ self.P @ I_KH.T + K @ R @ K.T  # Joseph form
         self.P = 0.5 * (self.P + self.P.T)
         self.K = K
 
-    def update(self, z, R_cam_from_world, wing_dir_world=None) -> UpdateResult:
+    def update(self, z, R_cam_from_world, wing_dir_world=None, *, size_model: str = "range",
+               own_vel_ned_mps=None, R=None, heading_weight_max: float = 1.0) -> UpdateResult:
         """Measurement update with ``z = [u_px, v_px, size_px]`` (NaN anywhere = missed detection).
 
-        ``wing_dir_world`` selects the foreshortened size model (see :func:`measurement_function`).
+        Parameters
+        ----------
+        z : (3,) array_like
+        R_cam_from_world : (3, 3) ndarray
+        wing_dir_world : (3,) ndarray or None
+            A given wing direction: the foreshortened size model of :func:`measurement_function`
+            (``size_model`` must then be ``"range"``).
+        size_model : {'range', 'wing'}
+            ``'wing'``: the wing direction from the state's heading, blended with the plain model by the
+            heading's certainty (:func:`blended_size_measurement`); needs ``own_vel_ned_mps``.
+        own_vel_ned_mps : (3,) array_like or None
+        R : (3, 3) ndarray or None
+            Measurement covariance of this step (default ``self.R``).
+        heading_weight_max : float
+            Cap on the wing model's blend weight (0 = the plain model; see :func:`run_tracker`, which
+            holds it at 0 until alpha has informed the heading).
 
         Returns
         -------
         UpdateResult
         """
+        if size_model not in ("range", "wing"):
+            raise ValueError(f"size_model: {size_model!r} is not known; allowed: range, wing")
+        if size_model == "wing" and wing_dir_world is not None:
+            raise ValueError("wing_dir_world: give either a wing direction or size_model='wing', not both")
+        Rm = self.R if R is None else np.asarray(R, dtype=np.float64)
+        if Rm.shape != (3, 3):
+            raise ValueError(f"R: expected a (3, 3) covariance, got shape {Rm.shape}")
+        if size_model == "wing":
+            v_own = _vec3("own_vel_ned_mps", own_vel_ned_mps)
+            lam = min(float(heading_weight_max),
+                      heading_blend_weight(self.x, self.P, v_own, np.radians(self.options.heading_blend_sigma_deg)))
+            b0 = self.options.wingspan_m
+            w_dir = wing_direction_from_state(self.x, v_own)
+            if lam > 0:  # the heading's uncertainty, held out of the state update, as size noise
+                Rc = _check_R("R_cam_from_world", R_cam_from_world)
+                ds = size_heading_derivative(self.x, Rc, self.camera, b0, v_own)
+                Rm = Rm.copy()
+                Rm[2, 2] += (lam * ds * heading_sigma_rad(self.x, self.P, v_own)) ** 2
+
+            def model(xx, R_cw):
+                return blended_size_measurement(xx, R_cw, self.camera, b0, w_dir, lam)
+        else:
+            def model(xx, R_cw):
+                return self.hx(xx, R_cw, wing_dir_world), self.HJacobian(xx, R_cw, wing_dir_world)
+        self.last_heading_weight = lam if size_model == "wing" else float("nan")
         if not self.initialised:
             raise ValueError("update: the filter is not initialised; call initialise() first")
         z = self._z(z)
@@ -514,32 +678,31 @@ class IntruderEKF:
             return UpdateResult(False, "bad_measurement")
         if (R_cw @ self.x[:3])[2] <= 1e-6:
             return UpdateResult(False, "behind_camera")
-        w = wing_dir_world
-        H = self.HJacobian(self.x, R_cw, w)
-        y = z - self.hx(self.x, R_cw, w)
-        S, Sinv, nis = self._apply(y, H, self.R)
+        h0, H = model(self.x, R_cw)
+        y = z - h0
+        S, Sinv, nis = self._apply(y, H, Rm)
         self.y, self.S, self.H = y, S, H
         if nis > self.options.gate_nis:
             return UpdateResult(False, "gated", nis, 3)
-        if self.options.iterations == 1 or self.dim_x == 7:
-            self._commit(y, H, self.R, S, Sinv)
+        if self.options.iterations == 1 or (self.dim_x == 7 and not self._consider):
+            self._commit(y, H, Rm, S, Sinv)
         else:
             x0, xi = self.x.copy(), self.x.copy()
-            Pinv, Rinv = _inv(self.P), _inv(self.R)
+            Pinv, Rinv = _inv(self.P), _inv(Rm)
 
             def cost(xx):
                 if (R_cw @ xx[:3])[2] <= 1e-6:
                     return np.inf
-                r_ = z - self.hx(xx, R_cw, w)
+                r_ = z - model(xx, R_cw)[0]
                 d_ = xx - x0
                 return float(d_ @ Pinv @ d_ + r_ @ Rinv @ r_)
 
             c_i = cost(xi)
             for _ in range(self.options.iterations):
-                Hi = self.HJacobian(xi, R_cw, w)
-                Si = Hi @ self.P @ Hi.T + self.R
-                Ki = self.P @ Hi.T @ _inv(Si)
-                step = x0 + Ki @ (z - self.hx(xi, R_cw, w) - Hi @ (x0 - xi)) - xi
+                hi, Hi = model(xi, R_cw)
+                Si = Hi @ self.P @ Hi.T + Rm
+                Ki = self._gain(Hi, _inv(Si))
+                step = x0 + Ki @ (z - hi - Hi @ (x0 - xi)) - xi
                 # damped Gauss-Newton: halve the step until the MAP cost decreases
                 for _ in range(8):
                     c_new = cost(xi + step)
@@ -551,19 +714,26 @@ class IntruderEKF:
                 xi, c_i = xi + step, c_new
                 if np.max(np.abs(step)) < 1e-6:
                     break
-            Hi = self.HJacobian(xi, R_cw, w)
-            Si = Hi @ self.P @ Hi.T + self.R
+            Hi = model(xi, R_cw)[1]
+            Si = Hi @ self.P @ Hi.T + Rm
             Sinv_i = _inv(Si)
-            Ki = self.P @ Hi.T @ Sinv_i
+            Ki = self._gain(Hi, Sinv_i)
             I_KH = np.eye(self.dim_x) - Ki @ Hi
-            self.P = I_KH @ self.P @ I_KH.T + Ki @ self.R @ Ki.T
+            self.P = I_KH @ self.P @ I_KH.T + Ki @ Rm @ Ki.T
             self.P = 0.5 * (self.P + self.P.T)
             self.x, self.K, self.H = xi, Ki, Hi
         self.nis = nis
         return UpdateResult(True, "ok", nis, 3)
 
-    def update_alpha(self, alpha_rad: float, R_cam_from_world, own_vel_ned_mps) -> UpdateResult:
-        """Scalar update with a relative direction angle (rad); innovation folded modulo 180 deg."""
+    def update_alpha(self, alpha_rad: float, R_cam_from_world, own_vel_ned_mps,
+                     sigma_rad: float | None = None) -> UpdateResult:
+        """Scalar update with a relative direction angle (rad); innovation folded modulo 180 deg.
+
+        ``sigma_rad`` is this measurement's standard deviation (e.g. from
+        :func:`evaluation.tracking.alpha_noise.alpha_with_sigma`: it grows without bound towards the
+        horizontal plane); default ``options.sigma_alpha_deg``. The update is gated at
+        ``options.alpha_gate_nis`` (reason ``"gated"``); an infinite sigma is reason ``"uninformative"``.
+        """
         if not self.initialised:
             raise ValueError("update_alpha: the filter is not initialised; call initialise() first")
         if alpha_rad is None or not np.isfinite(alpha_rad):
@@ -576,9 +746,14 @@ class IntruderEKF:
         yaw = camera_yaw_rad(R_cw)
         H = alpha_jacobian(self.x, yaw, v_own)
         y = np.array([float(fold_half_turn_rad(alpha_rad - alpha_function(self.x, yaw, v_own)))])
-        R = np.array([[np.radians(self.options.sigma_alpha_deg) ** 2]])
+        sig = np.radians(self.options.sigma_alpha_deg) if sigma_rad is None else float(sigma_rad)
+        if not sig > 0:
+            raise ValueError(f"sigma_rad: {sigma_rad!r} is not allowed; expected > 0")
+        if not np.isfinite(sig):
+            return UpdateResult(False, "uninformative")
+        R = np.array([[sig**2]])
         S, Sinv, nis = self._apply(y, H, R)
-        if nis > self.options.gate_nis:
+        if nis > self.options.alpha_gate_nis:
             return UpdateResult(False, "gated", nis, 1)
         self._commit(y, H, R, S, Sinv)
         return UpdateResult(True, "ok", nis, 1)

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from vsaa.aircraft import CESSNA172
+from vsaa.aircraft import C172P, CESSNA172
 from vsaa.conventions import world_from_body_rotation
 
 log = logging.getLogger("vsaa.track")
@@ -75,10 +75,12 @@ def read_measurements(path) -> Measurements:
     p = Path(path)
     if not p.is_file():
         raise MeasurementFileError(f"{p}: measurement file does not exist")
+    from vsaa.dataset import DatasetError, read_csv_checked
     try:
-        df = pd.read_csv(p, skipinitialspace=True)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise MeasurementFileError(f"{p}: not a readable CSV ({exc})") from None
+        # Cells as text: an empty cell is a missed detection, but a written nan/inf is an error below.
+        df = read_csv_checked(p, "measurement CSV", skipinitialspace=True, dtype=str, keep_default_na=False)
+    except DatasetError as exc:
+        raise MeasurementFileError(str(exc)) from None
     df.columns = [str(c).strip() for c in df.columns]
     missing = [c for c in MEASUREMENT_COLUMNS if c not in df.columns]
     if missing:
@@ -89,12 +91,15 @@ def read_measurements(path) -> Measurements:
     cols = MEASUREMENT_COLUMNS + (["alpha_deg"] if "alpha_deg" in df.columns else [])
     num = {}
     for c in cols:
-        v = pd.to_numeric(df[c], errors="coerce")
-        bad = v.isna() & df[c].notna() & (df[c].astype(str).str.strip() != "")
+        text = df[c].astype(str).str.strip()
+        v = pd.to_numeric(text.where(text != ""), errors="coerce")
+        arr = v.to_numpy(dtype=np.float64)
+        bad = (text != "").to_numpy() & ~np.isfinite(arr)
         if bad.any():
-            i = int(np.argmax(bad.to_numpy()))
-            raise MeasurementFileError(f"{p}: row {i + 2}, column {c}: {df[c].iloc[i]!r} is not a number")
-        num[c] = v.to_numpy(dtype=np.float64)
+            i = int(np.argmax(bad))
+            raise MeasurementFileError(f"{p}: row {i + 2}, column {c}: {df[c].iloc[i]!r} is not a number; expected "
+                                       "a finite number (an empty cell marks a missed detection)")
+        num[c] = arr
     for c in ("frame", "t_s"):
         if np.isnan(num[c]).any():
             i = int(np.argmax(np.isnan(num[c])))
@@ -156,6 +161,17 @@ def _gradient(y, t):
     return np.gradient(y, t, axis=0) if len(t) > 1 else np.zeros_like(y)
 
 
+def _dataset_aircraft(ds):
+    """The intruder geometry of a dataset (its resolved scenario's ``intruder.model``; Cessna 172 otherwise)."""
+    try:
+        meta = ds.metadata
+        intr = (meta.get("scenario") or {}).get("intruder") or meta.get("intruder") or {}
+        model = intr.get("model", "cessna172")
+    except (AttributeError, TypeError):
+        return CESSNA172
+    return C172P if model == "c172p" else CESSNA172
+
+
 def dataset_inputs(ds) -> DatasetInputs:
     """Poses, own motion and truth from a ``vsaa.dataset.Dataset``."""
     gt = ds.groundtruth.sort_values("frame").reset_index(drop=True)
@@ -177,7 +193,7 @@ def dataset_inputs(ds) -> DatasetInputs:
         pos = gt[need[:3]].to_numpy(dtype=np.float64)
         eul = np.radians(gt[need[3:]].to_numpy(dtype=np.float64))
         R_wb = world_from_body_rotation(eul[:, 0], eul[:, 1], eul[:, 2])
-        mid = pos + R_wb @ CESSNA172.wing_midpoint_body_m()
+        mid = pos + R_wb @ _dataset_aircraft(ds).wing_midpoint_body_m()
         rel = mid - C
         x_true = np.concatenate([rel, _gradient(rel, t)], axis=1)
     return DatasetInputs(frame, t, R, C, vel, x_true)
@@ -218,10 +234,12 @@ def measurements_from_frames(ds, *, max_jump_px: float = 200.0) -> Measurements:
     z = np.full((len(frames), 3), np.nan)
     tips = np.full((len(frames), 2, 2), np.nan)
     prev = None
+    absent = [int(f) for f in frames if not ds.frame_path(int(f)).is_file()]
+    if absent:
+        raise ValueError(f"{ds.frame_path(absent[0])}: frame file is missing ({len(absent)} of {len(frames)} "
+                         "frames missing); rerun `vsaa render` to complete the dataset, or use --source "
+                         "groundtruth")
     for i, f in enumerate(frames):
-        if not ds.frame_path(int(f)).is_file():
-            prev = None
-            continue
         img = ds.read_frame(int(f))
         res = extract_wingtips(img, roi_centre_uv=prev)
         if not res.ok and prev is not None:

@@ -66,8 +66,8 @@ class StudyOptions:
             raise ValueError(f"runs: {self.runs!r} is not allowed; expected an integer >= 2")
         if self.condition not in ("exact", "subpixel", "rounded", "rounded_noisy"):
             raise ValueError(f"condition: {self.condition!r} is not known")
-        if self.size_model not in ("range", "wing"):
-            raise ValueError(f"size_model: {self.size_model!r} is not known; allowed: range, wing")
+        if self.size_model not in ("range", "wing", "wing_alpha"):
+            raise ValueError(f"size_model: {self.size_model!r} is not known; allowed: range, wing, wing_alpha")
         if self.size_source not in ("model", "wingtips"):
             raise ValueError(f"size_source: {self.size_source!r} is not known; allowed: model, wingtips")
 

@@ -32,11 +32,17 @@ class TrackOutput:
     updated : (N,) bool ndarray
         A measurement was applied (the initialising one counts).
     reason : list[str]
-        ``"init"``, ``"ok"``, ``"missed"``, ``"gated"``, ``"behind_camera"``, ``"bad_measurement"``,
-        ``"not_initialised"``.
+        ``"init"``, ``"reinit"`` (track dropped after gated measurements), ``"ok"``, ``"missed"``, ``"gated"``,
+        ``"behind_camera"``, ``"bad_measurement"``, ``"not_initialised"``.
     range_m, range_sigma_m, tcpa_s, miss_m, p_nmac : (N,) ndarray
     alert : (N,) bool ndarray
         p_nmac >= ``alert_probability`` continuously for ``alert_persistence_s`` (RiskOptions).
+    alpha_nis : (N,) ndarray
+        NIS of the alpha update (1 dof; NaN where none was formed).
+    alpha_status : list[str]
+        ``"none"``, ``"init"``, ``"ok"``, ``"gated"``, ``"uninformative"``, ``"missed"``, ``"heading_undefined"``.
+    heading_weight : (N,) ndarray
+        Weight of the foreshortened wing in the ``"wing"`` size model (0 = plain model; NaN otherwise).
     """
 
     t_s: np.ndarray
@@ -51,6 +57,9 @@ class TrackOutput:
     miss_m: np.ndarray
     p_nmac: np.ndarray
     alert: np.ndarray
+    alpha_nis: np.ndarray = None
+    alpha_status: list = None
+    heading_weight: np.ndarray = None
 
     @property
     def initialised(self) -> np.ndarray:
@@ -92,9 +101,14 @@ def _check_inputs(t, z, R):
         raise ValueError(f"z: size_px must be > 0 (row {int(np.argmax(bad))} has {z[np.argmax(bad), 2]!r})")
 
 
+SIZE_MODELS = ("range", "wing", "wing_alpha")
+
+
 def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=None, own_acc_ned_mps2=None,
-                alpha_rad=None, use_alpha_init: bool = False, use_alpha_update: bool = False,
-                size_model: str = "range",
+                alpha_rad=None, alpha_sigma_rad=None, sigma_size_px=None, use_alpha_init: bool = False,
+                use_alpha_update: bool = False,
+                size_model: str = "range", alpha_min_interval_s: float = 0.0, reinit_after_gated: int = 0,
+                alpha_evidence: int = 0,
                 options: TrackerOptions | None = None, risk_options: RiskOptions | None = None,
                 compute_risk: bool = True) -> TrackOutput:
     """Filter a whole sequence.
@@ -113,11 +127,34 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
         velocity also converts the intruder's velocity prior and alpha.
     alpha_rad : (N,) ndarray or None
         Relative direction angle per step (NaN = none).
+    alpha_sigma_rad : (N,) ndarray or None
+        Its standard deviation per step (inf = uninformative; e.g.
+        :func:`evaluation.tracking.alpha_noise.alpha_with_sigma`); None = ``options.sigma_alpha_deg``.
+    sigma_size_px : (N,) ndarray or None
+        Per-step standard deviation of the size (e.g. growing with the span under attitude jitter);
+        None = ``options.sigma_size_px``.
     use_alpha_init, use_alpha_update : bool
-        Use alpha for the velocity-direction prior at initialisation / as a measurement.
-    size_model : {'range', 'wing'}
-        'range': ``s = fx b / range`` (SPEC §7.3). 'wing': the projected length of a wing whose direction
-        comes from alpha (foreshortening; steps without alpha fall back to 'range'); needs ``alpha_rad``.
+        Use alpha for the velocity-direction prior at initialisation / as a measurement (NIS-gated).
+    size_model : {'range', 'wing', 'wing_alpha'}
+        'range': ``s = fx b / range`` (SPEC §7.3). 'wing' (issue 14): the projected length of a wings-level
+        wing perpendicular to the *state's* heading, blended with 'range' by how well that heading is known
+        (:func:`~evaluation.tracking.ekf.blended_size_measurement`); alpha, when given, informs the heading
+        through NIS-gated updates with its own sigma (init and update are then implied), so the model
+        degrades to 'range' where neither alpha nor the track says where the wing points.
+        'wing_alpha' (issue 6, kept for comparison): the wing direction taken from each measured alpha as
+        if it were exact (steps without alpha fall back to 'range'); needs ``alpha_rad``.
+    alpha_min_interval_s : float
+        Apply alpha updates at most this often (default 0: every step). Alpha errors are correlated over
+        the intruder's attitude-jitter time and the slowly moving pixel lattice; treating each frame's alpha
+        as independent over-counts it.
+    alpha_evidence : int
+        'wing' with ``alpha_rad``: the plain model is used until this many alpha updates (initialisation
+        included) have been accepted in the current track. Default 0: the track's own heading may drive the
+        foreshortening (on the suite, requiring 2 accepted alphas lost most of the wing model's gain on the
+        oblique encounters and did not cure the converging NMAC near the horizon; see tracking.md).
+    reinit_after_gated : int
+        > 0: after this many consecutive gated measurements the track is dropped and re-initialised from
+        the next measurement (reason ``"reinit"``); 0 (default) never.
     options, risk_options : TrackerOptions, RiskOptions
     compute_risk : bool
         False skips the Monte Carlo p_nmac (NaN; alert False) -- faster for consistency studies.
@@ -139,10 +176,26 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
     alpha = None if alpha_rad is None else np.asarray(alpha_rad, dtype=np.float64).reshape(-1)
     if alpha is not None and alpha.shape != (n,):
         raise ValueError(f"alpha_rad: expected shape ({n},), got {alpha.shape}")
-    if size_model not in ("range", "wing"):
-        raise ValueError(f"size_model: {size_model!r} is not known; allowed: range, wing")
-    if (use_alpha_init or use_alpha_update or size_model == "wing") and alpha is None:
-        raise ValueError("alpha_rad: needed when use_alpha_init, use_alpha_update or size_model='wing' is set")
+    if size_model not in SIZE_MODELS:
+        raise ValueError(f"size_model: {size_model!r} is not known; allowed: {', '.join(SIZE_MODELS)}")
+    if (use_alpha_init or use_alpha_update or size_model == "wing_alpha") and alpha is None:
+        raise ValueError("alpha_rad: needed when use_alpha_init, use_alpha_update or size_model='wing_alpha' "
+                         "is set")
+    if size_model == "wing" and alpha is not None:
+        use_alpha_init = use_alpha_update = True
+    o_ = options or TrackerOptions()
+    if alpha_sigma_rad is None:
+        a_sig = np.full(n, np.radians(o_.sigma_alpha_deg))
+    else:
+        a_sig = np.asarray(alpha_sigma_rad, dtype=np.float64).reshape(-1)
+        if a_sig.shape != (n,) or np.any(~(a_sig > 0)):
+            raise ValueError(f"alpha_sigma_rad: expected ({n},) values > 0 (inf = uninformative), got shape "
+                             f"{a_sig.shape}")
+    a_init_max = np.radians(o_.alpha_init_max_sigma_deg)
+    if sigma_size_px is not None:
+        s_sig = np.asarray(sigma_size_px, dtype=np.float64).reshape(-1)
+        if s_sig.shape != (n,) or np.any(~(s_sig > 0)) or not np.all(np.isfinite(s_sig)):
+            raise ValueError(f"sigma_size_px: expected ({n},) finite values > 0, got shape {s_sig.shape}")
     u_in = own_acceleration_inputs(t, own_vel_ned_mps, own_acc_ned_mps2)
 
     ekf = IntruderEKF(camera, options)
@@ -157,25 +210,62 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
     alert = np.zeros(n, bool)
     ropt = risk.options
     above_since = None
+    alpha_nis = np.full(n, np.nan)
+    alpha_status = ["none"] * n
+    heading_w = np.full(n, np.nan)
+    R0 = ekf.R.copy()
+    last_alpha_t = -np.inf
+    n_gated = 0
+    ever_init = False
+    n_alpha_ok = 0
     for k in range(n):
+        if reinit_after_gated > 0 and n_gated >= reinit_after_gated:
+            ekf = IntruderEKF(camera, options)
+            R0 = ekf.R.copy()
+            n_gated = 0
+            last_alpha_t = -np.inf
+        if sigma_size_px is not None:
+            ekf.R = R0.copy()
+            ekf.R[2, 2] = s_sig[k] ** 2
         wing = None
-        if size_model == "wing" and np.isfinite(alpha[k]):
+        if size_model == "wing_alpha" and np.isfinite(alpha[k]):
             wing = wing_direction_from_alpha(alpha[k], R[k])
         if not ekf.initialised:
-            a0 = alpha[k] if (use_alpha_init and alpha is not None and np.isfinite(alpha[k])) else None
-            res = ekf.initialise(z[k], R[k], own_vel_ned_mps=v_own[k], alpha_rad=a0, wing_dir_world=wing)
+            a0 = None
+            if use_alpha_init and alpha is not None and np.isfinite(alpha[k]) and a_sig[k] <= a_init_max:
+                a0 = alpha[k]
+            res = ekf.initialise(z[k], R[k], own_vel_ned_mps=v_own[k], alpha_rad=a0, wing_dir_world=wing,
+                                 alpha_sigma_rad=a_sig[k] if a0 is not None else None)
             if not res.ok:
                 continue
-            reason[k] = "init"
+            n_alpha_ok = 0
+            if a0 is not None:
+                last_alpha_t = t[k]
+                n_alpha_ok = 1
+            reason[k] = "reinit" if ever_init else "init"
+            ever_init = True
             updated[k] = True
+            alpha_status[k] = "init" if a0 is not None else "none"
         else:
             ekf.predict(t[k] - t[k - 1], u_in[k - 1])
-            res = ekf.update(z[k], R[k], wing)
+            if size_model == "wing":
+                # optionally wait for alpha before trusting the track's heading for the foreshortening
+                cap = 1.0 if (alpha is None or n_alpha_ok >= alpha_evidence) else 0.0
+                res = ekf.update(z[k], R[k], size_model="wing", own_vel_ned_mps=v_own[k], heading_weight_max=cap)
+                heading_w[k] = ekf.last_heading_weight
+            else:
+                res = ekf.update(z[k], R[k], wing)
             reason[k] = res.reason
             updated[k] = res.ok
             nis[k] = res.nis if res.reason in ("ok", "gated") else np.nan
-            if use_alpha_update and np.isfinite(alpha[k]):
-                ekf.update_alpha(alpha[k], R[k], v_own[k])
+            n_gated = n_gated + 1 if res.reason == "gated" else (0 if res.ok else n_gated)
+            if use_alpha_update and np.isfinite(alpha[k]) and t[k] - last_alpha_t >= alpha_min_interval_s - 1e-9:
+                ra = ekf.update_alpha(alpha[k], R[k], v_own[k], sigma_rad=a_sig[k])
+                alpha_status[k] = ra.reason
+                alpha_nis[k] = ra.nis
+                if ra.ok:
+                    last_alpha_t = t[k]
+                    n_alpha_ok += 1
         X[k], P[k] = ekf.x, ekf.P
         rng_m[k], rsd[k] = ekf.range_m(), ekf.range_sigma_m()
         if compute_risk:
@@ -189,4 +279,5 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
         else:
             tc, ms = closest_approach(ekf.x[:3], ekf.x[3:6])
             tcpa[k], miss[k] = float(tc), float(ms)
-    return TrackOutput(t, X, P, nis, updated, reason, rng_m, rsd, tcpa, miss, pn, alert)
+    return TrackOutput(t, X, P, nis, updated, reason, rng_m, rsd, tcpa, miss, pn, alert, alpha_nis, alpha_status,
+                       heading_w)

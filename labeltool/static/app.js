@@ -22,7 +22,7 @@
     spentS: 0, lastTick: 0, lastSavedSpentS: 0, serverHasRow: false,
     pending: 0, queue: new Map(), inFlight: false, failed: 0, lastError: null,
     review: false, reviewData: null, cursor: null, ready: false, saves: 0,
-    contrast: 1, cropCanvas: null,
+    contrast: 1, cropCanvas: null, centres: new Map(), lastCentre: null,
   };
 
   // ---------------------------------------------------------------- helpers
@@ -158,7 +158,11 @@
     if (st.label && st.serverHasRow && st.spentS - st.lastSavedSpentS >= 1 && !st.review) save();  // keep the time
     st.ready = false; document.body.dataset.ready = "0";
     const frame = st.frames[idx].frame;
-    const data = await api("GET", `/api/frame/${frame}`);
+    // the crop is never placed by the ground truth: the annotator's own click in the overview on this
+    // frame, else the server's detection, else the last click (the intruder moves little between frames)
+    let data = await api("GET", centreUrl(frame, st.centres.get(frame)));
+    if (!st.centres.has(frame) && data.crop.source === "image_centre" && st.lastCentre)
+      data = await api("GET", centreUrl(frame, st.lastCentre));
     const img = new Image();
     img.src = data.image;
     await img.decode();
@@ -168,13 +172,7 @@
     st.spentS = st.label.seconds_spent || 0; st.lastSavedSpentS = st.spentS; st.lastTick = performance.now();
     st.active = !placed(st.label.left) ? "left" : (!placed(st.label.right) ? "right" : "left");
     st.reviewData = null;
-    buildCrop();
-    view.width = st.crop.width_px * st.crop.magnification;
-    view.height = st.crop.height_px * st.crop.magnification;
-    $("view-wrap").style.width = view.width + "px"; $("view-wrap").style.height = view.height + "px";
-    $("crop-info").textContent = `crop u ${st.crop.x0_px}…${st.crop.x0_px + st.crop.width_px - 1}, ` +
-      `v ${st.crop.y0_px}…${st.crop.y0_px + st.crop.height_px - 1} at ${st.crop.magnification}x ` +
-      `(click resolution ${(1 / st.crop.magnification).toFixed(3)} px; centred by ${st.crop.source})`;
+    layoutCrop();
     if (st.review) await loadReview();
     message("");
     draw(); updatePanel();
@@ -182,6 +180,43 @@
     st.ready = true; document.body.dataset.ready = "1";
     view.focus();
   }
+
+  function centreUrl(frame, c) {
+    return c ? `/api/frame/${frame}?u=${c.u.toFixed(2)}&v=${c.v.toFixed(2)}` : `/api/frame/${frame}`;
+  }
+
+  function layoutCrop() {
+    buildCrop();
+    view.width = st.crop.width_px * st.crop.magnification;
+    view.height = st.crop.height_px * st.crop.magnification;
+    $("view-wrap").style.width = view.width + "px"; $("view-wrap").style.height = view.height + "px";
+    const hint = st.crop.source === "image_centre" ? " — click the intruder in the whole-frame view to centre the crop" : "";
+    $("crop-info").textContent = `crop u ${st.crop.x0_px}…${st.crop.x0_px + st.crop.width_px - 1}, ` +
+      `v ${st.crop.y0_px}…${st.crop.y0_px + st.crop.height_px - 1} at ${st.crop.magnification}x ` +
+      `(click resolution ${(1 / st.crop.magnification).toFixed(3)} px; centred by ${st.crop.source})` + hint;
+    document.body.dataset.cropSource = st.crop.source;
+  }
+
+  // a click in the whole-frame view centres the crop there (the annotator finds the intruder, not the tool)
+  context.addEventListener("click", async (ev) => {
+    if (!st.ready || !st.session || st.navigating) return;
+    const r = context.getBoundingClientRect();
+    const W = st.session.width_px, H = st.session.height_px;
+    const s = Math.min(context.width / W, context.height / H);
+    const u = (ev.clientX - r.left) * (context.width / r.width) / s - 0.5;
+    const v = (ev.clientY - r.top) * (context.height / r.height) / s - 0.5;
+    if (u < -0.5 || v < -0.5 || u >= W - 0.5 || v >= H - 0.5) return;
+    const c = { u, v };
+    st.ready = false; document.body.dataset.ready = "0";
+    try {
+      const data = await api("GET", centreUrl(st.frame, c));
+      st.centres.set(st.frame, c); st.lastCentre = c;
+      st.crop = data.crop;
+      layoutCrop(); draw(); updatePanel();
+    } catch (err) { message(`cannot centre the crop: ${err.message || err}`); }
+    st.ready = true; document.body.dataset.ready = "1";
+    view.focus();
+  });
 
   async function loadReview() {
     st.reviewData = null;
@@ -508,6 +543,12 @@
     idle: () => st.ready && !st.navigating && st.pending === 0,
     toScreen: (u, v) => toScreen(u, v),
     crop: () => st.crop,
+    // screen point of image pixel (u, v) in the whole-frame view (tests click it like a person)
+    contextPoint: (u, v) => {
+      const r = context.getBoundingClientRect(), W = st.session.width_px, H = st.session.height_px;
+      const s = Math.min(context.width / W, context.height / H);
+      return { x: r.left + (u + 0.5) * s * (r.width / context.width), y: r.top + (v + 0.5) * s * (r.height / context.height) };
+    },
   };
   start();
 })();

@@ -1,0 +1,505 @@
+"""``vsaa benchmark SUITE --out DIR``: render what is missing, detect, score, plot (issue 13, item 4).
+
+Steps, each resumable (finished files are kept and reused):
+
+1. **render** every scenario of the suite whose dataset ``DIR/datasets/<name>`` is not complete (one
+   ``vsaa render`` process per scenario, fanned out with :mod:`vsaa.fanout`; the scenario with the suite's
+   render overrides is written to ``DIR/scenarios/<name>.toml``);
+2. **detect** with every method on every dataset (``DIR/detections/<method>/<name>.csv``; redone only
+   when the method's options or the attitude source changed);
+3. **score** (:mod:`.metrics`): per method, the detector's own operating point (``declared``) and a
+   threshold *tuned on the tune scenarios only*: the lowest score threshold whose false positives per
+   frame on the tune frames (flyovers and encounters) stay within ``target_fppi``; the judge scenarios
+   are scored at that threshold and reported beside the tune figures;
+4. **chain** (:mod:`.chain`): detection -> wingtips -> alpha -> EKF at the tuned threshold, beside the
+   ground-truth-tips chain, on every encounter;
+5. **evaluations**: the suite's ``[[evaluation]]`` entries (issue 14's encounter-level tracking);
+6. tables (``table.csv``/``table.md``, ``pd_by_span.csv``, ``pd_by_range.csv``, ``encounters.csv``,
+   ``false_alarms.csv``, ``chain.csv``) and plots (``pd_vs_range.png``, ``pd_vs_span.png``,
+   ``soc.png``: detection range against false alarms per hour, the system operating characteristic).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import json
+import logging
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .metrics import (
+    RANGE_BINS,
+    SPAN_BINS,
+    MetricOptions,
+    classify_candidates,
+    encounter_summary,
+    false_alarm_summary,
+    match_frames,
+    pd_table,
+    truth_table,
+)
+from .suite import Suite, load_suite
+
+log = logging.getLogger("vsaa.benchmark")
+
+__all__ = ["BenchmarkOptions", "run_benchmark"]
+
+DEFAULT_METHODS = ("baseline", "sztaki", "cmo_hmm")
+
+
+@dataclass(frozen=True, kw_only=True)
+class BenchmarkOptions:
+    """Options of :func:`run_benchmark`.
+
+    Parameters
+    ----------
+    methods : tuple of str
+    attitude : {'groundtruth', 'estimated', 'none'}
+    target_fppi : float
+        False positives per frame allowed on the tune frames when choosing the tuned threshold.
+    render : bool
+        Render missing datasets (False: a missing dataset is an error, unless ``skip_missing``).
+    skip_missing : bool
+        With ``render=False``: leave out scenarios whose dataset is not rendered (listed in
+        ``benchmark.json`` as ``not_measured``) instead of failing.
+    chain : bool
+    plots : bool
+    metrics : MetricOptions
+    method_options : dict
+        Method -> dict of options-dataclass fields.
+    """
+
+    methods: tuple = DEFAULT_METHODS
+    attitude: str = "groundtruth"
+    target_fppi: float = 1e-4
+    render: bool = True
+    skip_missing: bool = False
+    chain: bool = True
+    plots: bool = True
+    metrics: MetricOptions = field(default_factory=MetricOptions)
+    method_options: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        from .registry import METHODS
+        bad = [m for m in self.methods if m not in METHODS]
+        if bad or not self.methods:
+            raise ValueError(f"methods: {bad or list(self.methods)} not allowed; expected some of {sorted(METHODS)}")
+        if not self.target_fppi >= 0:
+            raise ValueError(f"target_fppi: {self.target_fppi!r}; expected >= 0")
+
+
+# -- tasks (module level: picklable for Dask) --------------------------------------------------------
+def _dataset_complete(folder: Path) -> bool:
+    return (folder / "metadata.json").is_file() and (folder / "groundtruth.csv").is_file()
+
+
+def render_task(task: tuple) -> str:
+    """Render one scenario TOML into a dataset folder (a fresh process; resumes)."""
+    toml_path, out = task
+    if _dataset_complete(Path(out)):
+        return out
+    cmd = [sys.executable, "-m", "vsaa.cli", "render", toml_path, "--out", out, "--no-progress", "-q"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if proc.returncode != 0 or not _dataset_complete(Path(out)):
+        raise RuntimeError(f"render of {toml_path} failed (exit {proc.returncode}): {proc.stderr.strip()[-1500:]}")
+    return out
+
+
+def detect_task(task: tuple) -> str:
+    """Run one detector on one dataset unless its detections file is up to date."""
+    from vsaa.dataset import Dataset
+
+    from .io import detect_dataset, write_detections
+    method, options, attitude, dataset_dir, out_csv = task
+    out_csv = Path(out_csv)
+    side = out_csv.with_suffix(".json")
+    ds = Dataset.open(dataset_dir)
+    if out_csv.is_file() and side.is_file():
+        info = json.loads(side.read_text())
+        from .registry import make_detector
+        want = dataclasses.asdict(make_detector(method, **options).options)
+        if (info.get("attitude") == attitude and json.loads(json.dumps(want)) == info.get("options")
+                and info.get("dataset_id") == ds.dataset_id):
+            return str(out_csv)
+    table, info = detect_dataset(ds, method, options=options, attitude=attitude, progress=False)
+    write_detections(table, info, out_csv)
+    return str(out_csv)
+
+
+# -- scoring -------------------------------------------------------------------------------------------
+def _tuned_thresholds(classified: list[pd.DataFrame], n_frames: int, target_fppi: float) -> dict:
+    """Per side of the horizon line (sky side / terrain side): the lowest threshold whose false positives
+    on that side stay within half the false-positive budget ``target_fppi * n_frames``.
+
+    One threshold per side, because the sky and the terrain scores of a detector live on different
+    scales (a clean sky allows a low threshold that the terrain's clutter would not)."""
+    out = {}
+    for side, sel in (("above", lambda c: c["above_horizon"] == 1), ("below", lambda c: c["above_horizon"] != 1)):
+        part = [c[sel(c)] for c in classified]
+        out[side] = _tuned_threshold(part, n_frames, target_fppi / 2.0)
+    return out
+
+
+def _tuned_threshold(classified: list[pd.DataFrame], n_frames: int, target_fppi: float) -> float:
+    """Lowest threshold with (false positives with score >= t) / n_frames <= target_fppi."""
+    fp = np.sort(np.concatenate([c.loc[c["cls"] == "fp", "score"].to_numpy(float) for c in classified]
+                                or [np.zeros(0)]))[::-1]
+    allowed = int(np.floor(target_fppi * n_frames + 1e-9))
+    if len(fp) <= allowed:
+        scores = np.concatenate([c["score"].to_numpy(float) for c in classified] or [np.zeros(0)])
+        return float(scores.min()) if len(scores) else 0.0
+    return float(np.nextafter(fp[allowed], np.inf))  # just above the (allowed+1)-th highest FP score
+
+
+def _frame_interval(truth):
+    t = truth["t_s"].to_numpy(float)
+    return float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+
+
+def _score_method(items, truths, dets, opts, threshold):
+    """Frame tables, encounter rows and false-alarm rows of one method at one threshold (None = declared)."""
+    frames, enc, fa = [], [], []
+    for it in items:
+        fr = match_frames(truths[it.name], dets[it.name], threshold=threshold, options=opts.metrics,
+                          classified=dets[it.name])
+        fr.insert(0, "scenario", it.name)
+        fr.insert(1, "role", it.role)
+        frames.append(fr)
+        if it.kind == "encounter":
+            enc.append({"scenario": it.name, "role": it.role, "tags": ",".join(it.tags),
+                        **encounter_summary(fr, opts.metrics)})
+        else:
+            fa.append({"scenario": it.name, "role": it.role, **false_alarm_summary(fr, _frame_interval(fr))})
+    return pd.concat(frames, ignore_index=True), pd.DataFrame(enc), pd.DataFrame(fa)
+
+
+def _summary_row(method, role, point, thr, frames, enc, fa, ms):
+    fr = frames[frames["role"] == role]
+    vis = fr[fr["visible"].astype(bool) & fr["has_intruder"].astype(bool)]
+
+    def pd_of(sel):
+        return float(sel["matched"].mean()) if len(sel) else np.nan
+
+    e = enc[enc["role"] == role] if len(enc) else enc
+    f = fa[fa["role"] == role] if len(fa) else fa
+    n_fa_frames = int(f["frames"].sum()) if len(f) else 0
+    n_fp = int(f["fp"].sum()) if len(f) else 0
+    hours = float(f["hours"].sum()) if len(f) else 0.0
+    from .metrics import fa_upper_bound
+    ub = fa_upper_bound(n_fp, n_fa_frames) if n_fa_frames else np.nan
+    within = vis[vis["range_m"] <= 700.0]
+    row = {"method": method, "role": role, "operating_point": point, "threshold": thr,
+           "visible_frames": len(vis), "pd_all": pd_of(vis),
+           "afdr_700m": pd_of(within), "n_within_700m": len(within),
+           "pd_sky": pd_of(vis[vis["background"] == "sky"]), "pd_horizon": pd_of(vis[vis["background"] == "horizon"]),
+           "pd_terrain": pd_of(vis[vis["background"] == "terrain"]),
+           "pd_sky_span_ge4": pd_of(vis[(vis["background"] == "sky") & (vis["span_px"] >= 4)]),
+           "n_sky_span_ge4": int(((vis["background"] == "sky") & (vis["span_px"] >= 4)).sum()),
+           "pd_terrain_span_ge8": pd_of(vis[(vis["background"] == "terrain") & (vis["span_px"] >= 8)]),
+           "n_terrain_span_ge8": int(((vis["background"] == "terrain") & (vis["span_px"] >= 8)).sum()),
+           "pd_sky_extent_ge4": pd_of(vis[(vis["background"] == "sky") & (vis["extent_px"] >= 4)]),
+           "pd_terrain_extent_ge8": pd_of(vis[(vis["background"] == "terrain") & (vis["extent_px"] >= 8)]),
+           "encounters": len(e), "edr": float(e["detected"].mean()) if len(e) else np.nan,
+           "mean_first_detection_range_m": float(e["first_detection_range_m"].mean()) if len(e) else np.nan,
+           "mean_first_detection_tcpa_s": float(e["first_detection_tcpa_s"].mean()) if len(e) else np.nan,
+           "fp_encounter_frames": int(fr.loc[fr["has_intruder"].astype(bool), "n_fp"].sum()),
+           "intruder_free_frames": n_fa_frames, "fp_intruder_free": n_fp,
+           "fppi_intruder_free": n_fp / n_fa_frames if n_fa_frames else np.nan, "fppi_ub95": ub,
+           "fa_per_hour": n_fp / hours if hours else np.nan,
+           "fa_per_hour_ub95": ub * n_fa_frames / hours if hours else np.nan,
+           "median_ms_per_frame": ms}
+    return row
+
+
+def _soc(items, truths, dets, opts, role, tuned=None):
+    """Threshold sweep: FA/h on the role's flyovers vs the mean range at the first declared match
+    (undetected = 0 m); ``mean_track_range_m`` is the same for the start of a >= 3 s track (EDR's rule)."""
+    sel = [it for it in items if it.role == role]
+    per_side = {}
+    for side, pick in (("above", lambda d: d["above_horizon"] == 1), ("below", lambda d: d["above_horizon"] != 1)):
+        sc = np.concatenate([dets[it.name].loc[pick(dets[it.name]), "score"].to_numpy(float) for it in sel]
+                            or [np.zeros(0)])
+        per_side[side] = sc if len(sc) else np.zeros(1)
+    if not any(len(v) > 1 for v in per_side.values()):
+        return pd.DataFrame()
+    # the same quantile of each side's scores (the tuned operating point has one threshold per side)
+    levels = np.unique(np.concatenate([np.linspace(0, 0.9, 10), 1 - np.logspace(-4, -1, 25), [1.0]]))
+    points = [(float(q), {side: float(np.quantile(v, q)) + (1e-9 if q == 1 else 0.0) for side, v in per_side.items()})
+              for q in levels]
+    if tuned is not None:
+        points.append((np.nan, dict(tuned)))   # the tuned operating point itself (quantile NaN)
+    rows = []
+    for q, t in points:
+        frames, enc, fa = _score_method(sel, truths, dets, opts, t)
+        n = int(fa["frames"].sum()) if len(fa) else 0
+        hours = float(fa["hours"].sum()) if len(fa) else 0.0
+        # detection range = range at the first declared match (QUT's SOC); the >= 3 s track rule is EDR's
+        rng = enc["first_match_range_m"].fillna(0.0) if len(enc) else pd.Series(dtype=float)
+        trk = enc["first_detection_range_m"].fillna(0.0) if len(enc) else pd.Series(dtype=float)
+        vis = frames[frames["visible"].astype(bool)]
+        rows.append({"quantile": q, "threshold_above": t["above"], "threshold_below": t["below"],
+                     "fa_per_hour": (fa["fp"].sum() / hours) if hours else np.nan,
+                     "fppi": (fa["fp"].sum() / n) if n else np.nan,
+                     "mean_detection_range_m": float(rng.mean()) if len(rng) else np.nan,
+                     "mean_track_range_m": float(trk.mean()) if len(trk) else np.nan,
+                     "edr": float(enc["detected"].mean()) if len(enc) else np.nan,
+                     "pd_all": float(vis["matched"].mean()) if len(vis) else np.nan})
+    return pd.DataFrame(rows)
+
+
+def _plots(out: Path, frames_by_method: dict, soc: dict):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = []
+    for by, bins, name, xlabel in (("range_m", RANGE_BINS, "pd_vs_range.png", "range (m)"),
+                                   ("span_px", SPAN_BINS, "pd_vs_span.png", "wingtip span (px)")):
+        fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), sharey=True)
+        for ax, bg in zip(axes, ("sky", "horizon", "terrain")):
+            for m, fr in frames_by_method.items():
+                v = fr[fr["visible"].astype(bool) & (fr["background"] == bg)]
+                if v.empty:
+                    continue
+                b = pd.cut(v[by], list(bins), right=False)
+                g = v.groupby(b, observed=True)["matched"].agg(["mean", "size"])
+                x = [iv.left * 1.25 if not np.isfinite(iv.right) else 0.5 * (iv.left + iv.right) for iv in g.index]
+                ax.plot(x, g["mean"], "o-", label=m)
+                for xi, yi, ni in zip(x, g["mean"], g["size"]):
+                    ax.annotate(str(ni), (xi, yi), fontsize=6, textcoords="offset points", xytext=(2, 3))
+            ax.set_title(f"against {bg}")
+            ax.set_xlabel(xlabel)
+            ax.set_ylim(-0.05, 1.05)
+            ax.grid(alpha=0.3)
+        axes[0].set_ylabel("P(detection), tuned threshold, judge+tune")
+        if any(ax.get_lines() for ax in axes):
+            axes[-1].legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=110)
+        plt.close(fig)
+        files.append(out / name)
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    for m, s in soc.items():
+        if len(s):
+            sweep = s[s["quantile"].notna()].sort_values("fa_per_hour")
+            line = ax.plot(sweep["fa_per_hour"], sweep["mean_detection_range_m"], "o-", ms=3, label=m)[0]
+            op = s[s["quantile"].isna()]
+            if len(op):
+                ax.plot(op["fa_per_hour"], op["mean_detection_range_m"], "*", ms=12, color=line.get_color(),
+                        label=f"{m} tuned on tune set")
+    ax.set_xscale("symlog", linthresh=1.0)
+    ax.set_xlabel("false alarms per hour (judge flyovers)")
+    ax.set_ylabel("mean range at first detection (m, undetected = 0)")
+    ax.set_title("system operating characteristic (judge)")
+    ax.grid(alpha=0.3)
+    if ax.get_lines():
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "soc.png", dpi=110)
+    plt.close(fig)
+    files.append(out / "soc.png")
+    return files
+
+
+def _md_table(df: pd.DataFrame, cols) -> str:
+    d = df[cols]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for r in d.itertuples(index=False):
+        lines.append("| " + " | ".join(f"{x:.3g}" if isinstance(x, float) else str(x) for x in r) + " |")
+    return "\n".join(lines)
+
+
+def _run_evaluations(suite: Suite, items, out: Path) -> list[Path]:
+    files = []
+    for ev in suite.evaluations:
+        mod, fn = ev["entry"].split(":")
+        try:
+            func = getattr(importlib.import_module(mod), fn)
+        except (ImportError, AttributeError) as exc:
+            log.warning("evaluation %s: %s cannot be loaded (%s); skipped", ev["name"], ev["entry"], exc)
+            continue
+        sub = out / "evaluations" / ev["name"]
+        sub.mkdir(parents=True, exist_ok=True)
+        rows = []
+        for it in items:
+            if it.role not in ev["roles"] or it.kind != "encounter":
+                continue
+            try:
+                got = func(it, sub) or []
+            except Exception as exc:  # noqa: BLE001 - one failing hook must not stop the benchmark
+                log.warning("evaluation %s on %s failed: %s", ev["name"], it.name, exc)
+                got = [{"error": f"{type(exc).__name__}: {exc}"}]
+            rows += [{"scenario": it.name, "role": it.role, **r} for r in got]
+        p = out / "evaluations" / f"{ev['name']}.csv"
+        pd.DataFrame(rows).to_csv(p, index=False)
+        files.append(p)
+    return files
+
+
+def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fanout=None) -> dict:
+    """Run the whole benchmark; returns the summary (also written to ``DIR/benchmark.json``).
+
+    Parameters
+    ----------
+    suite_path : path
+        Suite TOML or a folder with ``suite.toml``.
+    out : path
+    options : BenchmarkOptions
+    fanout : vsaa.fanout.FanoutOptions or None
+    """
+    import tomli_w
+
+    from vsaa.dataset import Dataset, atomic_write_text
+    from vsaa.fanout import FanoutOptions, run_tasks
+
+    from .io import read_detections
+
+    opts = options or BenchmarkOptions()
+    fan = fanout or FanoutOptions()
+    t0 = time.perf_counter()
+    suite = load_suite(suite_path)
+    out = Path(out)
+    (out / "scenarios").mkdir(parents=True, exist_ok=True)
+    # 1. render
+    todo, skipped = [], []
+    for it in suite.items:
+        ds_dir = out / "datasets" / it.name
+        if _dataset_complete(ds_dir):
+            continue
+        if not opts.render and opts.skip_missing:
+            skipped.append(it.name)
+            continue
+        if not opts.render:
+            raise ValueError(f"dataset {ds_dir} is missing and rendering is off (--no-render); render it or "
+                             "pass --skip-missing")
+        sc = suite.scenario(it)
+        toml_path = out / "scenarios" / f"{it.name}.toml"
+        from vsaa.commands import _drop_none
+        atomic_write_text(toml_path, tomli_w.dumps(_drop_none(sc.resolved())))
+        todo.append((str(toml_path), str(ds_dir)))
+    if todo:
+        log.info("rendering %d datasets", len(todo))
+        run_tasks(render_task, todo, fan, desc="render", unit="dataset")
+    items = [dataclasses.replace(it, dataset_dir=out / "datasets" / it.name) for it in suite.items
+             if it.name not in skipped]
+    if skipped:
+        log.warning("not rendered, left out: %s", ", ".join(skipped))
+    # 2. detect
+    tasks = []
+    for m in opts.methods:
+        for it in items:
+            csv = out / "detections" / m / f"{it.name}.csv"
+            tasks.append((m, dict(opts.method_options.get(m, {})), opts.attitude, str(it.dataset_dir), str(csv)))
+    run_tasks(detect_task, tasks, fan, desc="detect", unit="dataset")
+    items = [dataclasses.replace(it, detections={m: out / "detections" / m / f"{it.name}.csv"
+                                                 for m in opts.methods}) for it in items]
+    # 3. score
+    (out / "metrics").mkdir(exist_ok=True)
+    dsets = {it.name: Dataset.open(it.dataset_dir) for it in items}
+    truths = {}
+    for it in items:
+        p = out / "metrics" / f"truth_{it.name}.csv"
+        truths[it.name] = truth_table(dsets[it.name])
+        truths[it.name].to_csv(p, index=False)
+    rows, enc_all, fa_all, frames_tuned, soc, thresholds, span_tabs, range_tabs = [], [], [], {}, {}, {}, [], []
+    chain_rows = []
+    for m in opts.methods:
+        dets = {it.name: classify_candidates(truths[it.name], read_detections(it.detections[m]), opts.metrics)
+                for it in items}
+        ms = float(np.median(np.concatenate([json.loads(it.detections[m].with_suffix(".json").read_text())["seconds"]
+                                             for it in items]))) * 1000
+        tune = [it for it in items if it.role == "tune"]
+        n_tune = sum(len(truths[it.name]) for it in tune)
+        thr = _tuned_thresholds([dets[it.name] for it in tune], n_tune, opts.target_fppi)
+        thresholds[m] = thr
+        for point, t in (("declared", None), ("tuned", thr)):
+            frames, enc, fa = _score_method(items, truths, dets, opts, t)
+            for role in ("tune", "judge"):
+                thr_txt = "" if t is None else f"above {t['above']:.4g} / below {t['below']:.4g}"
+                rows.append(_summary_row(m, role, point, thr_txt, frames, enc, fa, ms))
+            enc.insert(0, "method", m)
+            enc.insert(1, "operating_point", point)
+            fa.insert(0, "method", m)
+            fa.insert(1, "operating_point", point)
+            enc_all.append(enc)
+            fa_all.append(fa)
+            if point == "tuned":
+                frames_tuned[m] = frames
+                frames.to_csv(out / "metrics" / f"frames_{m}_tuned.csv", index=False)
+                for role in ("tune", "judge"):
+                    fr = frames[frames["role"] == role]
+                    for by, bins, acc in (("span_px", SPAN_BINS, span_tabs), ("extent_px", SPAN_BINS, span_tabs),
+                                          ("range_m", RANGE_BINS, range_tabs)):
+                        tab = pd_table(fr, by, bins)
+                        tab.insert(0, "by", by)
+                        tab.insert(0, "role", role)
+                        tab.insert(0, "method", m)
+                        acc.append(tab)
+        soc[m] = _soc(items, truths, dets, opts, "judge", thr)
+        soc[m].insert(0, "method", m) if len(soc[m]) else None
+        # 4. chain at the tuned threshold
+        if opts.chain:
+            from .chain import run_chain
+            for it in items:
+                if it.kind != "encounter":
+                    continue
+                d = dets[it.name].copy()
+                from .metrics import select
+                d["detected"] = select(d, thr)
+                try:
+                    for r in run_chain(dsets[it.name], d):
+                        chain_rows.append({"method": m, "scenario": it.name, "role": it.role, **r})
+                except Exception as exc:  # noqa: BLE001 - recorded, not fatal
+                    log.warning("chain on %s (%s) failed: %s", it.name, m, exc)
+                    chain_rows.append({"method": m, "scenario": it.name, "role": it.role, "error": str(exc)})
+    table = pd.DataFrame(rows)
+    table.to_csv(out / "table.csv", index=False)
+    pd.concat(enc_all, ignore_index=True).to_csv(out / "encounters.csv", index=False)
+    pd.concat(fa_all, ignore_index=True).to_csv(out / "false_alarms.csv", index=False)
+    if span_tabs:
+        pd.concat(span_tabs, ignore_index=True).to_csv(out / "pd_by_span.csv", index=False)
+    if range_tabs:
+        pd.concat(range_tabs, ignore_index=True).to_csv(out / "pd_by_range.csv", index=False)
+    socs = [s for s in soc.values() if len(s)]
+    if socs:
+        pd.concat(socs, ignore_index=True).to_csv(out / "soc.csv", index=False)
+    chain = pd.DataFrame(chain_rows)
+    if len(chain):
+        chain.to_csv(out / "chain.csv", index=False)
+    files = []
+    if opts.plots:
+        files = _plots(out, frames_tuned, soc)
+    files += _run_evaluations(suite, items, out)
+    cols = ["method", "role", "operating_point", "threshold", "visible_frames", "pd_all", "pd_sky_span_ge4",
+            "n_sky_span_ge4", "pd_terrain_span_ge8", "n_terrain_span_ge8", "edr", "mean_first_detection_range_m",
+            "intruder_free_frames", "fp_intruder_free", "fppi_ub95", "fa_per_hour_ub95", "median_ms_per_frame"]
+    md = [f"# Detection benchmark: {suite.name}", "", suite.description, "",
+          (f"Suite {suite.path}; attitude {opts.attitude}; tuned thresholds (one per side of the horizon line): "
+          f"lowest score with <= {opts.target_fppi:g} false positives per frame (half each side) on the tune frames. Goals (issue 13): Pd >= 0.9 for "
+          "spans >= 4 px against sky and >= 8 px against terrain at <= 1e-4 FP/frame; fppi_ub95 is the 95 % "
+          "upper bound of the per-frame false-alarm rate from the intruder-free frames rendered."), "",
+          _md_table(table, cols), ""]
+    if skipped:
+        md += [f"Not measured (datasets not rendered): {', '.join(skipped)}.", ""]
+    if len(chain) and "median_range_err_pct" in chain.columns:
+        cc = chain.groupby(["method", "role", "source"])[["median_range_err_pct", "median_tcpa_err_s",
+                                                         "median_miss_err_m", "measured"]].median().reset_index()
+        md += ["## Chain: detection -> wingtips -> alpha -> EKF vs ground-truth tips (median over encounters)", "",
+               _md_table(cc, list(cc.columns)), ""]
+    atomic_write_text(out / "table.md", "\n".join(md))
+    summary = {"suite": str(suite.path), "suite_name": suite.name, "options": {
+        "methods": list(opts.methods), "attitude": opts.attitude, "target_fppi": opts.target_fppi,
+        "metrics": dataclasses.asdict(opts.metrics), "method_options": opts.method_options},
+        "tuned_thresholds": thresholds, "datasets_rendered": len(todo), "not_measured": skipped,
+        "scenarios": [{"name": it.name, "role": it.role, "kind": it.kind, "tags": list(it.tags)} for it in items],
+        "files": sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file() and "datasets" not in p.parts),
+        "seconds": time.perf_counter() - t0}
+    atomic_write_text(out / "benchmark.json", json.dumps(summary, indent=1, default=float))
+    return {"table": table, "summary": summary, "files": files}

@@ -1,0 +1,126 @@
+"""The detections file (``vsaa detect --out detections.csv``) and running a detector over a dataset.
+
+One row per candidate: ``frame, candidate_id, u, v, size_px, score, above_horizon, detected``
+(``candidate_id`` 0.. per frame in decreasing score; ``detected`` 1 for the candidates declared at the
+detector's operating point; a frame without candidates has no row). A JSON sidecar beside the CSV
+records the method, its options, the attitude source, and per frame the status and processing time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .base import FrameContext
+from .registry import make_detector
+
+log = logging.getLogger("vsaa.detect")
+
+__all__ = ["DETECTION_COLUMNS", "best_detections", "detect_dataset", "read_detections", "write_detections"]
+
+DETECTION_COLUMNS = ["frame", "candidate_id", "u", "v", "size_px", "score", "above_horizon", "detected"]
+
+
+def detect_dataset(ds, method: str, *, options: dict | None = None, attitude: str = "groundtruth", frames=None,
+                   progress: bool = True):
+    """Run detector ``method`` on the frames of a dataset in order.
+
+    Parameters
+    ----------
+    ds : vsaa.dataset.Dataset
+    method : str
+        A key of :data:`evaluation.detection.registry.METHODS`.
+    options : dict or None
+        Fields of the method's options dataclass (unknown keys raise ``ValueError``).
+    attitude : {'groundtruth', 'estimated', 'none'}
+        Where the camera attitude (ego-motion compensation, above_horizon) comes from.
+    frames : (F,) int array or None
+    progress : bool
+        tqdm progress bar on stderr.
+
+    Returns
+    -------
+    table : pandas.DataFrame
+        :data:`DETECTION_COLUMNS`.
+    info : dict
+        Method, options, attitude note, per-frame ``status`` and ``seconds``.
+    """
+    from tqdm import tqdm
+
+    from .egomotion import attitudes
+
+    det = make_detector(method, **(options or {}))
+    frames = ds.frames if frames is None else np.asarray(frames)
+    frames_dir = ds.root / "frames"
+    if not frames_dir.is_dir():
+        raise ValueError(f"dataset: {ds.root} has no frames/ folder (render it first)")
+    R, note = attitudes(ds, frames, attitude)
+    gt = ds.groundtruth.set_index("frame")
+    rows, status, secs = [], [], []
+    det.reset()
+    for k, f in enumerate(tqdm(frames, desc=f"detect {method}", unit="frame", disable=not progress,
+                               dynamic_ncols=True)):
+        img = ds.read_frame(int(f))
+        ctx = FrameContext(frame=int(f), t_s=float(gt.loc[int(f), "t_s"]) if "t_s" in gt.columns else float(k),
+                           K=ds.K, R_cam_from_world=None if R is None else R[k])
+        res = det.detect(img, ctx)
+        status.append(res.reason)
+        secs.append(res.seconds)
+        for i, c in enumerate(res.candidates):
+            rows.append((int(f), i, c.u, c.v, c.size_px, c.score, c.above_horizon, int(c.detected)))
+    table = pd.DataFrame(rows, columns=DETECTION_COLUMNS)
+    info = {"method": method, "options": dataclasses.asdict(det.options), "attitude": attitude,
+            "attitude_note": note, "dataset": str(ds.root), "dataset_id": ds.dataset_id,
+            "frames": [int(f) for f in frames], "status": status, "seconds": secs,
+            "median_ms_per_frame": 1000 * float(np.median(secs)) if secs else None,
+            "columns": DETECTION_COLUMNS}
+    return table, info
+
+
+def write_detections(table: pd.DataFrame, info: dict, path) -> Path:
+    """Write the CSV and its JSON sidecar atomically; returns the CSV path."""
+    from vsaa.dataset import atomic_write_text
+
+    path = Path(path)
+    if path.suffix.lower() != ".csv":
+        raise ValueError(f"--out: {str(path)!r} is not allowed; expected a .csv file name")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, table.to_csv(index=False, float_format="%.4f"))
+    atomic_write_text(path.with_suffix(".json"), json.dumps(info, indent=1, default=float))
+    return path
+
+
+def read_detections(path, ds=None) -> pd.DataFrame:
+    """Read and check a detections CSV (columns, types; frames against ``ds`` when given).
+
+    Raises
+    ------
+    ValueError
+        A missing column, or frames not in the dataset, naming the file.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"--detections: {str(path)!r} does not exist")
+    df = pd.read_csv(path)
+    missing = [c for c in DETECTION_COLUMNS if c not in df.columns]
+    if missing:
+        raise ValueError(f"{path}: missing columns {missing}; a detections file has {DETECTION_COLUMNS}")
+    df["detected"] = df["detected"].astype(int).astype(bool)
+    if ds is not None:
+        bad = sorted(set(df["frame"].astype(int)) - {int(f) for f in ds.frames})
+        if bad:
+            raise ValueError(f"{path}: frames {bad[:5]} are not in dataset {ds.root} (detections of another "
+                             "dataset?)")
+    return df
+
+
+def best_detections(df: pd.DataFrame) -> dict:
+    """Frame -> (u, v, size_px) of its best declared candidate (frames without one are absent)."""
+    d = df[df["detected"].astype(bool)].sort_values(["frame", "score"], ascending=[True, False])
+    d = d.drop_duplicates("frame")
+    return {int(r.frame): (float(r.u), float(r.v), float(r.size_px)) for r in d.itertuples()}

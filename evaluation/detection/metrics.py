@@ -1,0 +1,320 @@
+"""Detection metrics in the vocabulary of Amazon's Airborne Object Tracking challenge (SPEC §7.5).
+
+Matching (AOT): a declared candidate matches the truth when the *extended IoU* of its box and the
+truth's box exceeds 0.2 (boxes under 100 px² are first enlarged to 100 px², aspect kept); below 0.02 it is
+a false positive; in between it is ignored. A candidate's box is the square of side ``size_px`` around
+``(u, v)`` (our detectors report a size, not a box). The truth's box is the exact mask's bounding box.
+
+Per frame (intruder datasets): ``visible`` (non-empty mask), ``range_m``, ``span_px`` (wingtip span),
+``extent_px`` (larger side of the mask's box: the apparent size), ``background`` (``sky`` / ``horizon``
+/ ``terrain`` from AOT's ``is_above_horizon`` computed from the ground truth: 1 / 0 / -1), whether a
+declared candidate matched, and the false positives.
+
+Figures:
+
+- **AFDR**: frame-level detection rate of visible targets within ``max_range_m`` (AOT: 700 m), and Pd
+  per range / span / extent bin and per background for all visible frames;
+- **EDR**: encounter-level detection rate: an encounter is detected when the target is matched in
+  consecutive frames (gaps of at most ``max_gap_frames``) for at least ``min_track_s`` (AOT: 3 s)
+  before the range drops below ``alert_range_m`` (300 m); with it the *first-detection range* (range at
+  the start of that track) and the *time to collision at first detection* (time to CPA from the ground
+  truth relative motion);
+- **FPPI** and **FA per hour** on intruder-free frames (flyovers), with the one-sided 95 % upper
+  confidence bound of the per-frame rate (Poisson, ``chi2.ppf(0.95, 2 (n + 1)) / (2 N)``): with zero false
+  alarms in N frames the bound is ~3/N, so it says how many frames a claimed rate needs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+__all__ = [
+    "MetricOptions",
+    "classify_candidates",
+    "encounter_summary",
+    "extended_iou",
+    "fa_upper_bound",
+    "false_alarm_summary",
+    "match_frames",
+    "truth_table",
+]
+
+SPAN_BINS = (0.0, 2.0, 4.0, 8.0, 16.0, np.inf)
+RANGE_BINS = (0.0, 300.0, 700.0, 1000.0, 1500.0, 2000.0, 3000.0, np.inf)
+BACKGROUND = {1: "sky", 0: "horizon", -1: "terrain"}
+
+
+@dataclass(frozen=True, kw_only=True)
+class MetricOptions:
+    """Options of the scoring (AOT defaults).
+
+    Parameters
+    ----------
+    iou_match, iou_fp : float
+        Extended-IoU thresholds: match above ``iou_match``, false positive below ``iou_fp``.
+    min_box_area_px2 : float
+    max_range_m : float
+        AFDR counts targets within this range.
+    min_track_s, alert_range_m : float
+        EDR: tracked for ``min_track_s`` before the range drops below ``alert_range_m``.
+    max_gap_frames : int
+        A track survives this many missed frames.
+    """
+
+    iou_match: float = 0.2
+    iou_fp: float = 0.02
+    min_box_area_px2: float = 100.0
+    max_range_m: float = 700.0
+    min_track_s: float = 3.0
+    alert_range_m: float = 300.0
+    max_gap_frames: int = 1
+
+    def __post_init__(self):
+        if not 0 <= self.iou_fp <= self.iou_match <= 1:
+            raise ValueError(f"iou_fp, iou_match: {self.iou_fp!r}, {self.iou_match!r}; expected 0 <= iou_fp <= "
+                             "iou_match <= 1")
+        if self.max_gap_frames < 0:
+            raise ValueError(f"max_gap_frames: {self.max_gap_frames!r}; expected >= 0")
+
+
+def _enlarge(box, min_area):
+    """(left, top, w, h) grown about its centre to ``min_area`` with its aspect kept."""
+    l, t, w, h = box
+    w, h = max(w, 1e-6), max(h, 1e-6)
+    a = w * h
+    if a >= min_area:
+        return l, t, w, h
+    s = np.sqrt(min_area / a)
+    cx, cy = l + w / 2, t + h / 2
+    return cx - w * s / 2, cy - h * s / 2, w * s, h * s
+
+
+def extended_iou(box_a, box_b, min_area_px2: float = 100.0) -> float:
+    """AOT's extended IoU of two (left, top, width, height) boxes."""
+    la, ta, wa, ha = _enlarge(box_a, min_area_px2)
+    lb, tb, wb, hb = _enlarge(box_b, min_area_px2)
+    iw = max(0.0, min(la + wa, lb + wb) - max(la, lb))
+    ih = max(0.0, min(ta + ha, tb + hb) - max(ta, tb))
+    inter = iw * ih
+    union = wa * ha + wb * hb - inter
+    return float(inter / union) if union > 0 else 0.0
+
+
+def _horizon_label(mask, K, cfw):
+    try:  # the AOT exporter's definition (issue 17), when it is there
+        from vsaa.export.aot import horizon_label
+        return int(horizon_label(mask, K, cfw))
+    except ImportError:
+        from .base import horizon_line
+        ys, xs = np.nonzero(mask)
+        line = horizon_line(K, cfw.R)
+        d = np.stack([xs, ys], -1) @ line[:2] + line[2]
+        return 1 if d.min() > 1 else (-1 if d.max() < -1 else 0)
+
+
+def truth_table(ds) -> pd.DataFrame:
+    """Per-frame truth for scoring: visibility, mask box, range, span, extent, background, time to CPA.
+
+    Parameters
+    ----------
+    ds : vsaa.dataset.Dataset
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``frame, t_s, has_intruder, visible, left, top, width, height, range_m, span_px, extent_px,
+        is_above_horizon, background, tcpa_s``.
+    """
+    gt = ds.groundtruth
+    has = "range_m" in gt.columns
+    rows = []
+    for r in gt.itertuples():
+        f = int(r.frame)
+        row = {"frame": f, "t_s": float(r.t_s), "has_intruder": has, "visible": False, "left": np.nan,
+               "top": np.nan, "width": np.nan, "height": np.nan, "range_m": np.nan, "span_px": np.nan,
+               "extent_px": np.nan, "is_above_horizon": np.nan, "background": ""}
+        if has:
+            row["range_m"] = float(r.range_m)
+            row["span_px"] = float(getattr(r, "span_px", np.nan))
+            mp = ds.mask_path(f)
+            if mp.is_file():
+                m = ds.read_mask(f) > 0
+                if m.any():
+                    ys, xs = np.nonzero(m)
+                    row.update(visible=True, left=float(xs.min()) - 0.5, top=float(ys.min()) - 0.5,
+                               width=float(xs.max() - xs.min() + 1), height=float(ys.max() - ys.min() + 1))
+                    row["extent_px"] = max(row["width"], row["height"])
+                    lab = _horizon_label(m, ds.K, ds.cam_from_world(f))
+                    row["is_above_horizon"] = lab
+                    row["background"] = BACKGROUND[lab]
+        rows.append(row)
+    df = pd.DataFrame(rows)
+    df["tcpa_s"] = np.nan
+    if has and len(gt) >= 2:
+        p = gt[["intr_n_m", "intr_e_m", "intr_d_m"]].to_numpy(float) - gt[["own_n_m", "own_e_m", "own_d_m"]].to_numpy(float)
+        t = gt["t_s"].to_numpy(float)
+        v = np.gradient(p, t, axis=0)
+        vv = np.einsum("ij,ij->i", v, v)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            df["tcpa_s"] = np.where(vv > 1e-9, -np.einsum("ij,ij->i", p, v) / vv, np.nan)
+    return df
+
+
+def _boxes(det):
+    s = np.maximum(det["size_px"].to_numpy(float), 1.0)
+    return np.stack([det["u"].to_numpy(float) - s / 2, det["v"].to_numpy(float) - s / 2, s, s], -1)
+
+
+def classify_candidates(truth: pd.DataFrame, det: pd.DataFrame, options: MetricOptions | None = None) -> pd.DataFrame:
+    """Every candidate's class against the truth: ``match`` / ``fp`` / ``ignore`` (column ``cls``).
+
+    Parameters
+    ----------
+    truth : DataFrame from :func:`truth_table`
+    det : DataFrame of the detections file
+
+    Returns
+    -------
+    ``det`` with ``cls`` and ``eiou`` added (candidates of frames not in ``truth`` are dropped).
+    """
+    o = options or MetricOptions()
+    t = truth.set_index("frame")
+    d = det[det["frame"].isin(t.index)].copy()
+    if d.empty:
+        d["eiou"], d["cls"] = pd.Series(dtype=float), pd.Series(dtype=object)
+        return d
+    boxes = _boxes(d)
+    tt = t.loc[d["frame"].to_numpy()]
+    vis = tt["visible"].to_numpy(bool)
+    tb = tt[["left", "top", "width", "height"]].to_numpy(float)
+    e = np.array([extended_iou(b, x, o.min_box_area_px2) if v else 0.0 for b, x, v in zip(boxes, tb, vis)])
+    d["eiou"] = e
+    d["cls"] = np.where(e > o.iou_match, "match", np.where(e < o.iou_fp, "fp", "ignore"))
+    return d
+
+
+def select(det: pd.DataFrame, threshold) -> np.ndarray:
+    """Boolean mask of the candidates declared at ``threshold`` (see :func:`match_frames`)."""
+    if threshold is None:
+        return det["detected"].astype(bool).to_numpy()
+    if isinstance(threshold, dict):
+        above = det["above_horizon"].to_numpy() == 1
+        thr = np.where(above, float(threshold["above"]), float(threshold["below"]))
+        return det["score"].to_numpy(float) >= thr
+    return det["score"].to_numpy(float) >= float(threshold)
+
+
+def match_frames(truth: pd.DataFrame, det: pd.DataFrame, *, threshold: float | None = None,
+                 options: MetricOptions | None = None, classified: pd.DataFrame | None = None) -> pd.DataFrame:
+    """Per frame: matched (bool), false positives, best matched score.
+
+    Parameters
+    ----------
+    truth : DataFrame from :func:`truth_table`
+    det : DataFrame of the detections file
+    threshold : float, dict or None
+        None: the detector's declared candidates; a number: every candidate with ``score >= threshold``;
+        ``{"above": t1, "below": t2}``: per side of the horizon line (``above_horizon == 1`` or not).
+    options : MetricOptions
+    classified : DataFrame or None
+        :func:`classify_candidates` output, to skip recomputing it in threshold sweeps.
+
+    Returns
+    -------
+    DataFrame: ``truth`` columns plus ``matched, n_fp, n_declared, match_score``.
+    """
+    c = classify_candidates(truth, det, options) if classified is None else classified
+    c = c[select(c, threshold)]
+    g = c.groupby("frame")
+    n_dec = g.size()
+    n_fp = c[c["cls"] == "fp"].groupby("frame").size()
+    m = c[c["cls"] == "match"].groupby("frame")["score"].max()
+    out = truth.copy()
+    f = out["frame"]
+    out["matched"] = f.map(m).notna().to_numpy()
+    out["match_score"] = f.map(m).to_numpy(float)
+    out["n_fp"] = f.map(n_fp).fillna(0).astype(int).to_numpy()
+    out["n_declared"] = f.map(n_dec).fillna(0).astype(int).to_numpy()
+    return out
+
+
+def encounter_summary(frames: pd.DataFrame, options: MetricOptions | None = None) -> dict:
+    """EDR-style figures of one encounter from :func:`match_frames` output.
+
+    Returns
+    -------
+    dict: ``detected`` (tracked >= min_track_s before alert_range_m), ``first_detection_range_m`` and
+    ``first_detection_tcpa_s`` (start of that track; NaN if none), ``first_match_range_m``, ``afdr``
+    (within max_range_m; NaN when no such frame), ``pd_visible``, ``n_visible``, ``fp``.
+    """
+    o = options or MetricOptions()
+    f = frames.sort_values("frame").reset_index(drop=True)
+    vis = f["visible"].to_numpy(bool)
+    hit = f["matched"].to_numpy(bool) & vis
+    t = f["t_s"].to_numpy(float)
+    rng = f["range_m"].to_numpy(float)
+    detected, start_i = False, None
+    i = 0
+    n = len(f)
+    while i < n and not detected:
+        if not hit[i] or rng[i] < o.alert_range_m:
+            i += 1
+            continue
+        j, last, gap = i, i, 0
+        while j + 1 < n and rng[j + 1] >= o.alert_range_m:
+            j += 1
+            if hit[j]:
+                last, gap = j, 0
+            else:
+                gap += 1
+                if gap > o.max_gap_frames:
+                    break
+        if t[last] - t[i] >= o.min_track_s - 1e-9:
+            detected, start_i = True, i
+        i = last + 1
+    within = vis & (rng <= o.max_range_m)
+    first = int(np.argmax(hit)) if hit.any() else None
+    return {"detected": detected,
+            "first_detection_range_m": float(rng[start_i]) if detected else np.nan,
+            "first_detection_tcpa_s": float(f["tcpa_s"].iloc[start_i]) if detected else np.nan,
+            "first_match_range_m": float(rng[first]) if first is not None else np.nan,
+            "afdr": float(hit[within].mean()) if within.any() else np.nan, "n_within_range": int(within.sum()),
+            "pd_visible": float(hit[vis].mean()) if vis.any() else np.nan, "n_visible": int(vis.sum()),
+            "fp": int(f["n_fp"].sum()), "frames": n,
+            "track_span_s": float(t[-1] - t[0]) if n else 0.0}
+
+
+def fa_upper_bound(n_fp: int, n_frames: int, confidence: float = 0.95) -> float:
+    """One-sided upper confidence bound of a per-frame Poisson false-alarm rate."""
+    from scipy.stats import chi2
+    if n_frames <= 0:
+        return np.nan
+    return float(chi2.ppf(confidence, 2 * (n_fp + 1)) / 2.0 / n_frames)
+
+
+def false_alarm_summary(frames: pd.DataFrame, frame_interval_s: float) -> dict:
+    """FPPI, FA per hour and the 95 % upper bound of the per-frame rate on intruder-free frames."""
+    n = len(frames)
+    fp = int(frames["n_fp"].sum())
+    hours = n * frame_interval_s / 3600.0
+    ub = fa_upper_bound(fp, n)
+    return {"frames": n, "fp": fp, "fppi": fp / n if n else np.nan, "fppi_ub95": ub,
+            "fa_per_hour": fp / hours if hours > 0 else np.nan,
+            "fa_per_hour_ub95": ub * n / hours if hours > 0 else np.nan,
+            "frames_with_fp": int((frames["n_fp"] > 0).sum()), "hours": hours}
+
+
+def pd_table(frames: pd.DataFrame, by: str = "span_px", bins=SPAN_BINS) -> pd.DataFrame:
+    """Pd of visible frames per background x bin of ``by`` (with counts)."""
+    v = frames[frames["visible"].astype(bool)].copy()
+    if v.empty:
+        return pd.DataFrame(columns=["background", "bin", "n", "pd"])
+    v["bin"] = pd.cut(v[by], list(bins), right=False).astype(str)
+    g = v.groupby(["background", "bin"], observed=True)["matched"]
+    out = g.agg(n="size", pd="mean").reset_index()
+    allbg = v.groupby("bin", observed=True)["matched"].agg(n="size", pd="mean").reset_index()
+    allbg.insert(0, "background", "all")
+    return pd.concat([out, allbg], ignore_index=True)

@@ -1,0 +1,154 @@
+"""The encounter-suite file (``datasets/suite/suite.toml``; format in /work/API_suite.md).
+
+A suite lists scenario files with a role (``tune``: thresholds may be chosen on it; ``judge``: held out)
+and tags; optional ``[render]`` overrides apply to every scenario; optional ``[[evaluation]]`` entries
+name extra per-scenario evaluations (``module:function``) that ``vsaa benchmark`` calls.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+__all__ = ["ROLES", "Suite", "SuiteItem", "load_suite"]
+
+ROLES = ("tune", "judge")
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class _Render(_Model):
+    samples: int | None = Field(None, ge=1, le=8192)
+    resolution_scale: float = Field(1.0, gt=0.0, le=4.0)
+    frame_count: int = Field(0, ge=0, le=1_000_000)
+
+
+class _Scenario(_Model):
+    file: str
+    role: str
+    tags: list[str] = Field(default_factory=list)
+
+
+class _Evaluation(_Model):
+    name: str = Field(..., pattern=r"^[A-Za-z0-9._-]+$")
+    entry: str = Field(..., pattern=r"^[A-Za-z_][\w.]*:[A-Za-z_]\w*$")
+    roles: list[str] = Field(default_factory=lambda: list(ROLES))
+
+
+class _Suite(_Model):
+    name: str = Field(..., pattern=r"^[A-Za-z0-9._-]+$")
+    description: str = ""
+    render: _Render = Field(default_factory=_Render)
+    scenario: list[_Scenario]
+    evaluation: list[_Evaluation] = Field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class SuiteItem:
+    """One scenario of a suite as the benchmark and its evaluation hooks see it.
+
+    Attributes
+    ----------
+    name : str
+        The scenario's name (the dataset folder's name).
+    role : str
+        ``tune`` or ``judge``.
+    kind : str
+        ``encounter`` or ``flyover``.
+    tags : tuple of str
+    scenario_path : Path
+        The scenario file as listed (before the suite's render overrides).
+    dataset_dir : Path or None
+        The rendered dataset (set by the benchmark).
+    detections : dict
+        Method -> detections CSV path (set by the benchmark).
+    suite_name : str
+    """
+
+    name: str
+    role: str
+    kind: str
+    tags: tuple
+    scenario_path: Path
+    dataset_dir: Path | None = None
+    detections: dict = field(default_factory=dict)
+    suite_name: str = ""
+
+
+@dataclass(frozen=True)
+class Suite:
+    name: str
+    description: str
+    path: Path
+    render: dict
+    items: tuple
+    evaluations: tuple
+
+    def scenario(self, item: SuiteItem):
+        """The item's scenario with the suite's render overrides applied (validated)."""
+        from vsaa.scenario import load_scenario
+        sc = load_scenario(item.scenario_path)
+        r = self.render
+        over = {}
+        if r.get("samples"):
+            over["render"] = {"samples": int(r["samples"])}
+        if r.get("resolution_scale", 1.0) != 1.0:
+            over["camera"] = {"scale": sc.camera.scale * float(r["resolution_scale"])}
+        if r.get("frame_count"):
+            over["frames"] = {"count": min(sc.frames.count, int(r["frame_count"]))}
+        return sc.with_overrides(**over) if over else sc
+
+
+def load_suite(path) -> Suite:
+    """Load and validate a suite file (or a folder holding ``suite.toml``).
+
+    Raises
+    ------
+    ValueError
+        Naming the file, the key, the value and what is allowed.
+    """
+    from vsaa.scenario import load_scenario
+
+    p = Path(path)
+    if p.is_dir():
+        p = p / "suite.toml"
+    if not p.is_file():
+        raise ValueError(f"SUITE: {str(path)!r} is not a suite file (nor a folder with suite.toml)")
+    try:
+        raw = tomllib.loads(p.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{p}: not valid TOML: {exc}") from None
+    try:
+        s = _Suite.model_validate(raw)
+    except ValidationError as exc:
+        msgs = []
+        for e in exc.errors():
+            loc = ".".join(str(x) for x in e["loc"])
+            what = "unknown key" if e["type"] == "extra_forbidden" else e["msg"]
+            msgs.append(f"{loc}: {what} (value {e.get('input')!r})")
+        raise ValueError(f"{p}: " + "; ".join(msgs)) from None
+    items, names = [], set()
+    for i, sc in enumerate(s.scenario):
+        if sc.role not in ROLES:
+            raise ValueError(f"{p}: scenario[{i}].role: {sc.role!r} is not allowed; expected one of {ROLES}")
+        f = (p.parent / sc.file).resolve()
+        scen = load_scenario(f)
+        if scen.kind not in ("encounter", "flyover"):
+            raise ValueError(f"{p}: scenario[{i}] ({sc.file}): kind {scen.kind!r} is not allowed; expected "
+                             "encounter or flyover")
+        if scen.name in names:
+            raise ValueError(f"{p}: scenario[{i}] ({sc.file}): name {scen.name!r} is used twice; names must "
+                             "be unique (they name the dataset folders)")
+        names.add(scen.name)
+        items.append(SuiteItem(scen.name, sc.role, scen.kind, tuple(sc.tags), f, suite_name=s.name))
+    for e in s.evaluation:
+        bad = [r for r in e.roles if r not in ROLES]
+        if bad:
+            raise ValueError(f"{p}: evaluation {e.name!r}: roles {bad} are not allowed; expected {ROLES}")
+    return Suite(s.name, s.description, p, s.render.model_dump(), tuple(items),
+                 tuple(e.model_dump() for e in s.evaluation))

@@ -1,0 +1,264 @@
+"""The thesis group's detector [reconstructed; SZTAKI: Zsedrovits, Zarándy, Bauer et al., IEEE AESM 2016].
+
+What the papers describe, and our reading of it where they are not specific [reconstructed]:
+
+1. *Region split by edge density* (and, when the attitude is known, the horizon line: a smooth field
+   below it is not sky): structured regions (terrain, clouds) have many edges, the sky few. We
+   threshold the Sobel gradient magnitude at ``edge_k`` times its robust noise level, take the fraction
+   of edge pixels in a ``density_px`` box, and call a pixel structured when that fraction exceeds
+   ``density_threshold``; the structured mask is closed (holes the size of an aircraft are filled) so
+   that an intruder's own edges do not carve sky out of terrain or terrain out of sky.
+2. *In the sky*: a 2-D filter tuned to horizontally elongated blobs 2-3 px high: a zero-sum kernel whose
+   core is a ``core_h`` x ``core_w`` box and whose surround is a ``surround_h`` x ``surround_w`` box
+   (centre-surround difference of boxes; the distant aircraft is a short horizontal streak: the wing).
+   Two core widths cover small and larger spans. The absolute response (the aircraft may be brighter or
+   darker than the sky) over the robust noise of the response in the sky is the score.
+3. *Against terrain*: an inter-frame method. The previous frame is registered onto the current one by
+   the rotation between them (the infinite homography ``K R K^-1``: ground truth or estimated attitude;
+   identity without one); a pixel's change is how far it leaves the range [min, max] of the registered
+   previous frame within ``change_px`` (what residual misregistration and parallax move by a pixel is
+   not a change); the change image is filtered by the same blob kernel, in noise units. Known limit of
+   any inter-frame method: an intruder on a collision course keeps its bearing, so after derotation it
+   barely moves; it shows up only by its growth (looming) and by the own aircraft's lateral motion.
+
+A candidate is declared when its score reaches ``declare_score`` (sky) / ``declare_score_terrain``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .base import (
+    Candidate,
+    Detector,
+    FrameContext,
+    horizon_line,
+    local_maxima,
+    residual_sizes,
+    rotation_homography,
+)
+
+__all__ = ["SztakiDetector", "SztakiOptions"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class SztakiOptions:
+    """Options of :class:`SztakiDetector` (see the module docstring for what each step does).
+
+    Parameters
+    ----------
+    edge_k : float
+    density_px : int
+        Box (odd, px) of the edge density.
+    density_threshold : float
+        Fraction of edge pixels above which a pixel is structured.
+    close_px : int
+        Closing of the structured mask (px).
+    min_region_px : int
+        Opening of the structured mask (px): a structured region must be larger than this, so that the
+        edges of an aircraft up to about this size do not make it "terrain".
+    cores : tuple of (int, int)
+        Blob-filter cores, (height, width) px: horizontally elongated, 1-3 px tall (a distant wing is a
+        1-2 px streak once the renderer's and the sensor's blur spread it).
+    surround_pad : int
+        The surround extends the core by this on each side (px).
+    change_px : int
+        Terrain: a pixel has changed when it leaves the range of the registered previous frame within
+        this radius (tolerates residual misregistration and parallax of that size).
+    clutter_px, clutter_k : int, float
+        Terrain score = filtered change / (noise + clutter_k * mean |filtered change| over clutter_px).
+    terrain : bool
+        Run the inter-frame method in structured regions (False: sky only).
+    use_horizon : bool
+        With a known attitude, everything below the horizon line is "structured" too (smooth fields
+        have a low edge density but are not sky).
+    declare_score, declare_score_terrain : float
+        Operating point: declared when the score reaches these (sky / terrain candidates).
+    candidate_score : float
+        Candidates (reported, not declared) from this score up.
+    max_candidates : int
+        Per region (sky, structured).
+    """
+
+    edge_k: float = 4.0
+    density_px: int = 15
+    density_threshold: float = 0.08
+    close_px: int = 15
+    min_region_px: int = 33
+    cores: tuple = ((1, 3), (2, 5), (3, 7))
+    surround_pad: int = 3
+    change_px: int = 1
+    clutter_px: int = 31
+    clutter_k: float = 2.0
+    terrain: bool = True
+    use_horizon: bool = True
+    declare_score: float = 8.0
+    declare_score_terrain: float = 8.0
+    candidate_score: float = 4.0
+    max_candidates: int = 15
+
+    def __post_init__(self):
+        for name in ("density_px", "close_px", "min_region_px", "surround_pad", "max_candidates"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f"{name}: {v!r} is not allowed; expected a positive integer")
+        if not self.cores or any(len(c) != 2 or int(c[0]) < 1 or int(c[1]) < 1 for c in self.cores):
+            raise ValueError(f"cores: {self.cores!r} is not allowed; expected (height, width) pairs of positive px")
+        if not 0 < self.density_threshold < 1:
+            raise ValueError(f"density_threshold: {self.density_threshold!r}; expected in (0, 1)")
+        if self.candidate_score > min(self.declare_score, self.declare_score_terrain):
+            raise ValueError("candidate_score: must not exceed declare_score / declare_score_terrain")
+
+
+def _robust_sigma(x: np.ndarray) -> float:
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return 1.0
+    med = np.median(x)
+    return float(1.4826 * np.median(np.abs(x - med))) + 1e-3
+
+
+def blob_filter(gray: np.ndarray, core_h: int, core_w: int, pad: int) -> np.ndarray:
+    """Zero-sum centre-surround response of a ``core_h`` x ``core_w`` box in a padded box (float32).
+
+    Parameters
+    ----------
+    gray : (H, W) float32 ndarray
+
+    Returns
+    -------
+    (H, W) float32 ndarray: mean of the core minus mean of the surround ring.
+    """
+    sh, sw = core_h + 2 * pad, core_w + 2 * pad
+    core = cv2.boxFilter(gray, cv2.CV_32F, (core_w, core_h), normalize=False, borderType=cv2.BORDER_REFLECT)
+    outer = cv2.boxFilter(gray, cv2.CV_32F, (sw, sh), normalize=False, borderType=cv2.BORDER_REFLECT)
+    n_core, n_ring = core_h * core_w, sh * sw - core_h * core_w
+    return core / n_core - (outer - core) / n_ring
+
+
+class SztakiDetector(Detector):
+    """Edge-density region split; blob filter in the sky; registered frame difference against terrain."""
+
+    name = "sztaki"
+
+    def __init__(self, options: SztakiOptions | None = None):
+        self.options = options or SztakiOptions()
+        if not isinstance(self.options, SztakiOptions):
+            raise TypeError(f"options: expected SztakiOptions, got {type(self.options).__name__}")
+        self.reset()
+
+    def reset(self):
+        self._prev = None
+        self._prev_R = None
+
+    def structured_mask(self, gray: np.ndarray) -> np.ndarray:
+        """(H, W) bool: terrain / cloud (True) versus sky (False), from the edge density.
+
+        Computed at a quarter of the resolution (a region split, not a pixel classification) and
+        brought back with nearest-neighbour interpolation.
+        """
+        o = self.options
+        H, W = gray.shape
+        f = 4 if min(H, W) >= 64 else 1
+        small = cv2.resize(gray, (W // f, H // f), interpolation=cv2.INTER_AREA) if f > 1 else gray
+        gx = cv2.Sobel(small, cv2.CV_32F, 1, 0, ksize=3)
+        gy = cv2.Sobel(small, cv2.CV_32F, 0, 1, ksize=3)
+        mag = cv2.magnitude(gx, gy)
+        # edge threshold from the pixel noise: the median absolute gradient of the smoothest quarter
+        q = np.sort(mag[::2, ::2].ravel())
+        noise = float(np.median(q[: max(1, len(q) // 4)])) * 2.0 + 0.5
+        edges = (mag > o.edge_k * noise).astype(np.float32)
+        k = max(3, (o.density_px // f) | 1)
+        dens = cv2.blur(edges, (k, k))
+        m = (dens > o.density_threshold).astype(np.uint8)
+        c = max(3, (o.close_px // f) | 1)
+        kern = np.ones((c, c), np.uint8)
+        m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, kern)
+        o_ = max(3, (o.min_region_px // f) | 1)
+        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, np.ones((o_, o_), np.uint8))  # an aircraft is not terrain
+        if f > 1:
+            m = cv2.resize(m, (W, H), interpolation=cv2.INTER_NEAREST)
+        return m.astype(bool)
+
+    def _blob_score(self, img, region):
+        o = self.options
+        best = None
+        for ch, cw in o.cores:
+            r = np.abs(blob_filter(img, int(ch), int(cw), o.surround_pad))
+            sub_r, sub_m = r[::5, ::5], region[::5, ::5]
+            sel = sub_r[sub_m] if sub_m.any() else sub_r.ravel()
+            # sigma of a zero-mean response from its absolute values: median |r| = 0.6745 sigma
+            s = r / (float(np.median(sel)) / 0.6745 + 1e-3)
+            best = s if best is None else np.maximum(best, s)
+        return best
+
+    def _detect(self, gray, ctx: FrameContext):
+        o = self.options
+        H, W = gray.shape
+        struct = self.structured_mask(gray)
+        if o.use_horizon and ctx.K is not None and ctx.R_cam_from_world is not None:
+            # with an attitude, smooth fields below the horizon are not sky [reconstructed]
+            line = horizon_line(ctx.K, ctx.R_cam_from_world)
+            if np.all(np.isfinite(line)):
+                uu = np.arange(W, dtype=np.float32)[None, :] * np.float32(line[0])
+                vv = np.arange(H, dtype=np.float32)[:, None] * np.float32(line[1]) + np.float32(line[2])
+                struct = struct | (uu + vv <= 0)
+        sky = ~struct
+        score = np.zeros_like(gray)
+        if sky.any():
+            s_sky = self._blob_score(gray, sky)
+            score = np.where(sky, s_sky, 0.0).astype(np.float32)
+        reason = "ok"
+        if struct.any() and o.terrain:
+            if self._prev is None or self._prev.shape != gray.shape:
+                reason = "warming_up"  # terrain needs a previous frame
+            else:
+                prev = self._prev
+                valid = np.ones((H, W), np.uint8)
+                if ctx.K is not None and ctx.R_cam_from_world is not None and self._prev_R is not None:
+                    Hm = rotation_homography(ctx.K, ctx.R_cam_from_world @ self._prev_R.T)
+                    prev = cv2.warpPerspective(prev, Hm, (W, H), flags=cv2.INTER_LINEAR,
+                                               borderMode=cv2.BORDER_REPLICATE)
+                    valid = cv2.warpPerspective(valid, Hm, (W, H), flags=cv2.INTER_NEAREST,
+                                                borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+                # change against the previous frame's neighbourhood range [min, max] (+-change_px): what
+                # residual misregistration and parallax move by a few pixels is not a change
+                k = np.ones((2 * o.change_px + 1, 2 * o.change_px + 1), np.uint8)
+                change = np.maximum(gray - cv2.dilate(prev, k), 0) + np.maximum(cv2.erode(prev, k) - gray, 0)
+                hmax = max(int(c[0]) for c in o.cores)
+                margin = hmax + 2 * o.surround_pad + o.change_px
+                valid = cv2.erode(valid, np.ones((2 * margin + 1, 2 * margin + 1), np.uint8)).astype(bool)
+                change = np.where(valid, change, 0).astype(np.float32)
+                best = None
+                for ch, cw in o.cores:
+                    r = blob_filter(change, int(ch), int(cw), o.surround_pad)
+                    best = r if best is None else np.maximum(best, r)
+                sv = (struct & valid)[::5, ::5]
+                noise = _robust_sigma(best[::5, ::5][sv]) if sv.any() else 1.0
+                # local clutter (CFAR-like) [reconstructed]: where parallax or misregistration change a
+                # whole area (the near terrain), a change is no evidence; a lone compact change is
+                busy = cv2.blur(np.abs(best), (o.clutter_px, o.clutter_px))
+                s_ter = np.where(valid, best / (noise + o.clutter_k * busy), 0.0)
+                score = np.where(struct, s_ter, score).astype(np.float32)
+        self._prev = gray
+        self._prev_R = None if ctx.R_cam_from_world is None else np.asarray(ctx.R_cam_from_world, float)
+        b = max(int(c[1]) for c in o.cores) // 2 + o.surround_pad + 1  # filter borders are not evidence
+        score[:b], score[-b:], score[:, :b], score[:, -b:] = 0, 0, 0, 0
+        # candidates per region: the terrain's many changes must not crowd the sky's few out of the list
+        vs, us = [], []
+        for region in (sky, struct):
+            a, b_ = local_maxima(np.where(region, score, 0.0).astype(np.float32), o.candidate_score, radius_px=4,
+                                 max_count=o.max_candidates)
+            vs.append(a)
+            us.append(b_)
+        vs, us = np.concatenate(vs).astype(int), np.concatenate(us).astype(int)
+        sizes = residual_sizes(gray, vs, us)
+        cands = []
+        for v, u, sz in zip(vs, us, sizes):
+            sc = float(score[v, u])
+            thr = o.declare_score_terrain if struct[v, u] else o.declare_score
+            cands.append(Candidate(float(u), float(v), float(sz), sc, detected=sc >= thr))
+        return reason, cands

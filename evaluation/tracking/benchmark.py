@@ -1,0 +1,399 @@
+"""``vsaa track-benchmark SUITE``: the encounter-level tracking evaluation over a suite (issue 14).
+
+Runs :func:`evaluation.tracking.encounters.evaluate_encounter` on every encounter of the suite, chooses
+the alert thresholds on the ``tune`` encounters only, applies them to all, and writes the tables, the
+figures and ``tracking.md`` (the booklet's statements beside our figures, the goals met or missed).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .encounters import (
+    EncounterEvalOptions,
+    alerts_from_p,
+    confusion_table,
+    encounter_table,
+    evaluate_encounter,
+    load_suite,
+    outcome,
+    range_bin_table,
+)
+
+log = logging.getLogger("vsaa.track")
+
+__all__ = ["BOOKLET", "GOALS", "apply_thresholds", "run_track_benchmark", "tune_thresholds", "wing_vs_plain"]
+
+BOOKLET = {
+    "ekf": "an EKF in order to predict the relative 3D position of the intruder [from] the subtended angle and "
+           "the size (no equations, no figures)",
+    "alpha_in_ekf": "the direction angle can be used as a measurement for the EKF ... or at the initialization",
+    "1.2": "the closer the intruder is to the horizontal (y) axis the bigger the error of the alpha; the bigger "
+           "the distance ... the spatial discretization gives higher error value",
+    "qut": "QUT's flight trials gave 8-10 s of warning at 400-900 m detection range (cited in issue 14)",
+    "faa": "12.5 s: the human-pilot response time of the FAA's collision-avoidance guidance",
+}
+GOALS = {
+    "range_err_span_ge8_pct": 5.0,
+    "ttc_err_last20s_s": 1.0,
+    "alert_lead_s": 12.5,
+}
+PROBABILITY_GRID = (0.1, 0.2, 0.3, 0.5, 0.7)
+PERSISTENCE_GRID_S = (0.5, 1.0, 2.0)
+
+
+def apply_thresholds(steps: pd.DataFrame, runs: pd.DataFrame, probability: float, persistence_s: float,
+                     lead_s: float) -> pd.DataFrame:
+    """Recompute every run's alert outcome for another alert rule (p(NMAC) >= p for >= persistence)."""
+    out = runs.copy()
+    first = {}
+    for key, st in steps.groupby(["encounter", "source", "run"], sort=False):
+        al = alerts_from_p(st["t_s"].to_numpy(), st["p_nmac"].to_numpy(), probability, persistence_s)
+        first[key] = float(st["ttc_true_s"].to_numpy()[np.argmax(al)]) if al.any() else np.nan
+    ttc = [first.get((r.encounter, r.source, r.run), np.nan) for r in out.itertuples()]
+    out["ttc_at_first_alert_s"] = ttc
+    out["alerted"] = np.isfinite(ttc)
+    out["outcome"] = [outcome(bool(r.nmac_truth), bool(r.tracked), t, lead_s) for r, t in zip(out.itertuples(), ttc)]
+    return out
+
+
+def tune_thresholds(steps: pd.DataFrame, runs: pd.DataFrame, lead_s: float) -> pd.DataFrame:
+    """Score every (source, p, persistence) on the tune encounters.
+
+    Score = in-time alerts - (missed + late + false alerts); ties go to the larger median warning time, then
+    to the default rule. Returns one row per candidate with ``chosen`` marking the pick per source.
+    """
+    tune_keys = set(runs.loc[runs.role == "tune", "encounter"])
+    st = steps[steps.encounter.isin(tune_keys)]
+    ru = runs[runs.encounter.isin(tune_keys)]
+    rows = []
+    for p in PROBABILITY_GRID:
+        for ps in PERSISTENCE_GRID_S:
+            r = apply_thresholds(st, ru, p, ps, lead_s)
+            for src, g in r.groupby("source"):
+                oc = g.outcome.value_counts()
+                good = int(oc.get("true_alert", 0))
+                bad = int(oc.get("missed_alert", 0) + oc.get("late_alert", 0) + oc.get("false_alert", 0))
+                lead = g.loc[g.nmac_truth & g.alerted, "ttc_at_first_alert_s"]
+                rows.append({"source": src, "alert_probability": p, "alert_persistence_s": ps, "score": good - bad,
+                             "true_alerts": good, "bad_outcomes": bad,
+                             "median_lead_s": float(lead.median()) if len(lead) else np.nan,
+                             "is_default": p == 0.3 and ps == 1.0})
+    df = pd.DataFrame(rows)
+    if df.empty:
+        return df
+    df["chosen"] = False
+    for src, g in df.groupby("source"):
+        g = g.assign(_lead=g.median_lead_s.fillna(-1.0))
+        best = g.sort_values(["score", "_lead", "is_default"], ascending=False).index[0]
+        df.loc[best, "chosen"] = True
+    return df
+
+
+def wing_vs_plain(steps: pd.DataFrame) -> pd.DataFrame:
+    """Issue 14's test of the wing model, per encounter: median |range error| of ``gt_tips_wing`` against
+    ``gt_tips`` over all steps (never worse by more than the wing model's own median 1-sigma, in % of range)
+    and over the steps where the wing is seen obliquely (|alpha| >= 20 deg) at >= 5 deg elevation (better)."""
+    rows = []
+    for enc, st in steps.groupby("encounter", sort=False):
+        w = st[st.source == "gt_tips_wing"]
+        p = st[st.source == "gt_tips"]
+        if w.empty or p.empty:
+            continue
+        sig = float(np.nanmedian(100 * w.range_sigma_m / w.true_range_m))
+        ew, ep = float(np.nanmedian(np.abs(w.range_err_pct))), float(np.nanmedian(np.abs(p.range_err_pct)))
+        obl = lambda d: d[(np.abs(d.elevation_deg) >= 5) & (np.abs(d.alpha_true_deg) >= 20)]
+        wo, po = obl(w), obl(p)
+        rows.append({"encounter": enc, "role": st.role.iloc[0],
+                     "plain_median_abs_range_err_pct": ep, "wing_median_abs_range_err_pct": ew,
+                     "wing_median_sigma_pct": sig, "wing_within_own_1sigma": bool(ew <= ep + sig),
+                     "oblique_steps": len(wo),
+                     "plain_oblique_err_pct": float(np.nanmedian(np.abs(po.range_err_pct))) if len(po) else np.nan,
+                     "wing_oblique_err_pct": float(np.nanmedian(np.abs(wo.range_err_pct))) if len(wo) else np.nan})
+    df = pd.DataFrame(rows)
+    if len(df):
+        df["wing_better_when_oblique"] = np.where(df.oblique_steps > 0,
+                                                  df.wing_oblique_err_pct < df.plain_oblique_err_pct, None)
+    return df
+
+
+def _plots(steps: pd.DataFrame, enc: pd.DataFrame, out: Path) -> list[Path]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = []
+    sources = list(dict.fromkeys(steps.source))
+    bins = np.array([100, 200, 300, 400, 500, 700, 1000, 1400, 2000, 3000])
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.5))
+    for src in sources:
+        s = steps[(steps.source == src) & steps.range_err_pct.notna()]
+        if s.empty:
+            continue
+        idx = np.digitize(s.true_range_m, bins)
+        x, m1, m2, lo1, hi1 = [], [], [], [], []
+        for i in np.unique(idx):
+            g = s[idx == i]
+            if len(g) < 5 or i == 0 or i == len(bins):
+                continue
+            x.append(np.sqrt(bins[i - 1] * bins[i]))
+            a = np.abs(g.range_err_pct)
+            m1.append(a.median())
+            lo1.append(a.quantile(0.25))
+            hi1.append(a.quantile(0.75))
+            m2.append(np.nanmedian(np.abs(g.ttc_err_s)))
+        axes[0].plot(x, m1, "o-", label=src)
+        axes[0].fill_between(x, lo1, hi1, alpha=0.15)
+        axes[1].plot(x, m2, "o-", label=src)
+    axes[0].axhline(GOALS["range_err_span_ge8_pct"], c="k", ls="--", lw=0.8, label="goal 5 % (spans >= 8 px)")
+    axes[0].set(xscale="log", yscale="log", xlabel="true range (m)", ylabel="|range error| (%), median and IQR",
+                title="Range error vs true range, all encounters and runs")
+    axes[1].axhline(GOALS["ttc_err_last20s_s"], c="k", ls="--", lw=0.8, label="goal 1 s (last 20 s)")
+    axes[1].set(xscale="log", yscale="log", xlabel="true range (m)", ylabel="median |time-to-CPA error| (s)",
+                title="Time-to-CPA error vs true range")
+    for ax in axes:
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    files.append(out / "fig_error_vs_range.png")
+    fig.savefig(files[-1], dpi=110)
+    plt.close(fig)
+
+    e = enc[enc.source.isin(["gt_tips", "gt_tips_wing", "auto_tips"]) & enc.anees.notna()]
+    if len(e):
+        fig, ax = plt.subplots(figsize=(12, 4.2))
+        names = list(dict.fromkeys(e.encounter))
+        for j, src in enumerate(dict.fromkeys(e.source)):
+            g = e[e.source == src].set_index("encounter").reindex(names)
+            xs = np.arange(len(names)) + (j - 1) * 0.25
+            ax.errorbar(xs, g.anees, yerr=None, fmt="o", label=src)
+            ax.vlines(xs, g.anees_lo95, g.anees_hi95, color="0.6", lw=3, alpha=0.5)
+        ax.axhline(6, c="k", lw=0.6)
+        ax.set_xticks(range(len(names)), names, rotation=35, ha="right", fontsize=7)
+        ax.set(yscale="log", ylabel="ANEES (6 dof; grey: 95 % band)", title="Consistency per encounter")
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        files.append(out / "fig_anees.png")
+        fig.savefig(files[-1], dpi=110)
+        plt.close(fig)
+    return files
+
+
+def _md_table(df: pd.DataFrame, cols=None, fmt="{:.3g}") -> str:
+    d = df if cols is None else df[cols]
+    head = "| " + " | ".join(d.columns) + " |\n| " + " | ".join("---" for _ in d.columns) + " |\n"
+    lines = []
+    for r in d.itertuples(index=False):
+        cells = []
+        for v in r:
+            if isinstance(v, (float, np.floating)):
+                cells.append("" if not np.isfinite(v) else fmt.format(v))
+            else:
+                cells.append(str(v))
+        lines.append("| " + " | ".join(cells) + " |")
+    return head + "\n".join(lines) + "\n"
+
+
+def _goals(enc: pd.DataFrame, steps: pd.DataFrame, conf: pd.DataFrame, runs: pd.DataFrame) -> pd.DataFrame:
+    rows = []
+    for src in ("gt_tips", "gt_tips_wing"):
+        s = steps[steps.source == src]
+        if s.empty:
+            continue
+        for role in ("tune", "judge", "all"):
+            r = s if role == "all" else s[s.role == role]
+            big = r[(r.span_px >= 8) & r.measured]
+            late = r[r.ttc_true_s <= 20]
+            e = enc[(enc.source == src) & ((enc.role == role) | (role == "all"))]
+            re_ = float(np.nanmedian(np.abs(big.range_err_pct))) if len(big) else np.nan
+            te = float(np.nanmedian(np.abs(late.ttc_err_s))) if len(late) else np.nan
+            inside = e.anees_inside95.dropna()
+            ru = runs[(runs.source == src) & ((runs.role == role) | (role == "all"))]
+            nm = ru[ru.nmac_truth]
+            near = ru[ru.tags.fillna("").str.contains("near-miss") & ~ru.nmac_truth]
+            other = ru[~ru.nmac_truth]
+            rows.append({"source": src, "role": role,
+                         "nmac_alerted_in_time": f"{int((nm.outcome == 'true_alert').sum())}/{len(nm)}",
+                         "alert_goal_met": bool(len(nm) and (nm.outcome == "true_alert").all()),
+                         "false_alerts_near_miss_tagged": f"{int((near.outcome == 'false_alert').sum())}/{len(near)}",
+                         "false_alerts_all_non_nmac": f"{int((other.outcome == 'false_alert').sum())}/{len(other)}",
+                         "median_range_err_pct_span_ge8": re_, "range_goal_met": bool(re_ <= 5.0),
+                         "median_ttc_err_s_last20s": te, "ttc_goal_met": bool(te <= 1.0),
+                         "encounters_anees_inside95": f"{int(inside.sum())}/{len(inside)}",
+                         "anees_goal_met": bool(len(inside) and inside.all())})
+    return pd.DataFrame(rows)
+
+
+def write_report(out: Path, enc, bins, conf, goals, wing, tuning, notes, opts, suite_name, cmd,
+                 noise_tuned=False) -> Path:
+    lines = [f"# Tracking and collision risk on the encounter suite `{suite_name}` (issue 14)", "",
+             f"Written by `{cmd}`. Every number below comes from the CSV files beside this report.", "",
+             "## What the booklet says, and what we measure", "",
+             "| booklet / literature | ours |", "| --- | --- |",
+             (f"| {BOOKLET['ekf']} | constant-velocity EKF on centroid + span (SPEC §7.3), alpha with its own sigma, "
+              "damped iterated update; consistency and alerts below |"),
+             (f"| {BOOKLET['1.2']} | alpha's sigma propagated from the tips' pixel noise and the intruder's roll "
+              "jitter (`evaluation.tracking.alpha_noise`): it grows as 1/tan(elevation) and with range; the filter "
+              "gates alpha by NIS and the wing model falls back to the plain one while the heading is unknown |"),
+             (f"| {BOOKLET['alpha_in_ekf']} | 'wing' size model: alpha updates the heading (and the initial velocity "
+              "prior) with its own sigma; see the wing-vs-plain table |"),
+             (f"| {BOOKLET['faa']} | an NMAC counts as alerted only if the first alert came >= "
+              f"{opts.alert_lead_s} s before CPA |"),
+             f"| {BOOKLET['qut']} | median warning time per source in the confusion table |", "",
+             "## Goals (ground-truth tips rounded to pixels, the scenario's 1 deg attitude jitter)", "",
+             _md_table(goals), "",
+             "## Alert confusion table (thresholds chosen on the tune encounters, reported on both)", "",
+             _md_table(conf), "",
+             "Chosen alert rules per source (tuning grid in `tuning.csv`):", "",
+             _md_table(tuning[tuning.chosen][["source", "alert_probability", "alert_persistence_s", "score",
+                                              "median_lead_s"]]) if len(tuning) else "(no tune encounters)\n", "",
+             "Measurement-noise scale (the rounding sigmas' factor) chosen on the tune encounters: "
+             f"{opts.noise_scale:g}" + (" (candidates and ANEES in `tuning_noise_scale.csv`)." if noise_tuned else
+                                        " (fixed; rerun with `--noise-scales` to choose it)."), "",
+             "## Wing size model against the plain one", "",
+             _md_table(wing) if len(wing) else "(no wing runs)\n", "",
+             "## Per encounter", "",
+             _md_table(enc, ["encounter", "role", "source", "runs", "nmac_truth", "true_miss_horizontal_m",
+                             "true_miss_vertical_m", "ttc_first_frame_s", "ttc_last_frame_s", "span_px_range",
+                             "median_abs_range_err_pct", "median_abs_range_err_pct_span_ge8",
+                             "median_abs_ttc_err_s_last20s", "median_abs_miss_err_m_last20s", "anees", "anees_lo95",
+                             "anees_hi95", "n_true_alert", "n_late_alert", "n_missed_alert", "n_false_alert",
+                             "median_ttc_at_first_alert_s", "status"]), "",
+             "Per range bin: `range_bins.csv`; per step: `steps.csv.gz`; per run: `runs.csv`.", "",
+             "![error vs range](fig_error_vs_range.png)", "", "![ANEES](fig_anees.png)", ""]
+    if notes:
+        lines += ["## Sources that could not run", ""] + [f"- {n}" for n in sorted(set(notes))] + [""]
+    lines += ["## Options", "", "```json", json.dumps(opts.to_dict(), indent=1, default=str), "```", ""]
+    f = out / "tracking.md"
+    from vsaa.dataset import atomic_write_text
+    atomic_write_text(f, "\n".join(lines))
+    return f
+
+
+def tune_noise_scale(entries, opts: EncounterEvalOptions, scales) -> pd.DataFrame:
+    """ANEES of the ground-truth tips sources on the tune encounters for each candidate noise scale.
+
+    The pick is the scale whose ANEES is closest to the 6 of a consistent filter in the mean of
+    ``|log(ANEES / 6)|`` over the tune encounters and the two ground-truth EKF sources.
+    """
+    tune = [e for e in entries if e.role == "tune"]
+    rows = []
+    for sc in scales:
+        o = replace(opts, noise_scale=float(sc), sources=("gt_tips", "gt_tips_wing"))
+        for e in tune:
+            st, ru, _ = evaluate_encounter(e, o)
+            enc = encounter_table(st, ru, o)
+            for r in enc.itertuples():
+                rows.append({"noise_scale": float(sc), "encounter": e.name, "source": r.source, "anees": r.anees,
+                             "anees_lo95": r.anees_lo95, "anees_hi95": r.anees_hi95, "anis": r.anis})
+    df = pd.DataFrame(rows)
+    if len(df):
+        score = df.assign(d=np.abs(np.log(df.anees / 6.0))).groupby("noise_scale")["d"].mean()
+        df["score_mean_abs_log_anees_over_6"] = df.noise_scale.map(score)
+        df["chosen"] = df.noise_scale == float(score.idxmin())
+    return df
+
+
+def run_track_benchmark(suite, out, opts: EncounterEvalOptions | None = None, *, bench_dir=None,
+                        only=None, noise_scales=None,
+                        command: str = "vsaa track-benchmark") -> tuple[list[Path], pd.DataFrame]:
+    """Evaluate every encounter of ``suite`` and write the report into ``out``.
+
+    Parameters
+    ----------
+    suite : path
+        Suite TOML file or folder holding ``suite.toml``.
+    out : path
+    opts : EncounterEvalOptions
+    bench_dir : path or None
+        A ``vsaa benchmark`` output folder: its ``datasets/<name>`` (frames, for ``auto_tips``) and
+        ``detections/<method>/<name>.csv`` (``auto_det``) are used where present.
+    only : list of str or None
+        Evaluate only these encounter names.
+    noise_scales : list of float or None
+        Candidate ``noise_scale`` values, chosen on the tune encounters (:func:`tune_noise_scale`);
+        None keeps ``opts.noise_scale``.
+
+    Returns
+    -------
+    files, confusion table
+    """
+    from vsaa.dataset import atomic_write_text
+
+    opts = opts or EncounterEvalOptions()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    suite_name, entries = load_suite(suite)
+    if only:
+        unknown = sorted(set(only) - {e.name for e in entries})
+        if unknown:
+            raise ValueError(f"--only: {unknown} are not encounters of the suite; known: {[e.name for e in entries]}")
+        entries = [e for e in entries if e.name in only]
+    noise_tab = pd.DataFrame()
+    if noise_scales:
+        noise_tab = tune_noise_scale(entries, opts, noise_scales)
+        if len(noise_tab):
+            opts = replace(opts, noise_scale=float(noise_tab.loc[noise_tab.chosen, "noise_scale"].iloc[0]))
+        atomic_write_text(out / "tuning_noise_scale.csv", noise_tab.to_csv(index=False))
+    all_steps, all_runs, notes = [], [], []
+    for e in entries:
+        ds_dir = det = None
+        if bench_dir is not None:
+            b = Path(bench_dir)
+            ds_dir = b / "datasets" / e.name
+            det = {p.parent.name: p for p in sorted((b / "detections").glob(f"*/{e.name}.csv"))} or None
+        log.info("track-benchmark: %s (%s)", e.name, e.role)
+        st, ru, nt = evaluate_encounter(e, opts, dataset_dir=ds_dir, detections=det)
+        all_steps.append(st)
+        all_runs.append(ru)
+        notes += [f"{e.name}: {n}" for n in nt]
+    steps = pd.concat(all_steps, ignore_index=True)
+    runs = pd.concat(all_runs, ignore_index=True)
+    tuning = tune_thresholds(steps, runs, opts.alert_lead_s)
+    chosen = {}
+    if len(tuning):
+        for r in tuning[tuning.chosen].itertuples():
+            chosen[r.source] = (float(r.alert_probability), float(r.alert_persistence_s))
+    # sources without tune encounters (rendered data for judge scenarios only) take the gt_tips rule
+    parts = []
+    for src, g in runs.groupby("source", sort=False):
+        p, ps = chosen.get(src, chosen.get("gt_tips", (opts.alert_probability, opts.alert_persistence_s)))
+        parts.append(apply_thresholds(steps[steps.source == src], g, p, ps, opts.alert_lead_s)
+                     .assign(alert_probability=p, alert_persistence_s=ps))
+    runs = pd.concat(parts).sort_index()
+    enc = encounter_table(steps, runs, opts)
+    bins = range_bin_table(steps)
+    conf = confusion_table(runs)
+    conf_all = confusion_table(runs.assign(role="all"))
+    conf = pd.concat([conf, conf_all], ignore_index=True).sort_values(["source", "role"], kind="stable")
+    wing = wing_vs_plain(steps)
+    goals = _goals(enc, steps, conf, runs)
+    files = []
+    for name, df in (("encounters.csv", enc), ("range_bins.csv", bins), ("confusion.csv", conf),
+                     ("runs.csv", runs), ("tuning.csv", tuning), ("wing_vs_plain.csv", wing), ("goals.csv", goals)):
+        atomic_write_text(out / name, df.to_csv(index=False))
+        files.append(out / name)
+    steps.to_csv(out / "steps.csv.gz", index=False, compression="gzip")
+    files.append(out / "steps.csv.gz")
+    files += _plots(steps, enc, out)
+    meta = {"command": command, "suite": str(suite), "suite_name": suite_name,
+            "encounters": [{"name": e.name, "role": e.role, "tags": list(e.tags), "file": str(e.path)} for e in entries],
+            "options": opts.to_dict(), "chosen_alert_rules": chosen, "notes": notes,
+            "nmac_volume": {"horizontal_m": 152.4, "vertical_m": 30.48}}
+    atomic_write_text(out / "tracking.json", json.dumps(meta, indent=2, default=str))
+    files.append(out / "tracking.json")
+    files.append(write_report(out, enc, bins, conf, goals, wing, tuning, notes, opts, suite_name, command,
+                              noise_tuned=bool(len(noise_tab))))
+    return files, conf
+
+
+def quick_options(**kw) -> EncounterEvalOptions:
+    """Few runs and samples (the tests)."""
+    return replace(EncounterEvalOptions(runs=2, risk_samples=100), **kw)

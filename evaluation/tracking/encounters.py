@@ -1,0 +1,739 @@
+"""Encounter-level evaluation of the tracker on the encounter suite (issue 14) [reconstructed].
+
+For every encounter scenario of a suite (``/work/API_suite.md``; ``datasets/suite/suite.toml``) and every
+measurement source, run the EKF (or the size-free method) and compare with the scenario's float64 truth:
+
+- per step: range, time-to-CPA and miss-distance errors, NEES (6 dof) and NIS (3 dof);
+- per encounter: those errors per range bin, ANEES / ANIS against their 95 % chi-square bands over the
+  Monte Carlo runs, and the **alert outcome**: an encounter whose true path enters the NMAC volume
+  (500 ft horizontal, 100 ft vertical) must be alerted at least ``alert_lead_s`` = 12.5 s before CPA
+  (the human-pilot response time of the FAA's collision-avoidance guidance); any other must not be
+  alerted. An encounter with too few measurements is ``not_tracked`` and says so.
+
+Measurement sources (:data:`SOURCES`):
+
+``gt_tips`` / ``gt_tips_wing``
+    The ground-truth wingtips of the scenario model (no render needed), rounded to pixel centres;
+    centroid = midpoint of the rounded tips, size = their distance. The intruder's attitude jitter is the
+    scenario's. ``gt_tips`` uses the plain size model ``fx b / range``; ``gt_tips_wing`` the wing model
+    with alpha and its own sigma (:mod:`.alpha_noise`).
+``bauer``
+    The size-free method of Bauer et al. (2019) (:func:`.monocular.sliding_monocular_rays`) on the same
+    rounded tips: relative position and velocity in wingspans, turned into metres with the nominal 11 m
+    only to compare with the NMAC volume.
+``auto_tips``
+    The automatic chain on rendered frames (``evaluation.tracking.io.measurements_from_frames``: the
+    direction engineer's wingtip extraction), when the scenario's dataset has frames; the wing model.
+``auto_det:<method>``
+    A detector's candidates (``vsaa detect`` CSV of the benchmark: the highest-scoring declared candidate
+    per frame, nearest the previous one), centroid and size only; the plain size model.
+
+Monte Carlo: the ground-truth sources run ``runs`` seeds per encounter (the scenario's seed + k: new
+intruder attitude jitter, acceleration noise and own turbulence); rendered data is one run.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from scipy.stats import chi2
+
+from vsaa.camera import Camera
+from vsaa.scenario import Scenario, load_scenario, plan_frames
+
+from .alpha_noise import AlphaNoiseOptions, alpha_with_sigma
+from .ekf import TrackerOptions
+from .risk import FT_M, RiskOptions, closest_approach, nmac_within_horizon
+from .track import run_tracker
+
+log = logging.getLogger("vsaa.track")
+
+__all__ = [
+    "RANGE_BINS_M",
+    "SOURCES",
+    "EncounterEvalOptions",
+    "EncounterTruth",
+    "SuiteEntry",
+    "alerts_from_p",
+    "encounter_truth",
+    "evaluate_encounter",
+    "load_suite",
+    "outcome",
+]
+
+NMAC_H_M = 500 * FT_M
+NMAC_V_M = 100 * FT_M
+RANGE_BINS_M = (0.0, 250.0, 500.0, 1000.0, 2000.0, np.inf)
+SOURCES = ("gt_tips", "gt_tips_wing", "bauer", "auto_tips", "auto_det")
+_RATE_HZ_MAX = 1000.0
+
+
+@dataclass(frozen=True, kw_only=True)
+class EncounterEvalOptions:
+    """Options of the encounter-level evaluation.
+
+    Parameters
+    ----------
+    runs : int
+        Monte Carlo seeds per encounter for the ground-truth sources (>= 1; default 10).
+    extend_to_cpa : bool
+        Extend the ground-truth sources' frames (same start and step) up to ``stop_before_cpa_s`` before
+        the CPA when the scenario's own path lasts that long (default True): the rendered plan may end
+        far out, but the alert question is about the last 20 s.
+    stop_before_cpa_s : float
+        Last frame this long before CPA (default 1 s).
+    accel_psd_m2ps3 : float
+        The filter's white-noise acceleration PSD; None = the scenario's intruder noise
+        (``accel_noise_mps2^2 / 100 Hz``) with a floor of ``accel_psd_floor``.
+    accel_psd_floor : float
+        Default 0.01 m^2/s^3.
+    attitude_sigma_deg : float
+        Intruder roll/yaw jitter assumed by alpha's noise model (default 1 deg; the suite's wind jitter).
+    alpha_inflation : float
+        :class:`~.alpha_noise.AlphaNoiseOptions` inflation (default 1.5).
+    size_sigma_rel : float
+        Relative size noise added to the rounding noise (default 0.02: the 1 deg attitude jitter changes
+        the projected span by up to ~2 % of the span).
+    noise_scale : float
+        Factor on the rounding sigmas of centroid and size (tuned on the tune encounters): rounding errors
+        of a slowly moving target are correlated from frame to frame, which white noise of the nominal
+        ``1/sqrt(12)`` px understates. Default 2 (the pick of ``vsaa track-benchmark --noise-scales`` on the
+        tune encounters, see ``tracking.md``).
+    alert_probability, alert_persistence_s : float
+        The alert rule (:class:`~.risk.RiskOptions`): p(NMAC) >= p for >= the persistence.
+    horizon_s : float
+        Look-ahead of p(NMAC) (default 30 s).
+    risk_samples : int
+        Monte Carlo samples of p(NMAC) per step (default 300).
+    alert_lead_s : float
+        An NMAC must be alerted at least this long before CPA (default 12.5 s).
+    min_measurements : int
+        Fewer measured frames than this: the encounter is ``not_tracked`` (default 5).
+    mono_window_s : float
+        Sliding window of the size-free method (default 3 s).
+    wingspan_m : float
+        The trackers' prior wingspan (default 11 m, the published Cessna 172 figure; SPEC §3 keeps it so
+        even when the truth is the c172p mesh's 11.27 m).
+    wingspan_sigma_m : float
+        > 0: the wingspan is a *consider* parameter of the filter with this sigma (default 0.35 m: a user
+        knows the type, not the exact span; see ``TrackerOptions.wingspan_consider``); 0: a known
+        parameter (then a 2.5 % span error is an unmodelled bias).
+    alpha_max_sigma_deg : float
+        Alpha with a larger sigma is treated as uninformative (default 15 deg: beyond it the rounding
+        lattice and the jitter make alpha's errors far from Gaussian, and many of them, correlated, were
+        seen to pull the heading off).
+    alpha_min_interval_s : float
+        At most one alpha update per this interval (default 0.5 s: the jitter's correlation time).
+    reinit_after_gated : int
+        Re-initialise a track after this many consecutive gated measurements (default 5).
+    sources : tuple of str
+        Which sources to run (subset of :data:`SOURCES`; ``auto_*`` only where data exist).
+    seed : int
+        Seed of the risk Monte Carlo.
+    """
+
+    runs: int = 10
+    extend_to_cpa: bool = True
+    stop_before_cpa_s: float = 1.0
+    accel_psd_m2ps3: float | None = None
+    accel_psd_floor: float = 0.01
+    attitude_sigma_deg: float = 1.0
+    alpha_inflation: float = 1.5
+    size_sigma_rel: float = 0.02
+    noise_scale: float = 2.0
+    alert_probability: float = 0.3
+    alert_persistence_s: float = 1.0
+    horizon_s: float = 30.0
+    risk_samples: int = 300
+    alert_lead_s: float = 12.5
+    min_measurements: int = 5
+    mono_window_s: float = 3.0
+    wingspan_m: float = 11.0
+    wingspan_sigma_m: float = 0.35
+    alpha_max_sigma_deg: float = 15.0
+    alpha_min_interval_s: float = 0.5
+    reinit_after_gated: int = 5
+    sources: tuple = SOURCES
+    seed: int = 0
+
+    def __post_init__(self):
+        if not (isinstance(self.runs, int) and 1 <= self.runs <= 1000):
+            raise ValueError(f"runs: {self.runs!r} is not allowed; expected an integer in [1, 1000]")
+        bad = [s for s in self.sources if s not in SOURCES]
+        if bad:
+            raise ValueError(f"sources: {bad} are not known; allowed: {', '.join(SOURCES)}")
+        for name in ("stop_before_cpa_s", "accel_psd_floor", "attitude_sigma_deg", "size_sigma_rel"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"{name}: {v!r} is not allowed; expected a finite number >= 0")
+        for name in ("horizon_s", "alert_lead_s", "mono_window_s", "wingspan_m", "noise_scale"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: {v!r} is not allowed; expected a finite number > 0")
+        if not 0 < self.alert_probability <= 1:
+            raise ValueError(f"alert_probability: {self.alert_probability!r} is not allowed; expected 0 < p <= 1")
+        if not (isinstance(self.min_measurements, int) and self.min_measurements >= 2):
+            raise ValueError(f"min_measurements: {self.min_measurements!r} is not allowed; expected an integer >= 2")
+
+    def to_dict(self) -> dict:
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
+
+
+# ------------------------------------------------------------------------------------------------------
+# suite
+@dataclass(frozen=True)
+class SuiteEntry:
+    """One encounter scenario of a suite: ``name``, ``role`` (tune / judge), ``tags``, ``path``, ``scenario``."""
+
+    name: str
+    role: str
+    tags: tuple
+    path: Path
+    scenario: Scenario
+
+
+_SUITE_KEYS = {"name", "description", "render", "scenario", "evaluation"}
+_ENTRY_KEYS = {"file", "role", "tags"}
+
+
+def load_suite(path) -> tuple[str, list[SuiteEntry]]:
+    """Read a suite file (``/work/API_suite.md``); return its name and its encounter entries.
+
+    Flyover entries (``role = "false_alarm"``) are skipped: they have no intruder to track.
+
+    Raises
+    ------
+    ValueError
+        Naming the key, the value and what is allowed.
+    """
+    p = Path(path)
+    if p.is_dir():
+        p = p / "suite.toml"
+    if not p.is_file():
+        raise ValueError(f"SUITE: {path} is neither a suite TOML file nor a folder holding suite.toml")
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{p}: not valid TOML: {exc}") from None
+    unknown = set(data) - _SUITE_KEYS
+    if unknown:
+        raise ValueError(f"{p}: unknown keys {sorted(unknown)}; allowed: {sorted(_SUITE_KEYS)}")
+    name = str(data.get("name", p.stem))
+    entries, seen = [], set()
+    for i, e in enumerate(data.get("scenario", [])):
+        unknown = set(e) - _ENTRY_KEYS
+        if unknown:
+            raise ValueError(f"{p}: scenario[{i}]: unknown keys {sorted(unknown)}; allowed: {sorted(_ENTRY_KEYS)}")
+        if "file" not in e:
+            raise ValueError(f"{p}: scenario[{i}].file: required key is missing")
+        role = e.get("role", "judge")
+        if role not in ("tune", "judge", "false_alarm"):
+            raise ValueError(f"{p}: scenario[{i}].role: {role!r} is not allowed; allowed: tune, judge, false_alarm")
+        f = (p.parent / e["file"]).resolve()
+        sc = load_scenario(f)
+        if sc.name in seen:
+            raise ValueError(f"{p}: scenario[{i}]: name {sc.name!r} appears twice (names must be unique)")
+        seen.add(sc.name)
+        if role == "false_alarm" or sc.kind != "encounter":
+            continue
+        entries.append(SuiteEntry(sc.name, role, tuple(e.get("tags", ())), f, sc))
+    if not entries:
+        raise ValueError(f"{p}: no encounter scenarios (role tune or judge, kind encounter)")
+    return name, entries
+
+
+# ------------------------------------------------------------------------------------------------------
+# truth
+@dataclass(frozen=True)
+class EncounterTruth:
+    """Per-frame truth of one encounter run (K frames) and its closest approach.
+
+    Attributes
+    ----------
+    t_s : (K,) ndarray
+    frame : (K,) int ndarray
+    R_cam_from_world : (K, 3, 3) ndarray
+    own_vel_ned_mps : (K, 3) ndarray
+        Camera (INS) velocity, the filter's input.
+    x_true : (K, 6) ndarray
+        Wing midpoint relative to the camera centre, and its velocity (NED).
+    tips_uv : (K, 2, 2) ndarray
+        Exact projected wingtips (NaN where not visible).
+    span_px, elevation_deg, alpha_true_deg : (K,) ndarray
+    t_cpa_s, miss_m, miss_horizontal_m, miss_vertical_m : float
+        Sampled (100 Hz) closest approach of the camera and the wing midpoint, extrapolated at constant
+        velocity if it lies beyond the own path's end.
+    nmac : bool
+        The true path enters the NMAC cylinder (500 ft, +-100 ft).
+    camera : Camera
+    info : dict
+    """
+
+    t_s: np.ndarray
+    frame: np.ndarray
+    R_cam_from_world: np.ndarray
+    own_vel_ned_mps: np.ndarray
+    x_true: np.ndarray
+    tips_uv: np.ndarray
+    span_px: np.ndarray
+    elevation_deg: np.ndarray
+    alpha_true_deg: np.ndarray
+    t_cpa_s: float
+    miss_m: float
+    miss_horizontal_m: float
+    miss_vertical_m: float
+    nmac: bool
+    camera: Camera
+    info: dict = field(default_factory=dict)
+
+
+def _aircraft(scenario):
+    """The intruder geometry whose wingtips are the ground truth (SPEC §3: the c172p mesh or the nominal one)."""
+    return scenario.intruder.aircraft()
+
+
+def _cpa_from_plan(plan):
+    """Closest approach of the 100 Hz own camera centre and intruder wing midpoint."""
+    own, intr = plan.own, plan.intruder
+    mid_body = _aircraft(plan.scenario).wing_midpoint_body_m()
+    _, t_cw = own.cam_from_world_all(plan.mount)
+    R_cw, _ = own.cam_from_world_all(plan.mount)
+    C = -np.einsum("nji,nj->ni", R_cw, t_cw)
+    mid = intr.pos_ned_m + np.einsum("nij,j->ni", intr.R_world_from_body, mid_body)
+    rel = mid - C
+    d = np.linalg.norm(rel, axis=1)
+    i = int(np.argmin(d))
+    inside = (np.hypot(rel[:, 0], rel[:, 1]) < NMAC_H_M) & (np.abs(rel[:, 2]) < NMAC_V_M)
+    v_rel = intr.vel_ned_mps[-1] - own.vel_ned_mps[-1]
+    nmac = bool(inside.any())
+    if i == len(d) - 1:  # still closing at the end of the own path: extrapolate at constant velocity
+        tc, _ = closest_approach(rel[-1], v_rel)
+        t_cpa = float(own.t_s[-1] + tc)
+        m = rel[-1] + v_rel * float(tc)
+        nmac = nmac or bool(nmac_within_horizon(rel[-1], v_rel, NMAC_H_M, NMAC_V_M, 3600.0))
+    else:
+        t_cpa, m = float(own.t_s[i]), rel[i]
+    return t_cpa, float(np.linalg.norm(m)), float(np.hypot(m[0], m[1])), float(abs(m[2])), nmac
+
+
+def encounter_truth(scenario: Scenario, *, seed: int | None = None, extend_to_cpa: bool = True,
+                    stop_before_cpa_s: float = 1.0) -> EncounterTruth:
+    """Truth of one run of an encounter scenario from the pure-Python scenario model (no render).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        ``kind = "encounter"``.
+    seed : int or None
+        Overrides the scenario's seed (Monte Carlo runs).
+    extend_to_cpa : bool
+        Add frames (same step) until ``stop_before_cpa_s`` before the CPA, within the own path's duration.
+    """
+    if scenario.kind != "encounter":
+        raise ValueError(f"scenario: {scenario.name!r} is kind {scenario.kind!r}; expected 'encounter'")
+    sc = scenario if seed is None else scenario.with_overrides(seed=int(seed))
+    plan = plan_frames(sc)
+    t_cpa, miss, mh, mv, nmac = _cpa_from_plan(plan)
+    if extend_to_cpa:
+        f = sc.frames
+        dt = f.step / sc.own.rate_hz
+        t_last = min(t_cpa - stop_before_cpa_s, sc.own.duration_s)
+        count = int(np.floor((t_last - f.start_s) / dt + 1e-9)) + 1
+        if count > f.count:
+            sc = sc.with_overrides(frames={"count": count})
+            plan = plan_frames(sc)
+    gt = plan.groundtruth
+    idx = plan.sample_index
+    R_cw = np.array([c.R for c in plan.cam_from_world])
+    C = np.array([c.inverse().t for c in plan.cam_from_world])
+    intr = plan.intruder
+    mid = intr.pos_ned_m[idx] + np.einsum("nij,j->ni", intr.R_world_from_body[idx],
+                                          _aircraft(sc).wing_midpoint_body_m())
+    # camera-centre velocity: body velocity (the lever arm is zero in the suite; see CameraMount)
+    v_own = plan.own.vel_ned_mps[idx]
+    x_true = np.concatenate([mid - C, intr.vel_ned_mps[idx] - v_own], axis=1)
+    tips = gt[["left_u", "left_v", "right_u", "right_v"]].to_numpy(dtype=np.float64, copy=True).reshape(-1, 2, 2)
+    vis = gt["left_visible"].to_numpy(bool) & gt["right_visible"].to_numpy(bool)
+    tips[~vis] = np.nan
+    keep = plan.t_s <= t_cpa - stop_before_cpa_s + 1e-9
+    if not keep.any():
+        keep[:] = True
+    return EncounterTruth(plan.t_s[keep], gt["frame"].to_numpy()[keep], R_cw[keep], v_own[keep], x_true[keep],
+                          tips[keep], gt["span_px"].to_numpy(dtype=float)[keep],
+                          gt["elevation_deg"].to_numpy(dtype=float)[keep],
+                          gt["alpha_true_deg"].to_numpy(dtype=float)[keep], t_cpa, miss, mh, mv, nmac,
+                          plan.camera, {"seed": sc.seed, "frames_planned": scenario.frames.count,
+                                        "frames_used": int(keep.sum()),
+                                        "accel_noise_mps2": sc.intruder.accel_noise_mps2,
+                                        "true_wingspan_m": float(_aircraft(sc).wingspan_m),
+                                        "attitude_jitter_deg": sc.intruder.attitude_jitter_deg})
+
+
+def tips_measurements(tips_uv):
+    """Rounded tips -> ``z = [u, v, size]`` (centroid = midpoint of the rounded tips) and the rounded tips."""
+    t = np.round(np.asarray(tips_uv, dtype=np.float64))
+    z = np.column_stack([t.mean(axis=1), np.linalg.norm(t[:, 1] - t[:, 0], axis=1)])
+    bad = ~np.all(np.isfinite(z), axis=1) | (z[:, 2] <= 0)
+    z[bad] = np.nan
+    t[bad] = np.nan
+    return z, t
+
+
+# ------------------------------------------------------------------------------------------------------
+# alerts
+def alerts_from_p(t_s, p_nmac, probability: float, persistence_s: float) -> np.ndarray:
+    """Alert flags: ``p_nmac >= probability`` held continuously for ``persistence_s`` (NaN = below)."""
+    t = np.asarray(t_s, dtype=np.float64)
+    p = np.nan_to_num(np.asarray(p_nmac, dtype=np.float64), nan=-1.0)
+    out = np.zeros(len(t), bool)
+    since = None
+    for k in range(len(t)):
+        if p[k] >= probability:
+            since = t[k] if since is None else since
+            out[k] = t[k] - since >= persistence_s - 1e-9
+        else:
+            since = None
+    return out
+
+
+def outcome(nmac: bool, tracked: bool, ttc_first_alert_s: float, lead_s: float) -> str:
+    """Alert outcome of one run.
+
+    ``not_tracked`` (too few measurements), NMAC: ``true_alert`` (first alert >= ``lead_s`` before CPA),
+    ``late_alert`` (alerted, but later), ``missed_alert``; no NMAC: ``false_alert`` or ``correct_no_alert``.
+    """
+    if not tracked:
+        return "not_tracked"
+    alerted = np.isfinite(ttc_first_alert_s)
+    if nmac:
+        if not alerted:
+            return "missed_alert"
+        return "true_alert" if ttc_first_alert_s >= lead_s - 1e-9 else "late_alert"
+    return "false_alert" if alerted else "correct_no_alert"
+
+
+# ------------------------------------------------------------------------------------------------------
+# sources
+def _tracker_options(o: EncounterEvalOptions, truth: EncounterTruth, z) -> tuple[TrackerOptions, np.ndarray]:
+    q = o.accel_psd_m2ps3
+    if q is None:
+        q = max(truth.info.get("accel_noise_mps2", 0.0) ** 2 / 100.0, o.accel_psd_floor)
+    rounding = o.noise_scale / np.sqrt(12.0)
+    topt = TrackerOptions(alpha_init_max_sigma_deg=min(10.0, o.alpha_max_sigma_deg), wingspan_m=o.wingspan_m, wingspan_sigma_m=o.wingspan_sigma_m,
+                          wingspan_consider=True, accel_psd_m2ps3=q, sigma_uv_px=rounding / np.sqrt(2.0),
+                          sigma_size_px=rounding * np.sqrt(2.0))
+    size = np.asarray(z)[:, 2]
+    sig_s = np.sqrt((rounding * np.sqrt(2.0)) ** 2 + (o.size_sigma_rel * np.nan_to_num(size)) ** 2)
+    return topt, sig_s
+
+
+def _run_ekf(truth, z, tips, o: EncounterEvalOptions, *, size_model: str, risk: RiskOptions):
+    topt, sig_s = _tracker_options(o, truth, z)
+    alpha = alpha_sig = None
+    if size_model == "wing" and tips is not None:
+        aw = alpha_with_sigma(tips, truth.R_cam_from_world, truth.camera.K,
+                              AlphaNoiseOptions(attitude_sigma_deg=o.attitude_sigma_deg, wingspan_m=o.wingspan_m,
+                                                inflation=o.alpha_inflation, max_sigma_deg=o.alpha_max_sigma_deg))
+        alpha, alpha_sig = aw.alpha_rad, aw.sigma_rad
+    out = run_tracker(truth.t_s, z, truth.R_cam_from_world, truth.camera, own_vel_ned_mps=truth.own_vel_ned_mps,
+                      alpha_rad=alpha, alpha_sigma_rad=alpha_sig, sigma_size_px=sig_s, size_model=size_model,
+                      alpha_min_interval_s=o.alpha_min_interval_s, reinit_after_gated=o.reinit_after_gated,
+                      options=topt, risk_options=risk)
+    return out, alpha_sig
+
+
+def _bauer(truth, z, o: EncounterEvalOptions):
+    """Size-free relative state (wingspans) -> metres with the nominal span; per-step deterministic NMAC."""
+    from .monocular import sliding_monocular_rays
+
+    cam = truth.camera
+    rays = np.stack([(z[:, 0] - cam.cx) / cam.fx_px, (z[:, 1] - cam.cy) / cam.fy, np.ones(len(z))], -1)
+    d = np.einsum("nji,nj->ni", truth.R_cam_from_world, rays)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    res = sliding_monocular_rays(truth.t_s, d, z[:, 2], cam.fx_px, window_s=o.mono_window_s)
+    n = len(z)
+    rng_m, tcpa, miss, p = (np.full(n, np.nan) for _ in range(4))
+    for k, r in enumerate(res):
+        if r.position_over_b is None or not np.isfinite(z[k, 2]):
+            continue
+        pos, vel = r.position_over_b * o.wingspan_m, r.velocity_over_b * o.wingspan_m
+        rng_m[k] = np.linalg.norm(pos)
+        tc, ms = closest_approach(pos, vel)
+        tcpa[k], miss[k] = float(tc), float(ms)
+        p[k] = float(nmac_within_horizon(pos, vel, NMAC_H_M, NMAC_V_M, o.horizon_s))
+    return rng_m, tcpa, miss, p
+
+
+def _steps_frame(truth, z, src, run, rng_m, rng_sd, tcpa, miss, p, nees, nis, extra=None):
+    tr = np.linalg.norm(truth.x_true[:, :3], axis=1)
+    ttc_true = truth.t_cpa_s - truth.t_s
+    _, miss_true_now = closest_approach(truth.x_true[:, :3], truth.x_true[:, 3:6])
+    df = pd.DataFrame({
+        "source": src, "run": run, "step": np.arange(len(truth.t_s)), "t_s": truth.t_s, "ttc_true_s": ttc_true,
+        "true_range_m": tr, "span_px": truth.span_px, "elevation_deg": truth.elevation_deg,
+        "alpha_true_deg": truth.alpha_true_deg, "measured": np.isfinite(z[:, 0]),
+        "range_m": rng_m, "range_sigma_m": rng_sd, "range_err_pct": 100 * (rng_m - tr) / tr,
+        "tcpa_s": tcpa, "ttc_err_s": tcpa - ttc_true, "miss_m": miss, "true_miss_m": truth.miss_m,
+        "true_miss_now_m": miss_true_now, "miss_err_m": miss - truth.miss_m, "p_nmac": p, "nees": nees, "nis": nis})
+    for k, v in (extra or {}).items():
+        df[k] = v
+    return df
+
+
+def evaluate_run(truth: EncounterTruth, source: str, run: int, o: EncounterEvalOptions, *, z=None, tips=None,
+                 source_label: str | None = None):
+    """One source on one run: the per-step table (see :func:`evaluate_encounter`)."""
+    label = source_label or source
+    if z is None:
+        z, tips = tips_measurements(truth.tips_uv)
+    risk = RiskOptions(horizon_s=o.horizon_s, alert_probability=o.alert_probability,
+                       alert_persistence_s=o.alert_persistence_s, n_samples=o.risk_samples, seed=o.seed)
+    n = len(truth.t_s)
+    if int(np.isfinite(z[:, 0]).sum()) < o.min_measurements:
+        nan = np.full(n, np.nan)
+        return _steps_frame(truth, z, label, run, nan, nan, nan, nan, nan, nan, nan)
+    if source == "bauer":
+        rng_m, tcpa, miss, p = _bauer(truth, z, o)
+        nan = np.full(n, np.nan)
+        return _steps_frame(truth, z, label, run, rng_m, nan, tcpa, miss, p, nan, nan)
+    size_model = "wing" if source in ("gt_tips_wing", "auto_tips") else "range"
+    out, alpha_sig = _run_ekf(truth, z, tips if size_model == "wing" else None, o, size_model=size_model, risk=risk)
+    init = out.initialised
+    e = out.x[:, :6] - truth.x_true
+    nees = np.full(n, np.nan)
+    if init.any():
+        nees[init] = np.einsum("ni,nij,nj->n", e[init], np.linalg.inv(out.P[init][:, :6, :6]), e[init])
+    extra = {"status": out.reason,
+             "alpha_sigma_deg": np.degrees(alpha_sig) if alpha_sig is not None else np.nan,
+             "alpha_status": out.alpha_status, "alpha_nis": out.alpha_nis, "heading_weight": out.heading_weight}
+    return _steps_frame(truth, z, label, run, out.range_m, out.range_sigma_m, out.tcpa_s, out.miss_m, out.p_nmac,
+                        nees, out.nis, extra)
+
+
+def run_summary(steps: pd.DataFrame, truth: EncounterTruth, o: EncounterEvalOptions, probability=None,
+                persistence_s=None) -> dict:
+    """Alert outcome and headline errors of one (source, run)."""
+    pr = o.alert_probability if probability is None else probability
+    ps = o.alert_persistence_s if persistence_s is None else persistence_s
+    n_meas = int(steps["measured"].sum())
+    tracked = n_meas >= o.min_measurements and bool(np.isfinite(steps["range_m"]).any())
+    al = alerts_from_p(steps["t_s"], steps["p_nmac"], pr, ps)
+    ttc_first = float(steps["ttc_true_s"].to_numpy()[np.argmax(al)]) if al.any() else np.nan
+    return {"source": steps["source"].iloc[0], "run": int(steps["run"].iloc[0]), "nmac_truth": truth.nmac,
+            "t_cpa_s": truth.t_cpa_s, "true_miss_m": truth.miss_m, "true_miss_horizontal_m": truth.miss_horizontal_m,
+            "true_miss_vertical_m": truth.miss_vertical_m, "frames": len(steps), "measured_frames": n_meas,
+            "ttc_first_frame_s": float(steps["ttc_true_s"].iloc[0]),
+            "ttc_last_frame_s": float(steps["ttc_true_s"].iloc[-1]),
+            "tracked": tracked, "alerted": bool(al.any()), "ttc_at_first_alert_s": ttc_first,
+            "outcome": outcome(truth.nmac, tracked, ttc_first, o.alert_lead_s)}
+
+
+# ------------------------------------------------------------------------------------------------------
+def _auto_det_measurements(csv_path, frames) -> np.ndarray:
+    """Detector candidates -> one ``[u, v, size]`` per frame: declared candidates, nearest the previous pick
+    (the highest score when there is none)."""
+    df = pd.read_csv(csv_path)
+    need = {"frame", "u", "v", "size_px", "score", "detected"}
+    if not need <= set(df.columns):
+        raise ValueError(f"{csv_path}: detections need columns {sorted(need)}; found {list(df.columns)}")
+    df = df[df["detected"].astype(int) == 1]
+    z = np.full((len(frames), 3), np.nan)
+    prev = None
+    by = {int(f): g for f, g in df.groupby("frame")}
+    for i, f in enumerate(frames):
+        g = by.get(int(f))
+        if g is None or len(g) == 0:
+            continue
+        uv = g[["u", "v"]].to_numpy(dtype=float)
+        j = int(np.argmin(np.hypot(*(uv - prev).T))) if prev is not None else int(np.argmax(g["score"].to_numpy()))
+        r = g.iloc[j]
+        if not (np.isfinite(r["size_px"]) and r["size_px"] > 0):
+            continue
+        z[i] = [r["u"], r["v"], r["size_px"]]
+        prev = z[i, :2]
+    return z
+
+
+def _dataset_truth(dataset_dir, scenario, o: EncounterEvalOptions):
+    """Truth of a rendered dataset's frames (its own groundtruth.csv; CPA from the scenario model)."""
+    from vsaa.dataset import Dataset
+
+    from .io import dataset_inputs
+
+    ds = Dataset.open(dataset_dir)
+    inp = dataset_inputs(ds)
+    if inp.x_true is None:
+        raise ValueError(f"{dataset_dir}: the dataset has no intruder ground truth")
+    full = encounter_truth(scenario, extend_to_cpa=False)
+    gt = ds.groundtruth.sort_values("frame").reset_index(drop=True)
+    tips = gt[["left_u", "left_v", "right_u", "right_v"]].to_numpy(dtype=np.float64, copy=True).reshape(-1, 2, 2)
+    keep = inp.t_s <= full.t_cpa_s - o.stop_before_cpa_s + 1e-9
+    tr = EncounterTruth(inp.t_s[keep], inp.frame[keep], inp.R_cam_from_world[keep], inp.cam_vel_ned_mps[keep],
+                        inp.x_true[keep], tips[keep], gt["span_px"].to_numpy(float)[keep] if "span_px" in gt else
+                        np.full(keep.sum(), np.nan), gt["elevation_deg"].to_numpy(float)[keep],
+                        gt["alpha_true_deg"].to_numpy(float)[keep], full.t_cpa_s, full.miss_m,
+                        full.miss_horizontal_m, full.miss_vertical_m, full.nmac, ds.camera,
+                        {**full.info, "dataset": str(ds.root)})
+    return ds, tr, keep
+
+
+def evaluate_encounter(entry: SuiteEntry, o: EncounterEvalOptions, *, dataset_dir=None, detections=None):
+    """All sources and runs of one encounter.
+
+    Parameters
+    ----------
+    entry : SuiteEntry
+    o : EncounterEvalOptions
+    dataset_dir : Path or None
+        The rendered dataset of this scenario (``auto_tips``), when it exists.
+    detections : dict method -> Path, or None
+        Detector CSVs of this dataset (``auto_det:<method>``).
+
+    Returns
+    -------
+    steps : DataFrame
+        One row per (source, run, step).
+    runs : DataFrame
+        One row per (source, run): truth, coverage, alert outcome.
+    notes : list of str
+        Sources that could not run and why.
+    """
+    steps, runs, notes = [], [], []
+    gt_sources = [s for s in ("gt_tips", "gt_tips_wing", "bauer") if s in o.sources]
+    for r in range(o.runs if gt_sources else 0):
+        truth = encounter_truth(entry.scenario, seed=entry.scenario.seed + r, extend_to_cpa=o.extend_to_cpa,
+                                stop_before_cpa_s=o.stop_before_cpa_s)
+        z, tips = tips_measurements(truth.tips_uv)
+        for src in gt_sources:
+            st = evaluate_run(truth, src, r, o, z=z, tips=tips)
+            steps.append(st)
+            runs.append(run_summary(st, truth, o))
+    have_ds = dataset_dir is not None and (Path(dataset_dir) / "metadata.json").is_file()
+    if "auto_tips" in o.sources:
+        frames_ok = have_ds and any((Path(dataset_dir) / "frames").glob("*.png"))
+        if not frames_ok:
+            notes.append("auto_tips: no rendered frames for this scenario (run `vsaa benchmark` first)")
+        else:
+            from .io import measurements_from_frames
+            ds, truth, keep = _dataset_truth(dataset_dir, entry.scenario, o)
+            m = measurements_from_frames(ds)
+            st = evaluate_run(truth, "auto_tips", 0, o, z=m.z[keep], tips=m.tips_uv[keep])
+            steps.append(st)
+            runs.append(run_summary(st, truth, o))
+    if "auto_det" in o.sources:
+        if not detections:
+            notes.append("auto_det: no detector output for this scenario")
+        elif not have_ds:
+            notes.append("auto_det: detections given but no rendered dataset (its ground truth) beside them")
+        else:
+            ds, truth, keep = _dataset_truth(dataset_dir, entry.scenario, o)
+            for method, path in sorted(detections.items()):
+                z = _auto_det_measurements(path, truth.frame)
+                st = evaluate_run(truth, "auto_det", 0, o, z=z, tips=None, source_label=f"auto_det:{method}")
+                steps.append(st)
+                runs.append(run_summary(st, truth, o))
+    steps_df = pd.concat(steps, ignore_index=True) if steps else pd.DataFrame()
+    runs_df = pd.DataFrame(runs)
+    for df in (steps_df, runs_df):
+        if len(df):
+            df.insert(0, "encounter", entry.name)
+            df.insert(1, "role", entry.role)
+            df.insert(2, "tags", ",".join(entry.tags))
+    return steps_df, runs_df, notes
+
+
+# ------------------------------------------------------------------------------------------------------
+# tables
+def consistency(steps: pd.DataFrame, col: str, dof: int) -> dict:
+    """Per-step average of ``col`` over runs against the two-sided 95 % chi-square band (mean over steps)."""
+    s = steps.dropna(subset=[col])
+    if s.empty:
+        return {"mean": np.nan, "lo95": np.nan, "hi95": np.nan, "frac_steps_inside": np.nan, "runs": 0}
+    g = s.groupby("step")[col]
+    m, n = g.mean(), g.count()
+    lo, hi = chi2.ppf(0.025, dof * n) / n, chi2.ppf(0.975, dof * n) / n
+    return {"mean": float(m.mean()), "lo95": float(lo.mean()), "hi95": float(hi.mean()),
+            "frac_steps_inside": float(((m >= lo) & (m <= hi)).mean()), "runs": int(n.max())}
+
+
+def range_bin_table(steps: pd.DataFrame) -> pd.DataFrame:
+    """Median |range error| (%), |TTC error| (s), |miss error| (m) per encounter, source and true-range bin."""
+    s = steps.copy()
+    labels = [f"{int(a)}-{'inf' if not np.isfinite(b) else int(b)} m" for a, b in itertools.pairwise(RANGE_BINS_M)]
+    s["range_bin"] = pd.cut(s["true_range_m"], RANGE_BINS_M, labels=labels, right=False)
+    g = s.groupby(["encounter", "role", "source", "range_bin"], observed=True)
+    return g.agg(steps=("step", "size"), measured=("measured", "mean"),
+                 median_abs_range_err_pct=("range_err_pct", lambda v: float(np.nanmedian(np.abs(v))) if v.notna().any() else np.nan),
+                 median_abs_ttc_err_s=("ttc_err_s", lambda v: float(np.nanmedian(np.abs(v))) if v.notna().any() else np.nan),
+                 median_abs_miss_err_m=("miss_err_m", lambda v: float(np.nanmedian(np.abs(v))) if v.notna().any() else np.nan),
+                 median_span_px=("span_px", "median")).reset_index()
+
+
+def encounter_table(steps: pd.DataFrame, runs: pd.DataFrame, o: EncounterEvalOptions) -> pd.DataFrame:
+    """One row per (encounter, source): errors, consistency, alert outcomes over the runs."""
+    rows = []
+    for (enc, src), st in steps.groupby(["encounter", "source"], sort=False):
+        ru = runs[(runs.encounter == enc) & (runs.source == src)]
+        big = st[(st.span_px >= 8) & st.measured]
+        late = st[st.ttc_true_s <= 20.0]
+        ne = consistency(st, "nees", 6)
+        ni = consistency(st, "nis", 3)
+        oc = ru["outcome"].value_counts()
+        tracked = bool(ru["tracked"].any())
+
+        def med(v):
+            v = np.abs(v.to_numpy(dtype=float))
+            return float(np.nanmedian(v)) if np.isfinite(v).any() else np.nan
+        rows.append({
+            "encounter": enc, "role": st.role.iloc[0], "tags": st.tags.iloc[0], "source": src, "runs": len(ru),
+            "nmac_truth": bool(ru.nmac_truth.iloc[0]), "true_miss_m": float(ru.true_miss_m.iloc[0]),
+            "true_miss_horizontal_m": float(ru.true_miss_horizontal_m.iloc[0]),
+            "true_miss_vertical_m": float(ru.true_miss_vertical_m.iloc[0]),
+            "ttc_first_frame_s": float(ru.ttc_first_frame_s.median()),
+            "ttc_last_frame_s": float(ru.ttc_last_frame_s.median()),
+            "span_px_range": f"{np.nanmin(st.span_px):.1f}-{np.nanmax(st.span_px):.1f}" if st.span_px.notna().any() else "",
+            "measured_fraction": float(st.measured.mean()), "tracked": tracked,
+            "median_abs_range_err_pct": med(st.range_err_pct),
+            "median_abs_range_err_pct_span_ge8": med(big.range_err_pct) if len(big) else np.nan,
+            "steps_span_ge8": len(big),
+            "median_abs_ttc_err_s_last20s": med(late.ttc_err_s) if len(late) else np.nan,
+            "median_abs_miss_err_m_last20s": med(late.miss_err_m) if len(late) else np.nan,
+            "anees": ne["mean"], "anees_lo95": ne["lo95"], "anees_hi95": ne["hi95"],
+            "anees_inside95": bool(ne["lo95"] <= ne["mean"] <= ne["hi95"]) if np.isfinite(ne["mean"]) else None,
+            "anees_frac_steps_inside": ne["frac_steps_inside"],
+            "anis": ni["mean"], "anis_lo95": ni["lo95"], "anis_hi95": ni["hi95"],
+            "alpha_gated_fraction": float((st.get("alpha_status", pd.Series(dtype=object)) == "gated").mean())
+            if "alpha_status" in st else np.nan,
+            **{f"n_{k}": int(oc.get(k, 0)) for k in ("true_alert", "late_alert", "missed_alert", "false_alert",
+                                                       "correct_no_alert", "not_tracked")},
+            "median_ttc_at_first_alert_s": float(ru.ttc_at_first_alert_s.median()) if ru.alerted.any() else np.nan,
+            "status": "tracked" if tracked else f"not tracked: {int(ru.measured_frames.max())} measured frames "
+                                                f"(< {o.min_measurements})"})
+    return pd.DataFrame(rows)
+
+
+def confusion_table(runs: pd.DataFrame) -> pd.DataFrame:
+    """Per source and role: NMAC runs alerted in time / late / missed, false alerts on the others."""
+    rows = []
+    for (src, role), r in runs.groupby(["source", "role"], sort=False):
+        nm = r[r.nmac_truth]
+        ok = r[~r.nmac_truth]
+        rows.append({"source": src, "role": role, "nmac_runs": len(nm),
+                     "true_alerts": int((nm.outcome == "true_alert").sum()),
+                     "late_alerts": int((nm.outcome == "late_alert").sum()),
+                     "missed_alerts": int((nm.outcome == "missed_alert").sum()),
+                     "nmac_not_tracked": int((nm.outcome == "not_tracked").sum()),
+                     "non_nmac_runs": len(ok), "false_alerts": int((ok.outcome == "false_alert").sum()),
+                     "correct_no_alerts": int((ok.outcome == "correct_no_alert").sum()),
+                     "non_nmac_not_tracked": int((ok.outcome == "not_tracked").sum()),
+                     "median_ttc_at_first_alert_s_nmac": float(nm.ttc_at_first_alert_s.median())
+                     if nm.alerted.any() else np.nan,
+                     "min_ttc_at_first_alert_s_nmac": float(nm.ttc_at_first_alert_s.min())
+                     if nm.alerted.any() else np.nan})
+    return pd.DataFrame(rows)

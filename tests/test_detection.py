@@ -1,0 +1,209 @@
+"""Detectors, their interface and the AOT-style metrics on synthetic frames (issue 13)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from evaluation.detection import FrameContext, make_detector
+from evaluation.detection.base import horizon_line, horizon_side, rotation_homography
+from evaluation.detection.cmo_hmm import cmo_filter, transition_kernels
+from evaluation.detection.metrics import (
+    MetricOptions,
+    encounter_summary,
+    extended_iou,
+    fa_upper_bound,
+    match_frames,
+)
+
+H, W = 240, 320
+FX = 300.0
+K = np.array([[FX, 0, (W - 1) / 2], [0, FX, (H - 1) / 2], [0, 0, 1]])
+# camera looking north, level: x_cam = east, y_cam = down, z_cam = north
+R_LEVEL = np.array([[0.0, 1, 0], [0, 0, 1], [1, 0, 0]])
+
+
+def _frame(rng, target_uv=None, contrast=25.0, terrain=True, shift_px=0.0):
+    """Sky gradient (top) over textured terrain (bottom third), sensor noise, optional 2x6 px blob."""
+    v = np.mgrid[0:H, 0:W][0].astype(np.float32)
+    img = 170.0 + 0.1 * v
+    if terrain:
+        # static terrain (the same fields every frame), moved by ``shift_px``
+        tex = np.repeat(np.repeat(np.random.default_rng(99).uniform(-40, 40, (H // 4 + 1, W // 4 + 2)), 4, 0), 4, 1)
+        s = round(shift_px)
+        tex = np.roll(tex, s, axis=1)[:H, :W]
+        img = np.where(v >= 2 * H // 3, 110.0 + tex, img)
+    img = img + rng.normal(0, 2.0, img.shape)
+    if target_uv is not None:
+        tu, tv = round(target_uv[0]), round(target_uv[1])
+        img[tv:tv + 2, tu - 3:tu + 3] -= contrast
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("method", ["sztaki", "cmo_hmm", "cmo_viterbi"])
+def test_detectors_find_a_dim_blob_in_the_sky_above_terrain(method):
+    rng = np.random.default_rng(1)
+    det = make_detector(method)
+    target = (200.0, 60.0)
+    res = None
+    for k in range(6):
+        ctx = FrameContext(frame=k, t_s=0.1 * k, K=K, R_cam_from_world=R_LEVEL)
+        res = det.detect(_frame(rng, target), ctx)
+    assert res.ok and res.frame == 5
+    best = res.candidates[0]
+    assert abs(best.u - target[0]) <= 4 and abs(best.v - (target[1] + 0.5)) <= 3, best
+    assert best.detected
+    assert best.above_horizon == 1        # the horizon of a level camera is the middle row
+    assert 3 <= best.size_px <= 12
+    scores = [c.score for c in res.candidates]
+    assert scores == sorted(scores, reverse=True)
+
+
+def test_baseline_is_the_extractors_candidate_pass():
+    """Same best candidate as the wingtip extractor's find_candidate; and it loses a dim target to the
+    terrain's texture, the failure issue 13 reports."""
+    from evaluation.direction.wingtips import find_candidate
+    rng = np.random.default_rng(1)
+    det = make_detector("baseline")
+    for terrain in (False, True):
+        img = _frame(rng, (200.0, 60.0), contrast=60.0 if not terrain else 25.0, terrain=terrain)
+        res = det.detect(img)
+        c = find_candidate(img)
+        assert res.candidates[0].detected and sum(x.detected for x in res.candidates) == 1
+        assert (res.candidates[0].u, res.candidates[0].v) == pytest.approx(tuple(c))
+        hit = abs(c[0] - 200) <= 4 and abs(c[1] - 60.5) <= 3
+        assert hit == (not terrain)
+
+
+@pytest.mark.parametrize("method", ["sztaki", "cmo_hmm"])
+def test_no_target_no_declared_detection_in_clear_sky(method):
+    rng = np.random.default_rng(2)
+    det = make_detector(method)
+    for k in range(6):
+        res = det.detect(_frame(rng, None, terrain=False), FrameContext(frame=k, K=K, R_cam_from_world=R_LEVEL))
+        assert not res.declared, res.declared
+
+
+def test_interface_validates_and_fails_as_values():
+    det = make_detector("sztaki")
+    with pytest.raises(ValueError, match="image"):
+        det.detect(np.zeros((4, 4)))
+    with pytest.raises(ValueError, match="unknown keys"):
+        make_detector("cmo_hmm", speed=3)
+    with pytest.raises(ValueError, match="method"):
+        make_detector("yolo")
+    with pytest.raises(ValueError, match="speed_px"):
+        make_detector("cmo_hmm", speed_px=0)
+    with pytest.raises(TypeError, match="context"):
+        det.detect(np.zeros((32, 32)), context={"frame": 1})
+    rng = np.random.default_rng(3)
+    first = det.detect(_frame(rng, (100, 50)), FrameContext(frame=0))
+    assert first.ok and first.reason == "warming_up"   # terrain needs a previous frame
+    # a singular intrinsic matrix is a value with a reason, not a crash
+    det2 = make_detector("cmo_hmm")
+    det2.detect(_frame(rng), FrameContext(frame=0, K=K, R_cam_from_world=R_LEVEL))
+    bad = det2.detect(_frame(rng), FrameContext(frame=1, K=np.zeros((3, 3)), R_cam_from_world=R_LEVEL))
+    assert not bad.ok and bad.reason.startswith("degenerate_geometry")
+
+
+def test_cmo_keeps_small_blobs_and_removes_lines():
+    img = np.full((64, 64), 100, np.uint8)
+    img[20:23, 20:23] = 160        # 3x3 bright blob
+    img[40, 5:60] = 160            # long line
+    img[50:52, 30:34] = 40         # dark blob
+    c = cmo_filter(img, (5, 11))
+    assert c[21, 21] == 60 and c[50, 31] == 60
+    assert c[40, 30] == 0
+
+
+def test_transition_kernels():
+    ks = transition_kernels(2, 0.4)
+    assert len(ks) == 4
+    for k in ks:
+        assert k.shape == (5, 5) and k.sum() == pytest.approx(1.0) and k[2, 2] == pytest.approx(0.4)
+    # the four quadrants together reach every offset of the disc
+    reach = sum((k > 0).astype(int) for k in ks)
+    assert reach[0, 0] == 0 and reach[2, 0] >= 1 and reach[0, 2] >= 1 and reach[4, 4] == 0
+
+
+def test_ego_motion_compensation_keeps_the_track_while_the_camera_turns():
+    """The camera yaws 0.02 rad per frame (6 px at fx 300, beyond speed_px = 2): a constant-bearing target
+    and the scene move across the image. Compensated, the bank keeps the target; uncompensated it cannot."""
+    rng = np.random.default_rng(4)
+    out = {}
+    for comp in (True, False):
+        det = make_detector("cmo_hmm", compensate=comp)
+        res = None
+        for k in range(8):
+            yaw = 0.02 * k
+            c, s = np.cos(yaw), np.sin(yaw)
+            R_yaw = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])   # world_from_body yaw
+            R = R_LEVEL @ R_yaw.T
+            # a fixed world direction (north, 0.25 rad up) projects here
+            d = R @ np.array([1.0, 0.0, -0.25])
+            uv = (K @ d)[:2] / (K @ d)[2]
+            res = det.detect(_frame(rng, uv, terrain=False), FrameContext(frame=k, K=K, R_cam_from_world=R))
+        near = [c for c in res.candidates if abs(c.u - uv[0]) < 5 and abs(c.v - uv[1]) < 5]
+        out[comp] = near[0].score if near else 0.0
+    assert out[True] >= 0.5 > out[False] + 0.2, out
+
+
+def test_horizon_line_and_rotation_homography():
+    line = horizon_line(K, R_LEVEL)
+    # level camera: the horizon is the row through cy; above it is up
+    assert line[0] == pytest.approx(0, abs=1e-12)
+    assert -line[2] / line[1] == pytest.approx((H - 1) / 2)
+    assert list(horizon_side([[10, 10], [10, (H - 1) / 2], [10, 200]], line, 2.0)) == [1, 0, -1]
+    assert np.allclose(rotation_homography(K, np.eye(3)), np.eye(3))
+    assert np.all(np.isnan(horizon_line(K, np.array([[1.0, 0, 0], [0, 1, 0], [0, 0, 1]]))))  # looking down
+
+
+def test_extended_iou():
+    assert extended_iou((0, 0, 10, 10), (0, 0, 10, 10)) == pytest.approx(1.0)
+    # small boxes are grown to 100 px^2 about their centres: a 2x2 and a 4x4 at the same centre match
+    assert extended_iou((4, 4, 2, 2), (3, 3, 4, 4)) == pytest.approx(1.0)
+    assert extended_iou((0, 0, 10, 10), (30, 30, 10, 10)) == 0.0
+    assert extended_iou((0, 0, 10, 10), (5, 0, 10, 10)) == pytest.approx(50 / 150)
+
+
+def _truth(n, dt=0.5, r0=2000.0, closing=75.0, visible=True):
+    t = np.arange(n) * dt
+    return pd.DataFrame({"frame": np.arange(n), "t_s": t, "has_intruder": True, "visible": visible,
+                         "left": 100.0, "top": 50.0, "width": 6.0, "height": 2.0, "range_m": r0 - closing * t,
+                         "span_px": 6.0, "extent_px": 6.0, "is_above_horizon": 1, "background": "sky",
+                         "tcpa_s": r0 / closing - t})
+
+
+def _dets(frames, u=103.0, v=51.0, score=5.0, detected=1):
+    return pd.DataFrame({"frame": frames, "candidate_id": 0, "u": u, "v": v, "size_px": 6.0, "score": score,
+                         "above_horizon": 1, "detected": detected})
+
+
+def test_match_frames_and_encounter_detection_rate():
+    truth = _truth(20)                               # 2 Hz, 2000 m closing at 75 m/s
+    hits = list(range(3, 11))                        # frames 3..10 = 3.5 s
+    det = pd.concat([_dets(hits), _dets([15], u=300.0, v=200.0)], ignore_index=True)
+    fr = match_frames(truth, det)
+    assert fr["matched"].sum() == len(hits) and fr["n_fp"].sum() == 1 and fr.loc[15, "n_fp"] == 1
+    s = encounter_summary(fr)
+    assert s["detected"] and s["first_detection_range_m"] == pytest.approx(2000 - 75 * 1.5)
+    assert s["first_detection_tcpa_s"] == pytest.approx(2000 / 75 - 1.5)
+    # 2.5 s of track is not enough; one missed frame inside a track is tolerated, two are not
+    assert not encounter_summary(match_frames(truth, _dets(range(3, 9))))["detected"]
+    gap1 = [3, 4, 5, 7, 8, 9, 10]
+    assert encounter_summary(match_frames(truth, _dets(gap1)))["detected"]
+    gap2 = [3, 4, 5, 8, 9, 10]
+    assert not encounter_summary(match_frames(truth, _dets(gap2)))["detected"]
+    # the track must happen before the intruder is within 300 m
+    close = _truth(20, r0=600.0)
+    assert not encounter_summary(match_frames(close, _dets(range(8, 20))), MetricOptions())["detected"]
+    # a threshold instead of the declared flags
+    weak = _dets(hits, score=1.0, detected=0)
+    assert match_frames(truth, weak)["matched"].sum() == 0
+    assert match_frames(truth, weak, threshold=0.5)["matched"].sum() == len(hits)
+
+
+def test_false_alarm_upper_bound():
+    assert fa_upper_bound(0, 30000) == pytest.approx(2.9957 / 30000, rel=1e-3)
+    assert fa_upper_bound(3, 100) > 3 / 100

@@ -1,0 +1,161 @@
+"""``vsaa benchmark`` on the tiny suite (real Blender renders: 3 scenarios x 3 frames of 240x135), and
+``vsaa detect`` / ``vsaa wingtips --detections`` / ``vsaa track --detections`` on its datasets (issue 13)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from evaluation.detection.suite import load_suite
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ROOT / "datasets" / "suite" / "tiny.toml"
+HOOK_ROWS = []
+
+
+def vsaa(*args, check=True):
+    proc = subprocess.run([sys.executable, "-m", "vsaa.cli", *map(str, args)], capture_output=True, text=True,
+                          cwd=ROOT, env=dict(os.environ, PYTHONUNBUFFERED="1"), check=False)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"vsaa {args} failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
+    return proc
+
+
+@pytest.fixture(scope="module")
+def bench(tmp_path_factory):
+    pytest.importorskip("bpy")
+    out = tmp_path_factory.mktemp("bench") / "out"
+    vsaa("benchmark", TINY, "--out", out, "-q")
+    return out
+
+
+def hook(item, out_dir):
+    """An [[evaluation]] entry as issue 14's tracking evaluation would be: rows per scenario."""
+    assert item.dataset_dir.is_dir() and set(item.detections) == {"baseline", "sztaki", "cmo_hmm"}
+    (out_dir / f"{item.name}.txt").write_text("seen")
+    return [{"frames": len(pd.read_csv(item.dataset_dir / "groundtruth.csv")), "kind": item.kind}]
+
+
+def broken_hook(item, out_dir):
+    raise RuntimeError("deliberately broken")
+
+
+def test_benchmark_outputs(bench):
+    for name in ("table.csv", "table.md", "encounters.csv", "false_alarms.csv", "pd_by_span.csv",
+                 "pd_by_range.csv", "chain.csv", "soc.csv", "pd_vs_range.png", "pd_vs_span.png", "soc.png",
+                 "benchmark.json"):
+        assert (bench / name).is_file(), name
+    table = pd.read_csv(bench / "table.csv")
+    assert len(table) == 3 * 2 * 2   # methods x roles x operating points
+    assert set(table["role"]) == {"tune", "judge"} and set(table["operating_point"]) == {"declared", "tuned"}
+    tune = table[(table["role"] == "tune")]
+    assert (tune["intruder_free_frames"] == 3).all() and (tune["visible_frames"] == 3).all()
+    # the tuned threshold keeps the tune flyover's false alarms within 1e-4 per frame, i.e. none
+    tuned = tune[tune["operating_point"] == "tuned"]
+    assert (tuned["fp_intruder_free"] == 0).all()
+    assert (tuned["fppi_ub95"] > 0.99).all()    # 3 frames bound nothing: chi2(0.95, 2) / 2 / 3
+    judge = table[table["role"] == "judge"]
+    assert judge["intruder_free_frames"].fillna(0).eq(0).all() and (judge["visible_frames"] == 3).all()
+    enc = pd.read_csv(bench / "encounters.csv")
+    assert set(enc["scenario"]) == {"tiny-headon-tune", "tiny-converging-judge"}
+    truth = pd.read_csv(bench / "metrics" / "truth_tiny-converging-judge.csv")
+    assert set(truth["background"]) == {"terrain"}           # below the horizon, from the ground truth
+    assert set(pd.read_csv(bench / "metrics" / "truth_tiny-headon-tune.csv")["background"]) == {"sky"}
+    chain = pd.read_csv(bench / "chain.csv")
+    assert set(chain["source"]) == {"detections", "groundtruth_tips"}
+    gt_chain = chain[chain["source"] == "groundtruth_tips"]
+    assert (gt_chain["measured"] == 3).all() and gt_chain["median_range_err_pct"].notna().all()
+    meta = json.loads((bench / "benchmark.json").read_text())
+    assert meta["datasets_rendered"] == 3 and set(meta["tuned_thresholds"]) == {"baseline", "sztaki", "cmo_hmm"}
+    assert "Pd >= 0.9" in (bench / "table.md").read_text()
+
+
+def test_benchmark_resumes_without_rework(bench):
+    det = bench / "detections" / "sztaki" / "tiny-headon-tune.csv"
+    before = det.stat().st_mtime_ns
+    vsaa("benchmark", TINY, "--out", bench, "--no-render", "--no-chain", "--no-plots", "-q")
+    assert json.loads((bench / "benchmark.json").read_text())["datasets_rendered"] == 0
+    assert det.stat().st_mtime_ns == before
+
+
+def test_evaluation_hooks(bench, tmp_path):
+    from evaluation.detection.benchmark import BenchmarkOptions, run_benchmark
+    suite = tmp_path / "suite.toml"
+    files = "\n".join(f'[[scenario]]\nfile = "{ROOT / "datasets" / "suite" / f}"\nrole = "{r}"\n'
+                      for f, r in (("tiny-encounter-tune.toml", "tune"), ("tiny-flyover.toml", "tune"),
+                                   ("tiny-encounter-judge.toml", "judge")))
+    suite.write_text('name = "hooked"\n[render]\nframe_count = 3\n' + files +
+                     '[[evaluation]]\nname = "tracking"\nentry = "test_detection_benchmark:hook"\n'
+                     '[[evaluation]]\nname = "broken"\nentry = "test_detection_benchmark:broken_hook"\n'
+                     'roles = ["judge"]\n')
+    run_benchmark(suite, bench, BenchmarkOptions(render=False, chain=False, plots=False))
+    rows = pd.read_csv(bench / "evaluations" / "tracking.csv")
+    assert list(rows["scenario"]) == ["tiny-headon-tune", "tiny-converging-judge"]   # encounters only
+    assert list(rows["frames"]) == [3, 3] and (bench / "evaluations" / "tracking" / "tiny-headon-tune.txt").is_file()
+    broken = pd.read_csv(bench / "evaluations" / "broken.csv")
+    assert list(broken["scenario"]) == ["tiny-converging-judge"] and "deliberately" in broken["error"][0]
+
+
+def test_detect_wingtips_and_track_from_detections(bench, tmp_path):
+    ds = bench / "datasets" / "tiny-headon-tune"
+    out = tmp_path / "det.csv"
+    p = vsaa("detect", ds, "--method", "sztaki", "--out", out, "--no-progress")
+    assert "declared" in p.stdout
+    df = pd.read_csv(out)
+    assert list(df.columns) == ["frame", "candidate_id", "u", "v", "size_px", "score", "above_horizon", "detected"]
+    side = json.loads(out.with_suffix(".json").read_text())
+    assert side["method"] == "sztaki" and len(side["status"]) == 3 and side["attitude"] == "groundtruth"
+    # wingtips with the region of interest from the detections; frames without one say so
+    none = tmp_path / "none.csv"
+    df.assign(detected=0).to_csv(none, index=False)
+    tips = tmp_path / "tips.csv"
+    vsaa("wingtips", ds, "--detections", none, "--out", tips, "-q")
+    t = pd.read_csv(tips)
+    assert len(t) == 3 and set(t["reason"]) == {"no_detection"} and not t["ok"].any()
+    vsaa("wingtips", ds, "--detections", out, "--out", tips, "-q")
+    assert len(pd.read_csv(tips)) == 3
+    trk = tmp_path / "track.csv"
+    vsaa("track", ds, "--source", "frames", "--detections", out, "--out", trk, "-q")
+    meta = json.loads(trk.with_suffix(".json").read_text())
+    assert meta["measurement_source"] == "detections+wingtips" and "regions of interest" in meta["measurement_note"]
+    # ego-motion from the images (thesis-2 five-point solver) instead of the ground-truth attitude
+    est = tmp_path / "est.csv"
+    vsaa("detect", ds, "--method", "cmo_hmm", "--attitude", "estimated", "--out", est, "--no-progress", "-q")
+    assert json.loads(est.with_suffix(".json").read_text())["attitude_note"].startswith("estimated")
+    # bad inputs: clear errors naming the argument
+    bad = vsaa("wingtips", ds, "--detections", tmp_path / "missing.csv", "--out", tips, check=False)
+    assert bad.returncode == 2 and "--detections" in bad.stderr
+    bad = vsaa("detect", ds, "--method", "cmo_hmm", "--options", '{"nope": 1}', "--out", out, check=False)
+    assert bad.returncode == 2 and "nope" in bad.stderr
+    bad = vsaa("detect", ds, "--method", "sztaki", "--out", tmp_path / "x.txt", check=False)
+    assert bad.returncode == 2 and "--out" in bad.stderr
+
+
+def test_suite_file_validation(tmp_path):
+    s = load_suite(TINY)
+    assert [i.role for i in s.items] == ["tune", "tune", "judge"] and s.items[1].kind == "flyover"
+    real = load_suite(ROOT / "datasets" / "suite")
+    kinds = {(i.role, i.kind) for i in real.items}
+    assert kinds == {("tune", "encounter"), ("tune", "flyover"), ("judge", "encounter"), ("judge", "flyover")}
+    enc = ROOT / "datasets" / "suite" / "tiny-encounter-tune.toml"
+    head = 'name = "x"\n[[scenario]]\nfile = "' + str(enc) + '"\n'
+    cases = {
+        head.replace('name = "x"', 'name = "x"\nbogus = 1') + 'role = "tune"\n': "bogus",
+        head + 'role = "train"\n': "role",
+        'name = "x"\n[[scenario]]\nfile = "nope.toml"\nrole = "tune"\n': "nope.toml",
+        head + 'role = "tune"\n[[scenario]]\nfile = "' + str(enc) + '"\nrole = "judge"\n': "twice",
+        head + 'role = "tune"\n[[evaluation]]\nname = "t"\nentry = "no colon"\n': "entry",
+    }
+    for i, (text, word) in enumerate(cases.items()):
+        p = tmp_path / f"s{i}.toml"
+        p.write_text(text)
+        with pytest.raises(ValueError, match=word):
+            load_suite(p)
+    with pytest.raises(ValueError, match="SUITE"):
+        load_suite(tmp_path / "missing")

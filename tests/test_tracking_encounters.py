@@ -1,0 +1,155 @@
+"""Encounter-level evaluation on the suite (issue 14): truth, alert outcomes, the wing model against the plain
+one, NMAC alerts and near misses, ``vsaa track-benchmark``, and encounters that cannot be tracked."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from evaluation.tracking.benchmark import wing_vs_plain
+from evaluation.tracking.encounters import (
+    EncounterEvalOptions,
+    SuiteEntry,
+    alerts_from_p,
+    encounter_table,
+    encounter_truth,
+    evaluate_encounter,
+    load_suite,
+    outcome,
+)
+from vsaa.cli import main
+from vsaa.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+SUITE = ROOT / "datasets" / "suite"
+OURS = ["nmac-headon-straight-wvga", "nmac-converging-sinusoid-wvga", "nearmiss-headon-straight-wvga",
+        "nearmiss-converging-zigzag-wvga", "oblique-above-converging-wvga", "oblique-below-crossing-wvga"]
+
+
+def _entry(name, role="judge"):
+    return SuiteEntry(name, role, (), SUITE / f"{name}.toml", load_scenario(SUITE / f"{name}.toml"))
+
+
+def test_the_suite_holds_nmac_and_near_miss_encounters():
+    _, entries = load_suite(SUITE)
+    by = {e.name: e for e in entries}
+    for name in OURS:
+        assert name in by, f"{name} is missing from {SUITE / 'suite.toml'}"
+    tags = [t for e in entries for t in e.tags]
+    assert tags.count("nmac") >= 2 and tags.count("near-miss") >= 2
+    roles = {by[n].role for n in OURS}
+    assert roles == {"tune", "judge"}
+
+
+@pytest.mark.parametrize("name,nmac,h_lo,h_hi,v_lo,v_hi", [
+    ("nmac-headon-straight-wvga", True, 0, 40, 0, 30.48),
+    ("nmac-converging-sinusoid-wvga", True, 0, 60, 0, 30.48),
+    ("nearmiss-headon-straight-wvga", False, 152.4, 230, 0, 30.48),
+    ("nearmiss-converging-zigzag-wvga", False, 0, 40, 30.48, 60)])
+def test_truth_puts_the_encounters_inside_or_just_outside_the_nmac_volume(name, nmac, h_lo, h_hi, v_lo, v_hi):
+    tr = encounter_truth(_entry(name).scenario)
+    assert tr.nmac is nmac
+    assert h_lo <= tr.miss_horizontal_m <= h_hi and v_lo <= tr.miss_vertical_m <= v_hi
+    assert tr.t_s[-1] <= tr.t_cpa_s - 1.0 + 1e-9
+    assert tr.t_cpa_s - tr.t_s[0] > 20.0  # the alert question needs the last 20 s covered
+
+
+def test_alert_rule_and_outcomes():
+    t = np.arange(10) * 0.5
+    p = np.array([0, 0.5, 0.5, 0, 0.5, 0.5, 0.5, 0.5, np.nan, 0.5])
+    np.testing.assert_array_equal(alerts_from_p(t, p, 0.3, 1.0), [0, 0, 0, 0, 0, 0, 1, 1, 0, 0])
+    assert outcome(True, True, 13.0, 12.5) == "true_alert"
+    assert outcome(True, True, 8.0, 12.5) == "late_alert"
+    assert outcome(True, True, np.nan, 12.5) == "missed_alert"
+    assert outcome(False, True, 3.0, 12.5) == "false_alert"
+    assert outcome(False, True, np.nan, 12.5) == "correct_no_alert"
+    assert outcome(True, False, np.nan, 12.5) == "not_tracked"
+
+
+def test_bad_suite_and_options(tmp_path):
+    (tmp_path / "suite.toml").write_text('name = "x"\nbogus = 1\n')
+    with pytest.raises(ValueError, match="bogus"):
+        load_suite(tmp_path)
+    (tmp_path / "suite.toml").write_text(f'[[scenario]]\nfile = "{SUITE / OURS[0]}.toml"\nrole = "train"\n')
+    with pytest.raises(ValueError, match="role"):
+        load_suite(tmp_path / "suite.toml")
+    with pytest.raises(ValueError, match="sources"):
+        EncounterEvalOptions(sources=("gps",))
+    with pytest.raises(ValueError, match="runs"):
+        EncounterEvalOptions(runs=0)
+
+
+@pytest.fixture(scope="module")
+def ours():
+    """Ground-truth sources on the six issue-14 encounters, two runs each."""
+    o = EncounterEvalOptions(runs=2, risk_samples=150, sources=("gt_tips", "gt_tips_wing"))
+    steps, runs = [], []
+    for name in OURS:
+        st, ru, _ = evaluate_encounter(_entry(name), o)
+        steps.append(st)
+        runs.append(ru)
+    return pd.concat(steps, ignore_index=True), pd.concat(runs, ignore_index=True), o
+
+
+def test_wing_model_never_worse_than_plain_by_more_than_its_sigma_and_better_when_oblique(ours):
+    steps, _, _ = ours
+    w = wing_vs_plain(steps)
+    assert len(w) == len(OURS)
+    assert w.wing_within_own_1sigma.all(), w.to_string()
+    obl = w[w.oblique_steps >= 10]
+    assert len(obl) >= 2, w.to_string()  # the two 'oblique' encounters are seen at >= 5 deg elevation
+    assert obl.wing_better_when_oblique.astype(bool).all(), w.to_string()
+
+
+def test_nmac_encounters_alerted_in_time_and_no_false_alert_on_near_misses(ours):
+    _, runs, _ = ours
+    gt = runs[runs.source == "gt_tips"]
+    nm = gt[gt.nmac_truth]
+    assert len(nm) == 4
+    assert (nm.outcome == "true_alert").all(), nm[["encounter", "outcome", "ttc_at_first_alert_s"]].to_string()
+    near = gt[gt.encounter.str.startswith("nearmiss")]
+    assert (near.outcome == "correct_no_alert").all(), near[["encounter", "outcome"]].to_string()
+
+
+def test_errors_and_consistency_are_reported_per_encounter(ours):
+    steps, runs, o = ours
+    enc = encounter_table(steps, runs, o)
+    assert set(enc.encounter) == set(OURS)
+    assert enc.median_abs_range_err_pct_span_ge8.notna().all()
+    assert (enc.status == "tracked").all()
+    assert np.isfinite(enc.anees).all() and (enc.anees_lo95 < enc.anees_hi95).all()
+
+
+def test_an_encounter_that_cannot_be_tracked_says_so(tmp_path):
+    text = (SUITE / "nmac-headon-straight-wvga.toml").read_text()
+    # passes 3 km to the right: at a bearing of 57 deg or more throughout, outside the 70 deg field of view
+    text = text.replace('name = "nmac-headon-straight-wvga"', 'name = "unseen"').replace(
+        "miss_distance_m = 15.0", "miss_distance_m = 3000.0").replace("miss_angle_deg = 0.0", "miss_angle_deg = 90.0")
+    f = tmp_path / "unseen.toml"
+    f.write_text(text)
+    entry = SuiteEntry("unseen", "judge", (), f, load_scenario(f))
+    o = EncounterEvalOptions(runs=1, risk_samples=50, sources=("gt_tips", "bauer"))
+    st, ru, _ = evaluate_encounter(entry, o)
+    assert (ru.outcome == "not_tracked").all()
+    enc = encounter_table(st, ru, o)
+    assert enc.status.str.startswith("not tracked").all(), enc.status.tolist()
+
+
+def test_track_benchmark_command(tmp_path, capsys):
+    out = tmp_path / "rep"
+    rc = main(["track-benchmark", str(SUITE), "--quick", "--only", "nmac-headon-straight-wvga",
+               "nearmiss-headon-straight-wvga", "--sources", "gt_tips", "bauer", "auto_tips", "--out", str(out),
+               "-q"])
+    assert rc == 0
+    md = (out / "tracking.md").read_text()
+    assert "confusion" in md.lower() and "12.5" in md and "booklet" in md.lower()
+    conf = pd.read_csv(out / "confusion.csv")
+    assert {"gt_tips", "bauer"} <= set(conf.source)
+    meta = json.loads((out / "tracking.json").read_text())
+    assert any("auto_tips" in n for n in meta["notes"])  # no rendered frames: said, not faked
+    for f in ("encounters.csv", "range_bins.csv", "runs.csv", "tuning.csv", "fig_error_vs_range.png"):
+        assert (out / f).is_file(), f
+    assert main(["track-benchmark", str(SUITE), "--only", "nope", "--out", str(out)]) == 2
+    assert "nope" in capsys.readouterr().err
