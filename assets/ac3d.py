@@ -239,23 +239,30 @@ def _read_surfaces_checked(lines: _Lines, n: int, nvert: int, nmat: int):
                 if not ok:
                     raise lines.fail("3 numbers (surface ref 'vertex u v')", a + q + 1)
     refs = refs.reshape(total, 3)
-    offs = np.concatenate([[0], np.cumsum(ks)[:-1]]).astype(np.int64)
-    kind = flags & 0x0F
-    n_lines = int((kind != 0).sum())
-    poly = (kind == 0) & (ks >= 3)
-    ntri = np.where(poly, ks - 2, 0)
-    owner = np.repeat(np.arange(n), ntri)
-    first = np.repeat(offs, ntri)
-    jj = np.arange(int(ntri.sum())) - np.repeat(np.cumsum(ntri) - ntri, ntri) + 1
-    corners = np.stack([first, first + jj, first + jj + 1], axis=1)
-    vi = refs[:, 0].astype(np.int64)
-    tri = vi[corners]
+    owner, corners, tri, n_lines = _fan_triangulate(refs, ks, flags)
     if tri.size and (tri.min() < 0 or tri.max() >= nvert):
         bad = int(owner[np.nonzero((tri < 0) | (tri >= nvert))[0][0]])
         raise lines.fail(f"vertex indices in 0..{nvert - 1}", int(starts[bad]))
     uv = refs[:, 1:][corners]
     f = flags[owner]
     return tri, uv, mats[owner], (f & 0x10) != 0, (f & 0x20) != 0, n_lines
+
+
+def _fan_triangulate(refs, ks, flags):
+    """Fan-triangulate every polygon surface (kind 0, >= 3 refs) at once; lines (kinds 1, 2) are dropped.
+
+    Returns the owning surface of each triangle (M,), the triangles' corners as rows of ``refs`` (M, 3),
+    their vertex indices (M, 3) and the number of line surfaces dropped.
+    """
+    offs = np.concatenate([[0], np.cumsum(ks)[:-1]]).astype(np.int64)
+    kind = flags & 0x0F
+    n_lines = int((kind != 0).sum())
+    ntri = np.where((kind == 0) & (ks >= 3), ks - 2, 0)
+    owner = np.repeat(np.arange(len(ks)), ntri)
+    first = np.repeat(offs, ntri)
+    jj = np.arange(int(ntri.sum())) - np.repeat(np.cumsum(ntri) - ntri, ntri) + 1
+    corners = np.stack([first, first + jj, first + jj + 1], axis=1)
+    return owner, corners, refs[:, 0].astype(np.int64)[corners], n_lines
 
 
 def _read_surfaces(lines: _Lines, n: int, nvert: int, nmat: int):
@@ -298,17 +305,7 @@ def _read_surfaces(lines: _Lines, n: int, nvert: int, nmat: int):
         return _read_surfaces_checked(lines, n, nvert, nmat)
     refs = refs.reshape(-1, 3)
     lines.i = j
-    offs = np.concatenate([[0], np.cumsum(ks)[:-1]]).astype(np.int64)
-    kind = flags & 0x0F
-    n_lines = int((kind != 0).sum())
-    poly = (kind == 0) & (ks >= 3)
-    ntri = np.where(poly, ks - 2, 0)
-    owner = np.repeat(np.arange(n), ntri)
-    first_c = np.repeat(offs, ntri)
-    jj = np.arange(int(ntri.sum())) - np.repeat(np.cumsum(ntri) - ntri, ntri) + 1
-    corners = np.stack([first_c, first_c + jj, first_c + jj + 1], axis=1)
-    vi = refs[:, 0].astype(np.int64)
-    tri = vi[corners]
+    owner, corners, tri, n_lines = _fan_triangulate(refs, ks, flags)
     if tri.size and (tri.min() < 0 or tri.max() >= nvert):
         lines.i = i0
         return _read_surfaces_checked(lines, n, nvert, nmat)

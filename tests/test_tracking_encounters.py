@@ -72,7 +72,7 @@ def test_bad_suite_and_options(tmp_path):
     (tmp_path / "suite.toml").write_text('name = "x"\nbogus = 1\n')
     with pytest.raises(ValueError, match="bogus"):
         load_suite(tmp_path)
-    (tmp_path / "suite.toml").write_text(f'[[scenario]]\nfile = "{SUITE / OURS[0]}.toml"\nrole = "train"\n')
+    (tmp_path / "suite.toml").write_text(f'name = "x"\n[[scenario]]\nfile = "{SUITE / OURS[0]}.toml"\nrole = "train"\n')
     with pytest.raises(ValueError, match="role"):
         load_suite(tmp_path / "suite.toml")
     with pytest.raises(ValueError, match="sources"):

@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import itertools
 import logging
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -198,54 +197,26 @@ class SuiteEntry:
     scenario: Scenario
 
 
-_SUITE_KEYS = {"name", "description", "render", "scenario", "evaluation"}
-_ENTRY_KEYS = {"file", "role", "tags"}
-
-
 def load_suite(path) -> tuple[str, list[SuiteEntry]]:
-    """Read a suite file (``/work/API_suite.md``); return its name and its encounter entries.
+    """Read a suite file with the detection benchmark's loader; return its name and its encounter entries.
 
-    Flyover entries (``role = "false_alarm"``) are skipped: they have no intruder to track.
+    The format is the one of :func:`evaluation.detection.suite.load_suite` (``evaluation/detection/README.md``);
+    flyovers are skipped: they have no intruder to track. Scenarios are taken as written, without the suite's
+    render overrides (tracking from ground truth does not render).
 
     Raises
     ------
     ValueError
-        Naming the key, the value and what is allowed.
+        Naming the file, the key, the value and what is allowed.
     """
-    p = Path(path)
-    if p.is_dir():
-        p = p / "suite.toml"
-    if not p.is_file():
-        raise ValueError(f"SUITE: {path} is neither a suite TOML file nor a folder holding suite.toml")
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{p}: not valid TOML: {exc}") from None
-    unknown = set(data) - _SUITE_KEYS
-    if unknown:
-        raise ValueError(f"{p}: unknown keys {sorted(unknown)}; allowed: {sorted(_SUITE_KEYS)}")
-    name = str(data.get("name", p.stem))
-    entries, seen = [], set()
-    for i, e in enumerate(data.get("scenario", [])):
-        unknown = set(e) - _ENTRY_KEYS
-        if unknown:
-            raise ValueError(f"{p}: scenario[{i}]: unknown keys {sorted(unknown)}; allowed: {sorted(_ENTRY_KEYS)}")
-        if "file" not in e:
-            raise ValueError(f"{p}: scenario[{i}].file: required key is missing")
-        role = e.get("role", "judge")
-        if role not in ("tune", "judge", "false_alarm"):
-            raise ValueError(f"{p}: scenario[{i}].role: {role!r} is not allowed; allowed: tune, judge, false_alarm")
-        f = (p.parent / e["file"]).resolve()
-        sc = load_scenario(f)
-        if sc.name in seen:
-            raise ValueError(f"{p}: scenario[{i}]: name {sc.name!r} appears twice (names must be unique)")
-        seen.add(sc.name)
-        if role == "false_alarm" or sc.kind != "encounter":
-            continue
-        entries.append(SuiteEntry(sc.name, role, tuple(e.get("tags", ())), f, sc))
+    from evaluation.detection.suite import load_suite as load_detection_suite
+
+    suite = load_detection_suite(path)
+    entries = [SuiteEntry(it.name, it.role, tuple(it.tags), Path(it.scenario_path), load_scenario(it.scenario_path))
+               for it in suite.items if it.kind == "encounter"]
     if not entries:
-        raise ValueError(f"{p}: no encounter scenarios (role tune or judge, kind encounter)")
-    return name, entries
+        raise ValueError(f"{suite.path}: no encounter scenarios (role tune or judge, kind encounter)")
+    return suite.name, entries
 
 
 # ------------------------------------------------------------------------------------------------------
