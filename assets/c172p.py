@@ -41,6 +41,7 @@ import numpy as np
 
 from assets.ac3d import AcModel, AcObject, read_ac, walk
 from assets.npzcache import load_records, save_records
+from vsaa.dataset import sha256_file
 
 __all__ = [
     "DEFAULT_LIVERY",
@@ -308,14 +309,6 @@ def body_from_ac(p_ac: np.ndarray, pitch_deg: float, offset_fg_m=(0.0, 0.0, 0.0)
     return axes @ ry.T + np.array([-ox, oy, -oz])
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def _parse_parts(fg_root: Path):
     ac_path = fg_root / MODEL_REL
     model = read_ac(ac_path)
@@ -358,7 +351,7 @@ def _cache_dir() -> Path:
 
 def _load_parts_cached(fg_root: Path):
     """Parsed parts from the .npz cache keyed by the sources' sha256 (parse and store on a miss)."""
-    key_src = _sha256(fg_root / MODEL_REL) + _sha256(fg_root / MODEL_XML_REL) + _CACHE_VERSION
+    key_src = sha256_file(fg_root / MODEL_REL) + sha256_file(fg_root / MODEL_XML_REL) + _CACHE_VERSION
     key = hashlib.sha256(key_src.encode()).hexdigest()[:24]
     path = _cache_dir() / f"c172p-{key}.npz"
     if path.is_file():

@@ -44,6 +44,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from vsaa.dataset import sha256_file
+
 __all__ = [
     "CACHE_ROOT",
     "ENV_ROOT",
@@ -173,17 +175,9 @@ def check_cache(cache_root: Path = CACHE_ROOT) -> list[str]:
     m = _read_manifest(cache_root)
     root = data_root(cache_root)
     for rel, info in m["files"].items():
-        if _sha256(root / rel) != info["sha256"]:
+        if sha256_file(root / rel) != info["sha256"]:
             problems.append(f"{rel}: sha256 differs from the manifest")
     return problems
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 # ----------------------------------------------------------------------------- download

@@ -28,6 +28,7 @@ import numpy as np
 from assets import fgmaterials
 from assets.btg import BtgGroup, BtgTile, read_btg
 from assets.npzcache import load_records, save_records
+from vsaa.dataset import sha256_file
 from vsaa.geodesy import LocalTangentPlane, ecef_from_geodetic, geodetic_from_ecef
 
 __all__ = [
@@ -109,10 +110,6 @@ def buckets(fg_root: str | Path) -> list[Bucket]:
     return out
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def _cache_dir() -> Path:
     from assets.fgdata import CACHE_ROOT
     return CACHE_ROOT / "parsed" / "btg"
@@ -122,7 +119,7 @@ def read_btg_cached(path: Path, use_cache: bool = True) -> BtgTile:
     """:func:`assets.btg.read_btg` through an ``.npz`` cache keyed by the file's sha256."""
     if not use_cache:
         return read_btg(path)
-    key = hashlib.sha256((_sha256(path) + _CACHE_VERSION).encode()).hexdigest()[:24]
+    key = hashlib.sha256((sha256_file(path) + _CACHE_VERSION).encode()).hexdigest()[:24]
     cpath = _cache_dir() / f"{key}.npz"
     if cpath.is_file():
         try:
@@ -476,7 +473,7 @@ def _view_cache_path(root: Path, files, args) -> Path:
     h = hashlib.sha256(_CACHE_VERSION.encode() + repr(tuple(float(a) if not isinstance(a, str) else a
                                                              for a in args)).encode())
     for f in files:
-        h.update(_sha256(f).encode())
+        h.update(sha256_file(f).encode())
     for f in sorted((root / "Materials").rglob("*.xml")):
         h.update(f.read_bytes())
     return _cache_dir().parent / "views" / f"{h.hexdigest()[:24]}.npz"
