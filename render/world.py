@@ -7,6 +7,8 @@ into ``metadata.json`` (``scene``): what was built, from which assets, under whi
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from vsaa.scenario import Scenario
@@ -21,8 +23,13 @@ def flightgear_asset_info(fg_root) -> dict:
     """Source, package version and licence of the FlightGear data in use (for metadata)."""
     from assets import fgdata
 
+    # Inside the project the root is recorded relative to it, so that metadata.json does not depend on
+    # where the checkout lives; an external tree (VSAA_FLIGHTGEAR_ROOT) keeps its absolute path.
+    project = Path(fgdata.__file__).resolve().parent.parent
+    root = Path(fg_root).resolve()
+    root_text = root.relative_to(project).as_posix() if root.is_relative_to(project) else str(root)
     return {"source": f"Debian package {fgdata.PACKAGE}", "package_version": fgdata.VERSION,
-            "licence": "GPL-2+", "root": str(fg_root),
+            "licence": "GPL-2+", "root": root_text,
             "note": "images rendered from FlightGear data are derived works under GPL-2+"}
 
 

@@ -28,11 +28,9 @@ def auto(ds):
 def test_groundtruth_alpha_on_fixture(ds):
     d = direction_table(ds)
     assert d.estimable.all()
-    # groundtruth.csv stores full float64 precision (%.17g). The fixture's intruder is FlightGear's c172p,
-    # whose measured tip caps differ by 1.5 mm in height (vsaa.aircraft.C172P): its tip line leans 0.008 deg
-    # at wings level, and the estimator's level-wing plane intersection turns that into up to 0.08 deg of
-    # alpha at 5 deg elevation (exact, < 1e-9 deg, for the symmetric hand-built cessna172).
-    assert np.max(np.abs(d.error_deg)) < 0.1
+    # groundtruth.csv stores full float64 precision (%.17g) and the c172p's tips are mirrored (tip line on
+    # the body y axis, vsaa.aircraft.C172P), so ground-truth alpha from the tips is exact (thesis 1.1).
+    assert np.max(np.abs(d.error_deg)) < 1e-9
 
 
 def test_automatic_tips_on_rendered_frames(ds, auto):

@@ -249,8 +249,10 @@ def test_c172p_axes_tips_and_kept_exterior():
     assert caps["span_m"] == pytest.approx(11.272, abs=0.002)
     assert np.all((caps["cap_y_range_m"] > 5.62) & (caps["cap_y_range_m"] < 5.637))
     assert np.allclose(caps["chord_m"], 1.09, atol=0.03)
-    # the constant in vsaa.aircraft is the mesh's tip caps (1 mm)
+    # the constant in vsaa.aircraft is the mesh's tip caps (1 mm), mirrored: tip line along body y
     assert np.abs(C172P.wingtips_body_m() - caps["tips_body_m"]).max() < 1e-3
+    tips = C172P.wingtips_body_m()
+    assert tips[0, 0] == tips[1, 0] and tips[0, 2] == tips[1, 2] and tips[0, 1] == -tips[1, 1]
     assert C172P.wingspan_m == pytest.approx(caps["span_m"], abs=1e-3)
     v = m.all_vertices_body_m()
     assert abs(np.ptp(v[:, 0]) / np.cos(np.radians(3.0)) - C172P.length_m) < 0.08

@@ -81,17 +81,14 @@ def test_direction_notebook_figures(executed):
     assert s["degeneracy_not_estimable_within_threshold"] and s["degeneracy_estimable_outside_threshold"]
     assert 0.5 < s["pixel_size_loglog_slope"] < 1.5  # rounding error grows ~ with the pixel size
     if "groundtruth_max_exact_error_deg_wings_level" in s:  # rendered sweeps' ground truth obeys 1.1
-        # The fixtures' c172p tip caps differ by 1.5 mm in height (vsaa.aircraft.C172P): the tip line leans
-        # 0.008 deg at wings level, which the level-wing estimator turns into <= 0.08 deg at 5 deg elevation
-        # (see test_direction_fixtures; < 1e-9 deg for the symmetric hand-built cessna172).
-        assert s["groundtruth_max_exact_error_deg_wings_level"] < 0.1
+        assert s["groundtruth_max_exact_error_deg_wings_level"] < 1e-4
 
 
 def test_wingtip_notebook_figures(executed):
     s = _summary(executed[0], "03-wingtips-human-vs-automatic")
     assert s["n_frames"] >= 4
-    # ground-truth tips through the estimator: exact up to the c172p's 1.5 mm tip-height asymmetry (above)
-    assert s["alpha_err_gt_exact_max_deg"] < 0.1
+    # ground-truth tips through the estimator: exact (the c172p's tips are mirrored, vsaa.aircraft.C172P)
+    assert s["alpha_err_gt_exact_max_deg"] < 1e-4
     if s["label_kinds"] == ["scripted"]:
         # scripted annotator: 0.3 px Gaussian per coordinate -> median radial error ~0.35 px
         assert 0.1 < s["labelled_tip_err_mid_median_px"] < 0.8

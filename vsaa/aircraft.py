@@ -64,10 +64,12 @@ CESSNA172 = AircraftGeometry(
 
 # FlightGear's Cessna 172P (Debian flightgear-data-base 1:2020.3.16, Aircraft/c172p/Models/c172p.ac, GPL-2+),
 # measured on the mesh by assets.c172p (body frame after c172p.xml's pitch -3 deg, z -0.065 m): the tips are
-# the centres, at mid-chord, of the flat wingtip caps at |y| 5.622-5.636 m (tests/test_fg_assets.py
-# re-measures them and checks these numbers to 1 mm). length_m is the file's x extent (spinner to rudder).
+# the centres, at mid-chord, of the flat wingtip caps at |y| 5.622-5.636 m, mirrored: the two caps differ
+# by 1.5 mm in height and 0.6 mm in x (modelling slack), and their mean, reflected, puts the tip line on
+# the body y axis, so that ground-truth alpha from the tips is exact at wings level (thesis 1.1). Each
+# tip is < 1 mm from its cap (tests/test_fg_assets.py re-measures them). length_m is the file's x extent.
 C172P = AircraftGeometry(
     name="c172p", wingspan_m=11.272, length_m=8.233, height_m=2.80, dihedral_deg=1.1,
     root_chord_m=1.65, tip_chord_m=1.09, htail_span_m=3.542,
     wing_root_le_x_m=0.184, tip_le_x_m=0.045, wing_root_z_m=-0.356, nose_x_m=2.135,
-    tips_measured_body_m=((-0.5004, -5.6361, -0.4547), (-0.5010, 5.6360, -0.4562)))
+    tips_measured_body_m=((-0.5007, -5.6360, -0.4554), (-0.5007, 5.6360, -0.4554)))

@@ -305,7 +305,8 @@ class Dataset:
         gt_path = root / "groundtruth.csv"
         if not gt_path.is_file():
             raise DatasetError(f"{root}: groundtruth.csv is missing")
-        gt = read_csv_checked(gt_path, "groundtruth.csv")
+        # groundtruth.csv holds %.17g floats; pandas' default parser can be 1 ulp off, round_trip is exact.
+        gt = read_csv_checked(gt_path, "groundtruth.csv", float_precision="round_trip")
         if "frame" not in gt.columns:
             raise DatasetError(f"{gt_path}: column 'frame' is missing")
         frames = pd.to_numeric(gt["frame"], errors="coerce")

@@ -9,7 +9,6 @@ output (or none), never half of a new one, and an existing output is replaced on
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import shutil
 import tempfile
@@ -17,7 +16,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from ..dataset import Dataset, DatasetError, atomic_write_text, frame_name
 
@@ -151,10 +149,9 @@ def open_source(root) -> ExportSource:
     Refused: a folder that is not a finished dataset, a calibration scene (its masks hold target ids,
     not an intruder), an intruder dataset without ``masks/`` or with frame or mask files missing.
     """
+    # Dataset.open parses groundtruth.csv with round_trip precision, so exported keypoints equal the
+    # renderer's float64 model (and its annotations.coco.json) exactly.
     ds = Dataset.open(root)
-    # groundtruth.csv holds %.17g floats; pandas' default parser can be 1 ulp off, round_trip is exact,
-    # so exported keypoints equal the renderer's float64 model (and its annotations.coco.json) exactly.
-    ds = dataclasses.replace(ds, groundtruth=pd.read_csv(ds.root / "groundtruth.csv", float_precision="round_trip"))
     kind = ds.kind
     if kind not in EXPORTABLE_KINDS:
         raise DatasetError(f"{ds.root}: kind {kind!r} cannot be exported (allowed: {', '.join(EXPORTABLE_KINDS)}); "
