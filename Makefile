@@ -17,7 +17,7 @@ DATASET     ?=
 ANNOTATOR   ?= $(USER)
 OUT         ?=
 
-.PHONY: help venv assets test test-fast demo dataset fixtures check label label-export label-report bench bench-label notebooks reproduce clean lint chromium track track-study track-benchmark bench-eval direction-study bench-rotation rotation-study reproduce check-sweep-1km bench-render bench-scale bench-fg bench-realism bench-detect detect-benchmark
+.PHONY: help venv assets test test-fast demo dataset fixtures check label label-export label-report bench bench-label notebooks reproduce clean lint chromium track track-study track-benchmark bench-eval direction-study bench-rotation rotation-study reproduce check-sweep-1km bench-render bench-sampling bench-startup bench-scale bench-fg bench-realism bench-detect detect-benchmark
 
 help: ## Show this help
 	@echo "Visual sense-and-avoid workbench. Targets:"
@@ -91,8 +91,12 @@ reports/tracking/tracking_summary.csv: $(STAMP)
 
 track-study: reports/tracking/tracking_summary.csv ## Tracking EKF Monte Carlo study (NEES/NIS, range error, alerts) -> reports/tracking
 
+# automatic measurements: the FlightGear suite renders where they exist, else the older DEM-world ones
+TRACK_BENCH_DIR ?= $(firstword $(wildcard reports/suite-fg reports/suite))
+TRACK_WORKERS ?= 4
 reports/tracking-suite/tracking.md: $(STAMP) $(wildcard datasets/suite/*.toml)
-	$(VSAA) track-benchmark datasets/suite --runs 6 --noise-scales 1.5 2 3 --out reports/tracking-suite
+	OPENBLAS_NUM_THREADS=1 $(VSAA) track-benchmark datasets/suite --runs 6 --noise-scales 1 1.25 \
+	  $(if $(TRACK_BENCH_DIR),--bench-dir $(TRACK_BENCH_DIR)) --workers $(TRACK_WORKERS) --out reports/tracking-suite
 
 track-benchmark: reports/tracking-suite/tracking.md ## Encounter-level tracking + alerts on the suite (issue 14) -> reports/tracking-suite
 
@@ -153,6 +157,12 @@ check-sweep-1km: $(RENDERED)/sweep-1km/metadata.json ## Render the shipped 1 km 
 bench-render: $(STAMP) assets ## Seconds per frame: the FlightGear world beside the old DEM world, and vs a naive Cycles setup (same run)
 	$(PY) bench/bench_render.py
 
+bench-sampling: $(STAMP) assets ## Samples where they matter: s/frame and SSIM vs 1024 spp of the default, adaptive, OIDN, light paths and two-pass frames (render/README.md)
+	$(PY) bench/bench_sampling.py --json reports/bench-sampling/result.json
+
+bench-startup: $(STAMP) assets ## A shard's start-up (bpy, scene build, first frame) and frames/h of a 100-frame 752x480 flyover, before and after
+	$(PY) bench/bench_startup.py --json reports/bench-startup.json
+
 bench-realism: $(STAMP) assets ## Old vs new world: SIFT keypoints/matches, image rotation error vs pixelized points, vsaa check, s/frame -> reports/realism
 	$(PY) bench/bench_realism.py --out reports/realism --picture docs/render_old_vs_new.png
 
@@ -165,9 +175,9 @@ bench-scale: $(STAMP) ## Frames per hour with 1 and 2 local workers and a Dask c
 bench-detect: $(STAMP) ## Detection per 752x480 frame on one core: every detector vs the baseline (goal < 10 ms)
 	$(PY) bench/bench_detect.py --frames 12 --repeat 3 --out reports/bench/bench_detect.json
 
-reports/suite/table.md: $(STAMP) datasets/suite/suite.toml $(wildcard datasets/suite/*.toml) ## Detection benchmark on the encounter suite (renders what is missing)
-	$(VSAA) benchmark datasets/suite --out reports/suite
+reports/suite-fg/table.md: $(STAMP) datasets/suite/suite.toml $(wildcard datasets/suite/*.toml) ## Detection benchmark on the FlightGear encounter suite (renders what is missing, ~50 min)
+	$(VSAA) benchmark datasets/suite --out reports/suite-fg --methods baseline,sztaki,cmo_hmm,cmo_viterbi --workers 1
 
-detect-benchmark: reports/suite/table.md ## Alias: the encounter-suite detection benchmark -> reports/suite
+detect-benchmark: reports/suite-fg/table.md ## Alias: the encounter-suite detection benchmark -> reports/suite-fg (table in evaluation/detection/README.md)
 
-bench: bench-rotation bench-eval bench-label bench-render bench-scale bench-fg bench-detect ## All benchmarks (ratios against baselines measured in the same run)
+bench: bench-rotation bench-eval bench-label bench-render bench-sampling bench-startup bench-scale bench-fg bench-detect ## All benchmarks (ratios against baselines measured in the same run)

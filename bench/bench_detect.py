@@ -1,26 +1,35 @@
 """Benchmark: detection time per 752x480 frame on one core, every detector against the baseline (issue 13).
 
 All detectors run in the same process on the same frames, one after the other and interleaved over
-``--repeat`` rounds (so a noisy shared machine slows them alike), with OpenCV on one thread. Frames: a
-rendered wvga_70 dataset when given (``--dataset``; default the suite's tune encounter when it is
-rendered under reports/suite/datasets), else synthetic 752x480 frames (sky gradient over textured
-terrain, sensor noise, a small aircraft-like blob). Reported per method: median and p90 ms per frame,
-the ratio to the baseline measured in the same run, and whether the median meets the 10 ms goal
-(100 Hz real time, as the thesis' FPGA aimed for). Sequential detectors (inter-frame, track-before-
-detect) are fed the frames in order, their state reset each round.
+``--repeat`` rounds (so a noisy shared machine slows them alike), on ONE core: OpenCV with one thread,
+and the BLAS / OpenMP / numba thread pools pinned to one thread before NumPy loads. Frames: the rendered
+wvga_70 datasets given with ``--dataset`` (repeatable; default the suite's straight head-on encounter,
+where the camera barely turns between frames, and its sinusoid crossing, where the ego-motion warp runs
+on every frame -- when they are rendered under reports/suite/datasets), else synthetic 752x480 frames
+(sky gradient over textured terrain, sensor noise, a small aircraft-like blob). Each detector first runs
+once over the frames untimed (numba loads its compiled kernels on the first call). Reported per
+dataset and method: median and p90 ms per frame, the ratio to the baseline measured in the same run,
+and the 10 ms goal (100 Hz real time, as the thesis' FPGA aimed for): met, or missed by how much.
+Sequential detectors (inter-frame, track-before-detect) are fed the frames in order, their state reset
+each round.
 
 Usage::
 
-    .venv/bin/python bench/bench_detect.py [--frames 12] [--repeat 3] [--dataset DIR] [--out FILE.json]
+    .venv/bin/python bench/bench_detect.py [--frames 12] [--repeat 3] [--dataset DIR ...] [--out FILE.json]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
+
+# one core: the thread pools are sized when their libraries load, so this comes before NumPy/OpenCV/numba
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ[_var] = "1"
 
 import cv2
 import numpy as np
@@ -28,7 +37,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-DEFAULT_DATASET = ROOT / "reports" / "suite" / "datasets" / "headon-above-straight-wvga"
+DEFAULT_DATASETS = (ROOT / "reports" / "suite" / "datasets" / "headon-above-straight-wvga",
+                    ROOT / "reports" / "suite" / "datasets" / "crossing-above-sinusoid-wvga")
 GOAL_MS = 10.0
 
 
@@ -55,32 +65,20 @@ def dataset_frames(root, n):
             [ds.cam_from_world(int(f)).R for f in frames], f"{ds.root.name} ({ds.camera.width_px}x{ds.camera.height_px})")
 
 
-def main(argv=None) -> int:
+def goal_text(median_ms: float) -> str:
+    """'met' or 'missed by +X ms (Y x the goal)' for the 10 ms goal."""
+    if median_ms < GOAL_MS:
+        return "met"
+    return f"missed by +{median_ms - GOAL_MS:.1f} ms ({median_ms / GOAL_MS:.1f}x)"
+
+
+def time_methods(methods, imgs, Ks, Rs, repeat):
+    """Per method: seconds per frame over ``repeat`` interleaved rounds (after one untimed warm-up round)."""
     from evaluation.detection import FrameContext, make_detector
 
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--frames", type=int, default=12)
-    ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--dataset", default=None, help="wvga_70 dataset folder (default: the suite's, if rendered)")
-    ap.add_argument("--methods", default="baseline,sztaki,cmo_hmm,cmo_viterbi")
-    ap.add_argument("--out", default=None, help="JSON results file")
-    a = ap.parse_args(argv)
-    if a.frames < 2 or a.repeat < 1:
-        raise SystemExit("--frames: at least 2; --repeat: at least 1")
-    cv2.setNumThreads(1)
-    root = Path(a.dataset) if a.dataset else DEFAULT_DATASET
-    if (root / "metadata.json").is_file():
-        imgs, Ks, Rs, source = dataset_frames(root, a.frames)
-    else:
-        if a.dataset:
-            raise SystemExit(f"--dataset: {a.dataset} is not a rendered dataset")
-        imgs, Ks, Rs, source = synthetic_frames(a.frames)
-    methods = [m.strip() for m in a.methods.split(",") if m.strip()]
-    if "baseline" not in methods:
-        methods.insert(0, "baseline")
-    times = {m: [] for m in methods}
     dets = {m: make_detector(m) for m in methods}
-    for _ in range(a.repeat):
+    times = {m: [] for m in methods}
+    for rnd in range(repeat + 1):
         for m in methods:  # interleaved: each round runs every method over the frames
             d = dets[m]
             d.reset()
@@ -88,19 +86,52 @@ def main(argv=None) -> int:
                 ctx = FrameContext(frame=k, t_s=0.1 * k, K=K, R_cam_from_world=R)
                 t0 = time.perf_counter()
                 d.detect(img, ctx)
-                times[m].append(time.perf_counter() - t0)
-    base = float(np.median(times["baseline"])) * 1000
-    res = {"source": source, "frames": len(imgs), "repeat": a.repeat, "opencv_threads": cv2.getNumThreads(),
-           "goal_ms": GOAL_MS, "methods": {}}
-    print(f"detection per frame, one core, {source}, {len(imgs)} frames x {a.repeat} rounds")
-    print(f"{'method':<12} {'median ms':>10} {'p90 ms':>8} {'x baseline':>11} {'< 10 ms':>8}")
-    for m in methods:
-        t = np.asarray(times[m]) * 1000
-        med = float(np.median(t))
-        r = {"median_ms": med, "p90_ms": float(np.percentile(t, 90)), "ratio_to_baseline": med / base,
-             "meets_goal": bool(med < GOAL_MS)}
-        res["methods"][m] = r
-        print(f"{m:<12} {med:>10.2f} {r['p90_ms']:>8.2f} {r['ratio_to_baseline']:>11.2f} {r['meets_goal']!s:>8}")
+                if rnd > 0:  # round 0 warms up (numba loads its compiled kernels on the first call)
+                    times[m].append(time.perf_counter() - t0)
+    return times
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--frames", type=int, default=12)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--dataset", action="append", default=None,
+                    help="wvga_70 dataset folder (repeatable; default: the suite's straight head-on and sinusoid "
+                         "crossing, if rendered)")
+    ap.add_argument("--methods", default="baseline,sztaki,cmo_hmm,cmo_viterbi")
+    ap.add_argument("--out", default=None, help="JSON results file")
+    a = ap.parse_args(argv)
+    if a.frames < 2 or a.repeat < 1:
+        raise SystemExit("--frames: at least 2; --repeat: at least 1")
+    cv2.setNumThreads(1)
+    sources = []
+    if a.dataset:
+        for d in a.dataset:
+            if not (Path(d) / "metadata.json").is_file():
+                raise SystemExit(f"--dataset: {d} is not a rendered dataset")
+            sources.append(dataset_frames(Path(d), a.frames))
+    else:
+        sources = [dataset_frames(d, a.frames) for d in DEFAULT_DATASETS if (d / "metadata.json").is_file()]
+        if not sources:
+            sources = [synthetic_frames(a.frames)]
+    methods = [m.strip() for m in a.methods.split(",") if m.strip()]
+    if "baseline" not in methods:
+        methods.insert(0, "baseline")
+    res = {"repeat": a.repeat, "opencv_threads": cv2.getNumThreads(), "goal_ms": GOAL_MS, "datasets": []}
+    for imgs, Ks, Rs, source in sources:
+        times = time_methods(methods, imgs, Ks, Rs, a.repeat)
+        base = float(np.median(times["baseline"])) * 1000
+        entry = {"source": source, "frames": len(imgs), "methods": {}}
+        print(f"\ndetection per frame, one core, {source}, {len(imgs)} frames x {a.repeat} rounds")
+        print(f"{'method':<12} {'median ms':>10} {'p90 ms':>8} {'x baseline':>11}   goal < {GOAL_MS:g} ms")
+        for m in methods:
+            t = np.asarray(times[m]) * 1000
+            med = float(np.median(t))
+            r = {"median_ms": med, "p90_ms": float(np.percentile(t, 90)), "ratio_to_baseline": med / base,
+                 "meets_goal": bool(med < GOAL_MS), "goal": goal_text(med)}
+            entry["methods"][m] = r
+            print(f"{m:<12} {med:>10.2f} {r['p90_ms']:>8.2f} {r['ratio_to_baseline']:>11.2f}   {r['goal']}")
+        res["datasets"].append(entry)
     if a.out:
         Path(a.out).parent.mkdir(parents=True, exist_ok=True)
         Path(a.out).write_text(json.dumps(res, indent=1))

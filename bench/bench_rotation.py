@@ -7,7 +7,13 @@ this thread (``time.thread_time``; BLAS and OpenCV pinned to one thread) over ``
 warm-up, all measured in this run: on a shared machine the CPU time is not inflated by the time the
 process waits for a core, and the ratios, not the microseconds, are what carries over between machines.
 
-Targets (issues 5 and 15), each printed with its figure and ``ok`` / ``MISSED``:
+The speed targets are measured apart from the table, interleaved: ``--rounds`` rounds, each timing a
+block of calls of ours and then a block of the OpenCV reference (the order alternating between rounds), so
+that a change of load on this shared machine hits both alike. Each target prints the median of the
+per-round ratios, their interquartile range and min-max, beside its target as ``met`` or ``MISSED by``.
+The five-point reference is seeded like ours (``cv2.setRNGSeed``) so both run the same RANSAC samples.
+
+Targets (issues 5 and 15), each printed with its figure and ``met`` / ``MISSED``:
 
 * speed: eight_point and the default five point within 1.5x of the OpenCV core estimator (8-point ->
   findFundamentalMat FM_8POINT, five point -> findEssentialMat RANSAC; homography -> findHomography least
@@ -129,6 +135,25 @@ def photographs(n_pairs=10, sigma=0.5):
     return stats, int(np.median(n_matches))
 
 
+def interleaved(ours, ref, rounds, per_round):
+    """Per-round mean thread CPU time (s) of ``ours`` and ``ref``: blocks of ``per_round`` calls, alternated.
+
+    Returns
+    -------
+    t_ours, t_ref : (rounds,) ndarray
+    """
+    ours(), ref()
+    ta, tb = np.empty(rounds), np.empty(rounds)
+    for r in range(rounds):
+        for which in ((0, 1) if r % 2 == 0 else (1, 0)):
+            fn = (ours, ref)[which]
+            t0 = time.thread_time()
+            for _ in range(per_round):
+                fn()
+            (ta, tb)[which][r] = (time.thread_time() - t0) / per_round
+    return ta, tb
+
+
 def timeit(fn, repeat):
     fn()
     ts = []
@@ -153,6 +178,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=200)
     ap.add_argument("--photo-pairs", type=int, default=10, help="real-photograph pairs for the accuracy targets")
+    ap.add_argument("--rounds", type=int, default=61, help="interleaved rounds per speed target")
     ap.add_argument("--json", default=None, help="also write the results here")
     a = ap.parse_args(argv)
     uv1, uv2, cam, R_true = typical_pair()
@@ -253,27 +279,56 @@ def main(argv=None):
 
     verdict = []
 
-    def target(label, value, limit, unit="", fmt="{:.2f}", lower_is_better=True):
+    def target(label, value, limit, unit="", fmt="{:.2f}", lower_is_better=True, spread=""):
         ok = value <= limit if lower_is_better else value >= limit
         verdict.append({"target": label, "value": value, "limit": limit, "ok": bool(ok)})
-        print(f"  {label:78s} {fmt.format(value)}{unit}  (target <= {fmt.format(limit)}{unit})  {'ok' if ok else 'MISSED'}")
+        if ok:
+            how = "met"
+        else:
+            by = value / limit - 1.0 if lower_is_better else 1.0 - value / limit
+            how = f"MISSED by {100 * by:.0f} %"
+        print(f"  {label:66s} {fmt.format(value)}{unit}{spread}  (target {'<=' if lower_is_better else '>='} "
+              f"{fmt.format(limit)}{unit})  {how}")
 
-    print("\n# speed targets (ratios to the OpenCV core estimator measured in this run)")
-    c8, c5 = t["cv2.findFundamentalMat FM_8POINT"], t["cv2.findEssentialMat RANSAC"]
-    target("eight_point (default) / cv2.findFundamentalMat FM_8POINT", t["eight_point"] / c8, 1.5, "x")
-    target("eight_point (opencv backend) / cv2.findFundamentalMat FM_8POINT",
-           t["eight_point (opencv backend)"] / c8, 1.5, "x")
-    target("five_point (default) / cv2.findEssentialMat RANSAC",
-           t["five_point (default: opencv ransac + refine)"] / c5, 1.5, "x")
-    target("homography / cv2.findHomography least squares", t["homography"] / t["cv2.findHomography least squares"],
-           1.5, "x")
-    target("homography_decomp / (cv2.findHomography + decomposeHomographyMat)",
-           t["homography_decomp"] / (t["cv2.findHomography least squares"] + t["cv2.decomposeHomographyMat"]), 1.5, "x")
-    t_ml = t["mlesac (default, with refinement)"]
-    target("mlesac with its final refinement, 350 points (ms)", t_ml * 1e3, 2.0, " ms")
-    print(f"  (mlesac / cv2.findEssentialMat RANSAC = {t_ml / c5:.2f}x; without refinement "
-          f"{t['mlesac (no refinement)'] * 1e3:.2f} ms; {diag['n_samples']} samples, {diag['n_hypotheses']} "
-          f"hypotheses, {diag['refine_iterations']} LM iterations)")
+    def ratio_target(label, ours, ref, limit, per_round):
+        ta, tb = interleaved(ours, ref, a.rounds, per_round)
+        r = ta / tb
+        q1, q3 = np.percentile(r, [25, 75])
+        speed[label] = {"ours_s": float(np.median(ta)), "ref_s": float(np.median(tb)), "ratio_median": float(np.median(r)),
+                        "ratio_iqr": [float(q1), float(q3)], "ratio_min_max": [float(r.min()), float(r.max())]}
+        print(f"  {'':66s} ours {np.median(ta) * 1e6:.1f} us, reference {np.median(tb) * 1e6:.1f} us")
+        target(label, float(np.median(r)), limit, "x",
+               spread=f" [IQR {q1:.2f}-{q3:.2f}, min-max {r.min():.2f}-{r.max():.2f}]")
+
+    def seeded_essential():
+        cv2.setRNGSeed(0)
+        return cv2.findEssentialMat(uv1, uv2, K, cv2.RANSAC, 0.999, 1.0)
+
+    def find_h_and_decompose():
+        cv2.decomposeHomographyMat(cv2.findHomography(uv1, uv2, 0)[0], K)
+
+    speed = {}
+    print(f"\n# speed targets: median of {a.rounds} interleaved rounds of ours / the OpenCV core estimator "
+          "(per-round ratio; IQR and min-max across rounds)")
+    ratio_target("eight_point (default) / cv2.findFundamentalMat FM_8POINT", ours["eight_point"],
+                 refs["cv2.findFundamentalMat FM_8POINT"], 1.5, 40)
+    ratio_target("eight_point (opencv backend) / cv2.findFundamentalMat FM_8POINT",
+                 ours["eight_point (opencv backend)"], refs["cv2.findFundamentalMat FM_8POINT"], 1.5, 40)
+    ratio_target("five_point (default) / cv2.findEssentialMat RANSAC (same seed)",
+                 ours["five_point (default: opencv ransac + refine)"], seeded_essential, 1.5, 4)
+    ratio_target("homography / cv2.findHomography least squares", ours["homography"],
+                 refs["cv2.findHomography least squares"], 1.5, 10)
+    ratio_target("homography_decomp / (cv2.findHomography + decomposeHomographyMat)", ours["homography_decomp"],
+                 find_h_and_decompose, 1.5, 10)
+    ta, tb = interleaved(ours["mlesac (default, with refinement)"], seeded_essential, a.rounds, 3)
+    q1, q3 = np.percentile(ta * 1e3, [25, 75])
+    speed["mlesac_ms"] = {"median": float(np.median(ta) * 1e3), "iqr": [float(q1), float(q3)],
+                          "ratio_to_findEssentialMat": float(np.median(ta / tb))}
+    target("mlesac with its final refinement, 350 points (ms)", float(np.median(ta) * 1e3), 2.0, " ms",
+           spread=f" [IQR {q1:.2f}-{q3:.2f}]")
+    print(f"  (mlesac / cv2.findEssentialMat RANSAC = {np.median(ta / tb):.2f}x in the same rounds; without "
+          f"refinement {t['mlesac (no refinement)'] * 1e3:.2f} ms (table); {diag['n_samples']} samples, "
+          f"{diag['n_hypotheses']} hypotheses, {diag['refine_iterations']} LM iterations)")
     print(f"  multiplications five point / homography: {mults['five_point (pycolmap backend)'] / mults['homography']:.0f}x "
           "(booklet: two orders of magnitude)")
 
@@ -307,7 +362,7 @@ def main(argv=None):
     print(f"\n{len(verdict) - n_missed} of {len(verdict)} targets met" + (f"; MISSED: {n_missed}" if n_missed else ""))
     if a.json:
         with open(a.json, "w") as f:
-            json.dump({"rows": rows, "mults": mults, "err_deg": err, "targets": verdict, "n_points": n,
+            json.dump({"rows": rows, "speed_targets": speed, "mults": mults, "err_deg": err, "targets": verdict, "n_points": n,
                        "photographs_deg": photo, "outlier_benchmark_cpar": agree}, f, indent=1)
     return 0
 

@@ -336,6 +336,55 @@ ax.legend(fontsize=7)
 nbu.savefig(fig, "fig_suite_alerts")
 plt.show()
 nbu.show(tb_wing, "{:.3g}")
+
+# %% [markdown]
+# ### Consistency per encounter and per state component
+# ANEES of each encounter against its 95 % band over the Monte Carlo runs, and which component of the state the
+# covariance misjudges: the mean square of each error over its own predicted σ in the true line-of-sight frame
+# (range, horizontal and vertical cross-range, and their rates; 1 = honest), from the report's
+# `consistency_components.csv`.
+
+# %%
+comp_path = tb / "consistency_components.csv"
+tb_comp = pd.read_csv(comp_path) if comp_path.is_file() else pd.DataFrame()
+e = tb_enc[tb_enc.source.isin(["gt_tips", "gt_tips_wing"]) & tb_enc.anees.notna()]
+fig, axes = plt.subplots(1, 2, figsize=(14, 4.4), gridspec_kw={"width_ratios": [1.1, 1]})
+names = list(dict.fromkeys(e.encounter))
+for j, (src, g) in enumerate(e.groupby("source", sort=False)):
+    g = g.set_index("encounter").reindex(names)
+    xs = np.arange(len(names)) + (j - 0.5) * 0.3
+    axes[0].vlines(xs, g.anees_lo95, g.anees_hi95, color="0.7", lw=4)
+    axes[0].plot(xs, g.anees, "o", label=src)
+axes[0].axhline(6, c="k", lw=0.6)
+axes[0].set_xticks(range(len(names)), names, rotation=35, ha="right", fontsize=7)
+axes[0].set(yscale="log", ylabel="ANEES (6 dof; grey: 95 % band)", title="consistency per encounter")
+axes[0].legend(fontsize=7)
+if len(tb_comp):
+    comps = [c for c in tb_comp.columns if c.startswith("ms_")]
+    c = tb_comp[tb_comp.source == "gt_tips_wing"]
+    w = c.groupby("encounter").apply(lambda d: pd.Series({k: np.average(d[k], weights=d.steps) for k in comps}))
+    im = axes[1].imshow(np.log10(w.to_numpy(float)), cmap="RdBu_r", vmin=-1.5, vmax=1.5, aspect="auto")
+    axes[1].set_xticks(range(len(comps)), [k[3:] for k in comps], rotation=30, ha="right", fontsize=7)
+    axes[1].set_yticks(range(len(w)), w.index, fontsize=7)
+    axes[1].set_title("gt_tips_wing: log10 mean square of error / sigma")
+    fig.colorbar(im, ax=axes[1])
+nbu.savefig(fig, "fig_suite_consistency")
+plt.show()
+
+# %% [markdown]
+# ### Automatic measurements (detection + wingtips)
+# The same confusion table for the automatic chain on the rendered suite (`--bench-dir`): `auto_tips` (wingtip
+# extraction on the whole frame) and `auto_det:<method>` (tips inside each detection window). Encounters without a
+# rendered dataset, or with too few measured frames, are listed as such, not dropped.
+
+# %%
+auto = tb_enc[tb_enc.source.str.startswith("auto")]
+if len(auto):
+    nbu.show(auto[["encounter", "role", "source", "nmac_truth", "measured_fraction", "median_abs_range_err_pct",
+                   "n_true_alert", "n_late_alert", "n_missed_alert", "n_false_alert", "median_ttc_at_first_alert_s",
+                   "status"]], "{:.3g}")
+else:
+    nbu.note("No automatic measurements in this report (no rendered suite given with `--bench-dir`).")
 gt = tb_conf[(tb_conf.source == "gt_tips") & (tb_conf.role == "all")]
 nbu.record(suite_true_alerts=int(gt.true_alerts.sum()), suite_nmac_runs=int(gt.nmac_runs.sum()),
            suite_false_alerts=int(gt.false_alerts.sum()), suite_report=str(tb))

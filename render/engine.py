@@ -22,6 +22,7 @@ from vsaa.scenario import Scenario, plan_frames
 
 from . import writer
 from .postprocess import CameraModel, apply_camera_model
+from .sampling import intruder_region, render_two_pass
 
 __all__ = [
     "RenderOverrides",
@@ -88,7 +89,7 @@ def parse_frame_range(text: str | None, n_frames: int) -> range:
 def renderer_settings(sc: Scenario) -> dict:
     """The render settings derived from a scenario (what the pixels depend on besides the plan)."""
     r = sc.render
-    return {
+    out = {
         "engine": "CYCLES", "device": r.device, "samples": r.samples,
         "adaptive_threshold": 0.05 if r.adaptive_sampling else 0.0,
         "denoise": {"none": "none", "fast": "fast", "oidn": "accurate"}[r.denoise],
@@ -97,6 +98,13 @@ def renderer_settings(sc: Scenario) -> dict:
         "max_bounces": 4, "filter_width_px": 1.5, "pass_for_masks": "Object Index (not anti-aliased)",
         "floating_origin": "camera centre per frame",
     }
+    if r.strategy == "two_pass":  # only then: single-pass datasets keep their recorded settings
+        out.update({"strategy": "two_pass", "region_samples": r.region_samples,
+                    "region_adaptive_threshold": 0.05 if r.adaptive_sampling else 0.0,
+                    "region_denoise": {"none": "none", "fast": "fast", "oidn": "accurate"}[r.region_denoise],
+                    "region_margin_px": float(r.region_margin_px),
+                    "region": "ground-truth projection of the intruder's body box + margin, render border"})
+    return out
 
 
 def _camera_model(sc: Scenario) -> CameraModel:
@@ -205,11 +213,17 @@ def render_dataset(sc: Scenario, out, frames: str | None = None, progress: bool 
                        desc=f"render {sc.name}", dynamic_ncols=True,
                        bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}, {rate_fmt}]")
             base_seed = int(settings["seed"])
+            two_pass = _two_pass_setup(bs, settings)
             for i in todo:
                 bs.scene.cycles.seed = (base_seed + i) % (2 ** 31)
                 iwb = None if plan.intruder_world_from_body is None else plan.intruder_world_from_body[i]
                 bs.set_pose(plan.cam_from_world[i], iwb)
-                rgb16, index, mist = bs.render()
+                if two_pass is not None and iwb is not None:
+                    region = intruder_region(plan.camera, plan.cam_from_world[i], iwb, two_pass["box"],
+                                             margin_px=settings["region_margin_px"])
+                    rgb16, index, mist = render_two_pass(bs, region, two_pass["bg"], two_pass["fg"])
+                else:
+                    rgb16, index, mist = bs.render()
                 mb = (_motion_blur_px(plan, i, sc.postprocess.shutter_s) if sc.postprocess.motion_blur else None)
                 model = cam_model if mb is None else CameraModel(**{**cam_model.__dict__, "motion_blur_px": mb})
                 rng = np.random.default_rng([int(sc.seed), int(i), 7])
@@ -232,6 +246,18 @@ def render_dataset(sc: Scenario, out, frames: str | None = None, progress: bool 
         _finalise(out, sc, plan, settings, info)
     dt = time.perf_counter() - t0
     return RenderResult(out, rendered, skipped, complete, dt, dt / max(1, len(rendered)))
+
+
+def _two_pass_setup(bs, settings: dict):
+    """The passes of a two-pass frame (``[render] strategy = "two_pass"``), or None (single pass)."""
+    if settings.get("strategy") != "two_pass" or getattr(bs, "_intruder", None) is None:
+        return None
+    from .sampling import PassSettings, body_box_m
+
+    return {"box": body_box_m(bs._intruder),
+            "bg": PassSettings(settings["samples"], settings["adaptive_threshold"], settings["denoise"]),
+            "fg": PassSettings(settings["region_samples"], settings["region_adaptive_threshold"],
+                               settings["region_denoise"])}
 
 
 def _finalise(out: Path, sc: Scenario, plan, settings: dict, info: dict):

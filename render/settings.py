@@ -6,7 +6,10 @@ from dataclasses import dataclass
 
 import bpy
 
-__all__ = ["RenderSettings", "configure_render", "gpu_devices"]
+from .sampling import validate_sampling
+
+__all__ = ["RenderSettings", "apply_pass_sampling", "configure_render", "gpu_devices"]
+
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -36,12 +39,7 @@ class RenderSettings:
     filter_width_px: float = 1.5
 
     def __post_init__(self):
-        if not (isinstance(self.samples, int) and 1 <= self.samples <= 65536):
-            raise ValueError(f"samples: {self.samples!r} is not allowed; expected an integer 1..65536")
-        if not 0.0 <= self.adaptive_threshold <= 1.0:
-            raise ValueError(f"adaptive_threshold: {self.adaptive_threshold!r} is not allowed; expected 0..1")
-        if self.denoise not in ("none", "fast", "accurate"):
-            raise ValueError(f"denoise: {self.denoise!r} is not allowed; expected none|fast|accurate")
+        validate_sampling(self.samples, self.adaptive_threshold, self.denoise)
         if self.device not in ("cpu", "gpu"):
             raise ValueError(f"device: {self.device!r} is not allowed; expected cpu|gpu")
         if not 0.01 <= self.filter_width_px <= 10.0:
@@ -86,11 +84,28 @@ def _select_device(c, st: RenderSettings) -> list:
     return devs
 
 
+def apply_pass_sampling(c, samples: int, adaptive_threshold: float, denoise: str) -> None:
+    """Samples, adaptive sampling and denoiser of ``scene.cycles`` (per pass of a two-pass frame)."""
+    if denoise not in ("none", "fast", "accurate"):
+        raise ValueError(f"denoise: {denoise!r} is not allowed; expected none|fast|accurate")
+    c.samples = int(samples)
+    c.use_adaptive_sampling = adaptive_threshold > 0
+    if adaptive_threshold > 0:
+        c.adaptive_threshold = adaptive_threshold
+    c.use_denoising = denoise != "none"
+    if denoise != "none":
+        c.denoiser = "OPENIMAGEDENOISE"
+        c.denoising_input_passes = "RGB_ALBEDO_NORMAL"
+        if denoise == "fast":
+            c.denoising_quality = "FAST"
+            c.denoising_prefilter = "NONE"
+        else:  # OIDN's defaults: high quality, albedo and normal prefiltered
+            c.denoising_quality = "HIGH"
+            c.denoising_prefilter = "ACCURATE"
+
+
 def _sampling(c, st: RenderSettings):
-    c.samples = st.samples
-    c.use_adaptive_sampling = st.adaptive_threshold > 0
-    if st.adaptive_threshold > 0:
-        c.adaptive_threshold = st.adaptive_threshold
+    apply_pass_sampling(c, st.samples, st.adaptive_threshold, st.denoise)
     c.seed = st.seed
     c.use_animated_seed = False
     c.pixel_filter_type = "BLACKMAN_HARRIS"
@@ -102,12 +117,6 @@ def _sampling(c, st: RenderSettings):
     c.transparent_max_bounces = 8
     c.caustics_reflective = False
     c.caustics_refractive = False
-    c.use_denoising = st.denoise != "none"
-    if st.denoise != "none":
-        c.denoiser = "OPENIMAGEDENOISE"
-        if st.denoise == "fast":
-            c.denoising_quality = "FAST"
-            c.denoising_prefilter = "NONE"
 
 
 def _output(s, st: RenderSettings, params):

@@ -159,3 +159,44 @@ def test_suite_file_validation(tmp_path):
             load_suite(p)
     with pytest.raises(ValueError, match="SUITE"):
         load_suite(tmp_path / "missing")
+
+
+def test_render_false_entries_are_not_rendered(bench, tmp_path):
+    """`render = false`: the benchmark scores what is there and lists the rest as not measured."""
+    from evaluation.detection.benchmark import BenchmarkOptions, run_benchmark
+    out = tmp_path / "out"
+    (out / "datasets").mkdir(parents=True)
+    for name in ("tiny-headon-tune", "tiny-flyover-fa"):
+        (out / "datasets" / name).symlink_to(bench / "datasets" / name)
+    suite = tmp_path / "suite.toml"
+    suite.write_text('name = "partial"\n[render]\nframe_count = 3\n' + "\n".join(
+        f'[[scenario]]\nfile = "{ROOT / "datasets" / "suite" / f}"\nrole = "{r}"\nrender = {x}\n'
+        for f, r, x in (("tiny-encounter-tune.toml", "tune", "true"), ("tiny-flyover.toml", "tune", "true"),
+                        ("tiny-encounter-judge.toml", "judge", "false"))))
+    res = run_benchmark(suite, out, BenchmarkOptions(methods=("baseline",), chain=False, plots=False))
+    assert res["summary"]["datasets_rendered"] == 0
+    assert res["summary"]["not_measured"] == ["tiny-converging-judge"]
+    assert not (out / "datasets" / "tiny-converging-judge").exists()
+    assert "Not measured" in (out / "table.md").read_text()
+
+
+def test_suite_scene_override_keeps_the_geometry(tmp_path):
+    """The real suite's [scene] moves issue 14's DEM-world files into FlightGear; the flight geometry (what
+    `vsaa track-benchmark` reads from the files) is the same."""
+    from vsaa.scenario import load_scenario, plan_frames
+    real = load_suite(ROOT / "datasets" / "suite")
+    rendered = [i for i in real.items if i.render]
+    assert {i.name for i in rendered} >= {"nmac-headon-straight-wvga", "nmac-converging-sinusoid-wvga"}
+    assert all(real.scenario(i).scene.terrain == "flightgear" for i in rendered)
+    nmac = next(i for i in real.items if i.name == "nmac-headon-straight-wvga")
+    as_written, as_rendered = load_scenario(nmac.scenario_path), real.scenario(nmac)
+    assert as_written.scene.terrain == "dem" and as_rendered.render.samples == 2
+    a, b = plan_frames(as_written).groundtruth, plan_frames(as_rendered).groundtruth
+    pd.testing.assert_frame_equal(a, b)
+    enc = ROOT / "datasets" / "suite" / "tiny-encounter-tune.toml"
+    for extra, word in (('[scene]\nterrain = "moon"\n', "terrain"), ('[scene]\nhaze = 0.5\n', "haze"),
+                        ('[render]\ndenoise = "max"\n', "denoise")):
+        p = tmp_path / "bad.toml"
+        p.write_text(f'name = "x"\n{extra}[[scenario]]\nfile = "{enc}"\nrole = "tune"\n')
+        with pytest.raises(ValueError, match=word):
+            load_suite(p)

@@ -46,10 +46,12 @@ def test_sigma_grows_towards_the_horizontal_plane_and_with_range():
             tips, R = _rounded_case(30.0, d, el)
             s = alpha_with_sigma(tips, R, CAM.K).sigma_rad
             med[el, d] = np.degrees(np.median(np.where(np.isfinite(s), s, 1e3)))
+    # (1e3 = uninformative: the tips' largest vertical difference, span * sin(elevation), is under a pixel)
     for d in (500.0, 1000.0, 2000.0):
-        assert med[2.0, d] > med[5.0, d] > med[10.0, d]
+        assert med[2.0, d] >= med[5.0, d] >= med[10.0, d] and med[2.0, d] > med[10.0, d], med
     for el in (5.0, 10.0):
-        assert med[el, 500.0] < med[el, 1000.0] < med[el, 2000.0]
+        assert med[el, 500.0] <= med[el, 1000.0] <= med[el, 2000.0] and med[el, 500.0] < med[el, 2000.0], med
+    assert med[10.0, 500.0] < med[10.0, 1000.0] < med[10.0, 2000.0] < 1e3, med
 
 
 @pytest.mark.parametrize("alpha_deg,dist,el", [(30.0, 500.0, 5.0), (60.0, 1000.0, 5.0), (30.0, 1000.0, 10.0),

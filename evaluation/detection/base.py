@@ -109,6 +109,11 @@ def as_gray(image) -> np.ndarray:
     ValueError
         Wrong shape or dtype, naming ``image``.
     """
+    return _gray_pair(image)[0]
+
+
+def _gray_pair(image) -> tuple[np.ndarray, np.ndarray | None]:
+    """:func:`as_gray`, and the uint8 grey it was converted from (None unless the frame is uint8)."""
     a = np.asarray(image)
     if a.ndim == 3 and a.shape[2] in (3, 4):
         a = a[..., :3]
@@ -118,7 +123,7 @@ def as_gray(image) -> np.ndarray:
         raise ValueError(f"image: expected (H, W) or (H, W, 3) with H, W >= 16, got shape {np.shape(image)}")
     if a.dtype == np.uint8:
         g = cv2.cvtColor(a, cv2.COLOR_RGB2GRAY) if a.ndim == 3 else a
-        return g.astype(np.float32)
+        return g.astype(np.float32), g
     if a.dtype == np.uint16:
         a = a.astype(np.float32) / 257.0
     elif np.issubdtype(a.dtype, np.floating):
@@ -127,7 +132,7 @@ def as_gray(image) -> np.ndarray:
             a = a * 255.0
     else:
         raise ValueError(f"image: dtype {a.dtype} is not allowed; expected uint8, uint16 or float")
-    return cv2.cvtColor(a, cv2.COLOR_RGB2GRAY) if a.ndim == 3 else a
+    return (cv2.cvtColor(a, cv2.COLOR_RGB2GRAY) if a.ndim == 3 else a), None
 
 
 def horizon_line(K, R_cam_from_world) -> np.ndarray:
@@ -224,12 +229,16 @@ class Detector(abc.ABC):
         if not isinstance(ctx, FrameContext):
             raise TypeError(f"context: expected FrameContext, got {type(ctx).__name__}")
         t0 = time.perf_counter()
-        gray = as_gray(image)
+        # the uint8 grey (when the frame is uint8) rides along for the frame: integer box sums and
+        # morphology use it instead of converting the float grey back
+        gray, self._gray_u8 = _gray_pair(image)
         try:
             reason, cands = self._detect(gray, ctx)
         except np.linalg.LinAlgError as exc:  # degenerate attitude input: a value, not a crash
             return FrameDetections(ctx.frame, False, f"degenerate_geometry: {exc}", (),
                                    time.perf_counter() - t0)
+        finally:
+            self._gray_u8 = None
         cands = sorted(cands, key=lambda c: -c.score)
         if ctx.K is not None and ctx.R_cam_from_world is not None and cands:
             line = horizon_line(ctx.K, ctx.R_cam_from_world)
@@ -281,8 +290,9 @@ def residual_sizes(gray: np.ndarray, vs, us, *, background_px: int = 15, half: i
         res = np.abs(win - cv2.blur(win, (background_px, background_px), borderType=cv2.BORDER_REFLECT))
         pv, pu = v - v0, u - u0
         peak = res[max(0, pv - 1):pv + 2, max(0, pu - 1):pu + 2].max()
-        _, lab = cv2.connectedComponents((res > 0.5 * peak).astype(np.uint8), connectivity=8)
+        _, lab, stats, _ = cv2.connectedComponentsWithStats((res > 0.5 * peak).view(np.uint8), connectivity=8)
         near = lab[max(0, pv - 1):pv + 2, max(0, pu - 1):pu + 2]
         c = int(near.max())
-        out[i] = blob_size(lab == c) if c > 0 else 1.0
+        # the component's bounding box from the labelling's own statistics (what blob_size measures)
+        out[i] = float(max(stats[c, cv2.CC_STAT_WIDTH], stats[c, cv2.CC_STAT_HEIGHT])) if c > 0 else 1.0
     return out

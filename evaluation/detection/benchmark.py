@@ -214,6 +214,11 @@ def _summary_row(method, role, point, thr, frames, enc, fa, ms):
            "fppi_intruder_free": n_fp / n_fa_frames if n_fa_frames else np.nan, "fppi_ub95": ub,
            "fa_per_hour": n_fp / hours if hours else np.nan,
            "fa_per_hour_ub95": ub * n_fa_frames / hours if hours else np.nan,
+           # AOT counts false alarms on every frame (an FP is a declared candidate off every aircraft): the
+           # encounter frames add to the few intruder-free ones, a tighter bound on the same rate
+           "frames_all": len(fr), "fp_all": int(fr["n_fp"].sum()),
+           "fppi_all": float(fr["n_fp"].sum()) / len(fr) if len(fr) else np.nan,
+           "fppi_all_ub95": fa_upper_bound(int(fr["n_fp"].sum()), len(fr)) if len(fr) else np.nan,
            "median_ms_per_frame": ms}
     return row
 
@@ -373,8 +378,8 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
         ds_dir = out / "datasets" / it.name
         if _dataset_complete(ds_dir):
             continue
-        if not opts.render and opts.skip_missing:
-            skipped.append(it.name)
+        if (not opts.render and opts.skip_missing) or not it.render:
+            skipped.append(it.name)   # not rendered: listed as not measured
             continue
         if not opts.render:
             raise ValueError(f"dataset {ds_dir} is missing and rendering is off (--no-render); render it or "
@@ -479,7 +484,8 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
     files += _run_evaluations(suite, items, out)
     cols = ["method", "role", "operating_point", "threshold", "visible_frames", "pd_all", "pd_sky_span_ge4",
             "n_sky_span_ge4", "pd_terrain_span_ge8", "n_terrain_span_ge8", "edr", "mean_first_detection_range_m",
-            "intruder_free_frames", "fp_intruder_free", "fppi_ub95", "fa_per_hour_ub95", "median_ms_per_frame"]
+            "mean_first_detection_tcpa_s", "intruder_free_frames", "fp_intruder_free", "fppi_ub95",
+            "fa_per_hour_ub95", "frames_all", "fppi_all", "fppi_all_ub95", "median_ms_per_frame"]
     md = [f"# Detection benchmark: {suite.name}", "", suite.description, "",
           (f"Suite {suite.path}; attitude {opts.attitude}; tuned thresholds (one per side of the horizon line): "
           f"lowest score with <= {opts.target_fppi:g} false positives per frame (half each side) on the tune frames. Goals (issue 13): Pd >= 0.9 for "
@@ -489,8 +495,9 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
     if skipped:
         md += [f"Not measured (datasets not rendered): {', '.join(skipped)}.", ""]
     if len(chain) and "median_range_err_pct" in chain.columns:
-        cc = chain.groupby(["method", "role", "source"])[["median_range_err_pct", "median_tcpa_err_s",
-                                                         "median_miss_err_m", "measured"]].median().reset_index()
+        ccols = [c for c in ("median_range_err_pct", "median_range_err_pct_at_detected", "median_tcpa_err_s",
+                             "median_miss_err_m", "measured", "frames") if c in chain.columns]
+        cc = chain.groupby(["method", "role", "source"])[ccols].median().reset_index()
         md += ["## Chain: detection -> wingtips -> alpha -> EKF vs ground-truth tips (median over encounters)", "",
                _md_table(cc, list(cc.columns)), ""]
     atomic_write_text(out / "table.md", "\n".join(md))

@@ -35,9 +35,11 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .base import Candidate, Detector, FrameContext, local_maxima, residual_sizes, rotation_homography
+from .base import Candidate, Detector, FrameContext, residual_sizes, rotation_homography
+from .hmm_bank import clutter_log_lr, hmm_step, kernel_taps, median_mad_u8
+from .kernels import sparse_local_maxima
 
-__all__ = ["CmoHmmDetector", "CmoHmmOptions", "cmo_filter", "transition_kernels"]
+__all__ = ["CmoHmmDetector", "CmoHmmOptions", "cmo_filter", "cmo_filter_reference", "transition_kernels"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -115,6 +117,12 @@ class CmoHmmOptions:
 def cmo_filter(gray_u8: np.ndarray, se_px=(5, 11)) -> np.ndarray:
     """Close-minus-open with line-pair structuring elements, maximum over lengths.
 
+    The maximum over the lengths is the response of the longest one, computed alone: a segment of
+    length L' > L is a union of translates of the length-L segment, so the opening by it is no larger
+    and the closing no smaller (``open_L' <= open_L``, ``close_L' >= close_L``, also with OpenCV's
+    border, which ignores what is outside the frame), and the saturating ``BH + TH`` is monotone in
+    both. :func:`cmo_filter_reference` computes every length (the tests check that both agree).
+
     Parameters
     ----------
     gray_u8 : (H, W) uint8 ndarray
@@ -124,14 +132,23 @@ def cmo_filter(gray_u8: np.ndarray, se_px=(5, 11)) -> np.ndarray:
     -------
     (H, W) float32 ndarray, >= 0 (grey levels).
     """
+    return _cmo_one(gray_u8, max(int(L) for L in se_px)).astype(np.float32)
+
+
+def _cmo_one(gray_u8: np.ndarray, L: int) -> np.ndarray:
+    """(H, W) uint8 ``BH + TH`` (saturating) of one line length: ``min(close_h, close_v) - I + I - max(open_h, open_v)``."""
+    kh = cv2.getStructuringElement(cv2.MORPH_RECT, (L, 1))
+    kv = cv2.getStructuringElement(cv2.MORPH_RECT, (1, L))
+    close = cv2.min(cv2.morphologyEx(gray_u8, cv2.MORPH_CLOSE, kh), cv2.morphologyEx(gray_u8, cv2.MORPH_CLOSE, kv))
+    open_ = cv2.max(cv2.morphologyEx(gray_u8, cv2.MORPH_OPEN, kh), cv2.morphologyEx(gray_u8, cv2.MORPH_OPEN, kv))
+    return cv2.add(cv2.subtract(close, gray_u8), cv2.subtract(gray_u8, open_))  # BH + TH, saturating
+
+
+def cmo_filter_reference(gray_u8: np.ndarray, se_px=(5, 11)) -> np.ndarray:
+    """:func:`cmo_filter` computed the long way: every length, then the maximum (float32)."""
     out = None
     for L in se_px:
-        L = int(L)
-        kh = cv2.getStructuringElement(cv2.MORPH_RECT, (L, 1))
-        kv = cv2.getStructuringElement(cv2.MORPH_RECT, (1, L))
-        close = cv2.min(cv2.morphologyEx(gray_u8, cv2.MORPH_CLOSE, kh), cv2.morphologyEx(gray_u8, cv2.MORPH_CLOSE, kv))
-        open_ = cv2.max(cv2.morphologyEx(gray_u8, cv2.MORPH_OPEN, kh), cv2.morphologyEx(gray_u8, cv2.MORPH_OPEN, kv))
-        r = cv2.add(cv2.subtract(close, gray_u8), cv2.subtract(gray_u8, open_))  # BH + TH, saturating
+        r = _cmo_one(gray_u8, int(L))
         out = r if out is None else cv2.max(out, r)
     return out.astype(np.float32)
 
@@ -160,7 +177,13 @@ def transition_kernels(speed_px: int, stay: float) -> list[np.ndarray]:
 
 
 class CmoHmmDetector(Detector):
-    """CMO + bank of four HMM track-before-detect filters with ego-motion compensation."""
+    """CMO + bank of four HMM track-before-detect filters with ego-motion compensation.
+
+    The bank's state is one (4, H, W) float32 stack of posteriors (plus the (4, th, tw) null states);
+    a frame's step is :func:`.hmm_bank.hmm_step` (compiled), the ego-motion warp one 4-channel
+    ``cv2.warpPerspective`` of the whole stack (the same coordinates and weights as four single-plane
+    warps, a quarter of the coordinate work); the frame buffers are reused between frames.
+    """
 
     name = "cmo_hmm"
 
@@ -169,53 +192,53 @@ class CmoHmmDetector(Detector):
         if not isinstance(self.options, CmoHmmOptions):
             raise TypeError(f"options: expected CmoHmmOptions, got {type(self.options).__name__}")
         self._kernels = transition_kernels(self.options.speed_px, self.options.stay)
+        self._taps = kernel_taps(self._kernels)
         self.reset()
 
     def reset(self):
-        self._post = None          # list of 4 (H, W) float32 target posteriors
-        self._null = None          # list of 4 floats: posterior of "no target"
+        self._post = None          # (4, H, W) float32 target posteriors
+        self._null = None          # (4, th, tw) float32 posteriors of "no target", per tile
         self._R = None
+        self._spare = None         # (4, H, W) float32 buffer the next step writes into
+        self._best = None          # (H, W) float32 maximum over the bank
 
     def _tile(self, H, W) -> int:
         return int(self.options.tile_px) if self.options.tile_px > 0 else max(H, W)
 
-    def _tile_sums(self, a: np.ndarray) -> np.ndarray:
-        """(th, tw) float32 sums of ``a`` over square tiles (the last row/column of tiles may be partial)."""
-        H, W = a.shape
-        T = self._tile(H, W)
-        th, tw = -(-H // T), -(-W // T)
-        pad = np.zeros((th * T, tw * T), np.float32)
-        pad[:H, :W] = a
-        return pad.reshape(th, T, tw, T).sum(axis=(1, 3), dtype=np.float64).astype(np.float32)
-
-    def _up(self, t: np.ndarray, H: int, W: int) -> np.ndarray:
-        T = self._tile(H, W)
-        return np.repeat(np.repeat(t, T, axis=0), T, axis=1)[:H, :W]
-
     def _measurement(self, gray):
+        """Likelihood ratio ``exp(gain (min(z, z_max) - z0))`` of a frame, (H, W) float32."""
         o = self.options
-        c = cmo_filter(np.clip(gray, 0, 255).astype(np.uint8), o.se_px)
-        sub = c[::7, ::7]
-        sigma = 1.4826 * float(np.median(np.abs(sub - np.median(sub)))) + 0.5
+        g8 = getattr(self, "_gray_u8", None)
+        if g8 is None or g8.shape != gray.shape:
+            g8 = np.clip(gray, 0, 255).astype(np.uint8)
+        c8 = _cmo_one(g8, max(int(L) for L in o.se_px))
+        # median and MAD of the 1/49 sample, exactly as np.median gives them, from its histogram
+        med, mad = median_mad_u8(c8[::7, ::7])
+        sigma = 1.4826 * mad + 0.5
         if o.clutter_px > 0:
             # clutter-normalised (CFAR-like) [reconstructed]: terrain texture passes the CMO as a carpet of
-            # small blobs; dividing by the local mean response keeps a lone blob and flattens the carpet
-            excess = np.maximum(cv2.blur(c, (o.clutter_px, o.clutter_px)) - float(np.median(sub)), 0.0)
-            z = np.minimum(c / (sigma + o.clutter_k * excess), o.z_max)
+            # small blobs; dividing by the local mean response keeps a lone blob and flattens the carpet.
+            # Box sums of the uint8 CMO in integers: the same float32 means as blurring the float copy
+            n = int(o.clutter_px)
+            local_sum = cv2.boxFilter(c8, cv2.CV_32S, (n, n), normalize=False)
+            lr = clutter_log_lr(c8, local_sum, n * n, med, sigma, o.clutter_k, o.z_max, o.z0, o.gain)
         else:
-            z = np.minimum(c / sigma, o.z_max)
-        return np.exp(o.gain * (z - o.z0)).astype(np.float32), z
+            z = np.minimum(c8.astype(np.float32) / np.float32(sigma), np.float32(o.z_max))
+            lr = np.float32(o.gain) * (z - np.float32(o.z0))
+        return np.exp(lr, out=lr)
 
     def _detect(self, gray, ctx: FrameContext):
         o = self.options
         H, W = gray.shape
-        lr, _z = self._measurement(gray)
+        lr = self._measurement(gray)
         T = self._tile(H, W)
         th, tw = -(-H // T), -(-W // T)
-        tile_area = float(T * T)
-        if self._post is None or self._post[0].shape != gray.shape:
-            self._post = [np.zeros((H, W), np.float32) for _ in self._kernels]
-            self._null = [np.ones((th, tw), np.float32) for _ in self._kernels]
+        Q = len(self._kernels)
+        if self._post is None or self._post.shape[1:] != gray.shape:
+            self._post = np.zeros((Q, H, W), np.float32)
+            self._null = np.ones((Q, th, tw), np.float32)
+            self._spare = np.empty_like(self._post)
+            self._best = np.empty((H, W), np.float32)
             self._R = None
         Hm = None
         if o.compensate and ctx.K is not None and ctx.R_cam_from_world is not None and self._R is not None:
@@ -224,43 +247,29 @@ class CmoHmmDetector(Detector):
             moved = Hm @ corners
             if np.max(np.abs(moved[:2] / moved[2] - corners[:2])) < 0.25:
                 Hm = None  # below a quarter pixel everywhere: the warp would only blur
-        best = None
-        win = 2 * o.window_px + 1
-        for i, k in enumerate(self._kernels):
-            post, null = self._post[i], self._null[i]
-            if Hm is not None:
-                post = cv2.warpPerspective(post, Hm, (W, H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                                           borderValue=0)
-            if o.viterbi:
-                # max-product: the best predecessor in the quadrant, weighted by its transition probability
-                r = o.speed_px
-                pred = np.zeros_like(post)
-                kk = k[::-1, ::-1]
-                for dv in range(-r, r + 1):
-                    for du in range(-r, r + 1):
-                        wt = kk[dv + r, du + r]
-                        if wt <= 0:
-                            continue
-                        M = np.float32([[1, 0, du], [0, 1, dv]])
-                        pred = np.maximum(pred, wt * cv2.warpAffine(post, M, (W, H), flags=cv2.INTER_NEAREST))
-            else:
-                pred = cv2.filter2D(post, -1, k, borderType=cv2.BORDER_CONSTANT)
-            # per tile: an independent single-target HMM with its own null state [reconstructed]; one
-            # normalisation over the whole frame (Lai et al.) lets the strongest persistent clutter
-            # anywhere (terrain) take all the posterior and starve a faint target in the sky
-            pred = (1.0 - o.p_death) * pred + (o.p_birth / tile_area) * self._up(null, H, W)
-            tgt = pred * lr
-            null_new = (1.0 - o.p_birth) * null + o.p_death * (1.0 - null)
-            total = self._tile_sums(tgt) + null_new
-            tgt /= self._up(total, H, W)
-            self._post[i], self._null[i] = tgt, null_new / total
-            best = tgt if best is None else np.maximum(best, tgt)
+        post = self._post
+        if Hm is not None:
+            # one 4-channel warp of the stack (channels share the coordinates), back into the spare planes
+            warped = cv2.warpPerspective(cv2.merge(list(post)), Hm, (W, H), flags=cv2.INTER_LINEAR,
+                                         borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            for q in range(Q):
+                cv2.extractChannel(warped, q, dst=self._spare[q])
+            post, self._spare = self._spare, post
+        # per tile: an independent single-target HMM with its own null state [reconstructed]; one
+        # normalisation over the whole frame (Lai et al.) lets the strongest persistent clutter
+        # anywhere (terrain) take all the posterior and starve a faint target in the sky
+        out, self._null, best = hmm_step(post, lr, self._null, self._taps, p_birth=o.p_birth, p_death=o.p_death,
+                                         tile_px=T, viterbi=o.viterbi, out=self._spare, best=self._best)
+        self._post, self._spare = out, post
         self._R = None if ctx.R_cam_from_world is None else np.asarray(ctx.R_cam_from_world, float)
         # posterior mass near each pixel, best filter per pixel (capped: the filters' maxima may add up)
-        mass = np.minimum(cv2.boxFilter(best, -1, (win, win), normalize=False, borderType=cv2.BORDER_CONSTANT), 1.0)
+        win = 2 * o.window_px + 1
+        mass = cv2.boxFilter(best, -1, (win, win), normalize=False, borderType=cv2.BORDER_CONSTANT)
+        np.minimum(mass, np.float32(1.0), out=mass)
         # positions: peaks of the (lightly smoothed) posterior, where the mass around them is enough
-        peak_map = np.where(mass >= o.candidate_score, cv2.blur(best, (3, 3)), 0.0).astype(np.float32)
-        vs, us = local_maxima(peak_map, 0.0, radius_px=max(3, o.window_px + 1), max_count=o.max_candidates)
+        peak_map = cv2.blur(best, (3, 3))
+        vs, us = sparse_local_maxima(peak_map, mass >= np.float32(o.candidate_score), 0.0,
+                                     radius_px=max(3, o.window_px + 1), max_count=o.max_candidates)
         sizes = residual_sizes(gray, vs, us)
         cands = [Candidate(float(u), float(v), float(sz), float(mass[v, u]), detected=bool(mass[v, u] >= o.declare_score))
                  for v, u, sz in zip(vs, us, sizes)]

@@ -1,7 +1,7 @@
 """The encounter-suite file (``datasets/suite/suite.toml``; format in /work/API_suite.md).
 
 A suite lists scenario files with a role (``tune``: thresholds may be chosen on it; ``judge``: held out)
-and tags; optional ``[render]`` overrides apply to every scenario; optional ``[[evaluation]]`` entries
+and tags; optional ``[render]`` and ``[scene]`` overrides apply to every scenario; optional ``[[evaluation]]`` entries
 name extra per-scenario evaluations (``module:function``) that ``vsaa benchmark`` calls.
 """
 
@@ -10,6 +10,7 @@ from __future__ import annotations
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -24,14 +25,25 @@ class _Model(BaseModel):
 
 class _Render(_Model):
     samples: int | None = Field(None, ge=1, le=8192)
+    denoise: Literal["none", "fast", "oidn"] | None = None
     resolution_scale: float = Field(1.0, gt=0.0, le=4.0)
     frame_count: int = Field(0, ge=0, le=1_000_000)
+
+
+class _Scene(_Model):
+    """World of every rendered scenario (geometry untouched: where, not how the aircraft fly)."""
+
+    terrain: Literal["flightgear", "dem", "none"] | None = None
+    location: str | None = Field(None, min_length=3, max_length=8, pattern=r"^[A-Za-z0-9]+$")
+    origin_lat_deg: float | None = Field(None, ge=-90.0, le=90.0)
+    origin_lon_deg: float | None = Field(None, ge=-180.0, le=180.0)
 
 
 class _Scenario(_Model):
     file: str
     role: str
     tags: list[str] = Field(default_factory=list)
+    render: bool = True
 
 
 class _Evaluation(_Model):
@@ -44,6 +56,7 @@ class _Suite(_Model):
     name: str = Field(..., pattern=r"^[A-Za-z0-9._-]+$")
     description: str = ""
     render: _Render = Field(default_factory=_Render)
+    scene: _Scene = Field(default_factory=_Scene)
     scenario: list[_Scenario]
     evaluation: list[_Evaluation] = Field(default_factory=list)
 
@@ -68,6 +81,10 @@ class SuiteItem:
     detections : dict
         Method -> detections CSV path (set by the benchmark).
     suite_name : str
+    render : bool
+        False: ``vsaa benchmark`` does not render it (a ground-truth-only scenario, or one left out of the
+        render budget); it is scored when its dataset is already in ``DIR/datasets``, else listed as
+        not measured.
     """
 
     name: str
@@ -78,6 +95,7 @@ class SuiteItem:
     dataset_dir: Path | None = None
     detections: dict = field(default_factory=dict)
     suite_name: str = ""
+    render: bool = True
 
 
 @dataclass(frozen=True)
@@ -88,15 +106,26 @@ class Suite:
     render: dict
     items: tuple
     evaluations: tuple
+    scene: dict = field(default_factory=dict)
 
     def scenario(self, item: SuiteItem):
-        """The item's scenario with the suite's render overrides applied (validated)."""
+        """The item's scenario with the suite's ``[render]`` and ``[scene]`` overrides applied (validated).
+
+        ``[scene]`` moves every scenario into one world (e.g. ``terrain = "flightgear"``, ``location``):
+        the flight geometry stays as written, so ground-truth-only users (``vsaa track-benchmark``) see
+        the same encounter. A location given by the suite replaces the scenario's own one."""
         from vsaa.scenario import load_scenario
         sc = load_scenario(item.scenario_path)
         r = self.render
         over = {}
-        if r.get("samples"):
-            over["render"] = {"samples": int(r["samples"])}
+        if r.get("samples") or r.get("denoise"):
+            over["render"] = {k: r[k] for k in ("samples", "denoise") if r.get(k)}
+        scene = {k: v for k, v in (self.scene or {}).items() if v is not None}
+        if scene:
+            if ("location" in scene or "origin_lat_deg" in scene
+                    or scene.get("terrain", "flightgear") != "flightgear"):   # one way of saying where, not two
+                scene = {"location": None, "origin_lat_deg": None, "origin_lon_deg": None, **scene}
+            over["scene"] = scene
         if r.get("resolution_scale", 1.0) != 1.0:
             over["camera"] = {"scale": sc.camera.scale * float(r["resolution_scale"])}
         if r.get("frame_count"):
@@ -145,10 +174,17 @@ def load_suite(path) -> Suite:
             raise ValueError(f"{p}: scenario[{i}] ({sc.file}): name {scen.name!r} is used twice; names must "
                              "be unique (they name the dataset folders)")
         names.add(scen.name)
-        items.append(SuiteItem(scen.name, sc.role, scen.kind, tuple(sc.tags), f, suite_name=s.name))
+        items.append(SuiteItem(scen.name, sc.role, scen.kind, tuple(sc.tags), f, suite_name=s.name, render=sc.render))
     for e in s.evaluation:
         bad = [r for r in e.roles if r not in ROLES]
         if bad:
             raise ValueError(f"{p}: evaluation {e.name!r}: roles {bad} are not allowed; expected {ROLES}")
-    return Suite(s.name, s.description, p, s.render.model_dump(), tuple(items),
-                 tuple(e.model_dump() for e in s.evaluation))
+    suite = Suite(s.name, s.description, p, s.render.model_dump(), tuple(items),
+                  tuple(e.model_dump() for e in s.evaluation), s.scene.model_dump())
+    for i, it in enumerate(suite.items):   # the overrides must give valid scenarios (e.g. a place for 'msl')
+        try:
+            suite.scenario(it)
+        except ValueError as exc:
+            raise ValueError(f"{p}: scenario[{i}] ({it.scenario_path.name}) with the suite's [render]/[scene] "
+                             f"overrides: {exc}") from None
+    return suite

@@ -36,9 +36,17 @@ from .base import (
     Detector,
     FrameContext,
     horizon_line,
-    local_maxima,
     residual_sizes,
     rotation_homography,
+)
+from .kernels import (
+    change_integral,
+    integral_padded,
+    or_below_line,
+    ring_geometry,
+    ring_response,
+    sparse_local_maxima,
+    terrain_score,
 )
 
 __all__ = ["SztakiDetector", "SztakiOptions"]
@@ -183,17 +191,30 @@ class SztakiDetector(Detector):
             m = cv2.resize(m, (W, H), interpolation=cv2.INTER_NEAREST)
         return m.astype(bool)
 
+    def _counts(self):
+        o, p = self.options, self.options.surround_pad
+        n_core = [int(ch) * int(cw) for ch, cw in o.cores]
+        n_ring = [(int(ch) + 2 * p) * (int(cw) + 2 * p) - int(ch) * int(cw) for ch, cw in o.cores]
+        return n_core, n_ring
+
     def _blob_score(self, img, region):
+        """Sky score: per core ``|blob_filter|`` over its robust noise in ``region``, maximum over the cores,
+        0 outside ``region``: every box sum from one integral image (exact integers for a uint8 frame, so
+        the same values as ``cv2.boxFilter`` on the float grey), then one fused pass
+        (:func:`.kernels.ring_response`)."""
         o = self.options
-        best = None
-        for ch, cw in o.cores:
-            r = np.abs(blob_filter(img, int(ch), int(cw), o.surround_pad))
-            sub_r, sub_m = r[::5, ::5], region[::5, ::5]
+        padding, geo = ring_geometry(o.cores, o.surround_pad)
+        I = integral_padded(img, padding)
+        n_core, n_ring = self._counts()
+        sub_m = region[::5, ::5]
+        d = []
+        for k in range(len(o.cores)):
+            # the noise from the 1/25 sample, computed at the sample's pixels only
+            sub_r = np.abs(ring_response(I, geo[k:k + 1], n_core[k:k + 1], n_ring[k:k + 1], img.shape, step=5))
             sel = sub_r[sub_m] if sub_m.any() else sub_r.ravel()
             # sigma of a zero-mean response from its absolute values: median |r| = 0.6745 sigma
-            s = r / (float(np.median(sel)) / 0.6745 + 1e-3)
-            best = s if best is None else np.maximum(best, s)
-        return best
+            d.append(float(np.median(sel)) / 0.6745 + 1e-3)
+        return ring_response(I, geo, n_core, n_ring, img.shape, d=d, mask=region)
 
     def _detect(self, gray, ctx: FrameContext):
         o = self.options
@@ -203,14 +224,13 @@ class SztakiDetector(Detector):
             # with an attitude, smooth fields below the horizon are not sky [reconstructed]
             line = horizon_line(ctx.K, ctx.R_cam_from_world)
             if np.all(np.isfinite(line)):
-                uu = np.arange(W, dtype=np.float32)[None, :] * np.float32(line[0])
-                vv = np.arange(H, dtype=np.float32)[:, None] * np.float32(line[1]) + np.float32(line[2])
-                struct = struct | (uu + vv <= 0)
+                uu = np.arange(W, dtype=np.float32) * np.float32(line[0])
+                vv = np.arange(H, dtype=np.float32) * np.float32(line[1]) + np.float32(line[2])
+                or_below_line(struct, uu, vv)          # struct |= uu[None, :] + vv[:, None] <= 0
         sky = ~struct
-        score = np.zeros_like(gray)
-        if sky.any():
-            s_sky = self._blob_score(gray, sky)
-            score = np.where(sky, s_sky, 0.0).astype(np.float32)
+        g8 = getattr(self, "_gray_u8", None)
+        img = g8 if g8 is not None and g8.shape == gray.shape else gray
+        score = self._blob_score(img, sky) if sky.any() else np.zeros_like(gray)
         reason = "ok"
         if struct.any() and o.terrain:
             if self._prev is None or self._prev.shape != gray.shape:
@@ -220,38 +240,34 @@ class SztakiDetector(Detector):
                 valid = np.ones((H, W), np.uint8)
                 if ctx.K is not None and ctx.R_cam_from_world is not None and self._prev_R is not None:
                     Hm = rotation_homography(ctx.K, ctx.R_cam_from_world @ self._prev_R.T)
-                    prev = cv2.warpPerspective(prev, Hm, (W, H), flags=cv2.INTER_LINEAR,
-                                               borderMode=cv2.BORDER_REPLICATE)
-                    valid = cv2.warpPerspective(valid, Hm, (W, H), flags=cv2.INTER_NEAREST,
-                                                borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+                    if not np.array_equal(Hm, np.eye(3)):   # the identity warp is an exact copy: skip it
+                        prev = cv2.warpPerspective(prev, Hm, (W, H), flags=cv2.INTER_LINEAR,
+                                                   borderMode=cv2.BORDER_REPLICATE)
+                        valid = cv2.warpPerspective(valid, Hm, (W, H), flags=cv2.INTER_NEAREST,
+                                                    borderMode=cv2.BORDER_CONSTANT, borderValue=0)
                 # change against the previous frame's neighbourhood range [min, max] (+-change_px): what
                 # residual misregistration and parallax move by a few pixels is not a change
-                k = np.ones((2 * o.change_px + 1, 2 * o.change_px + 1), np.uint8)
-                change = np.maximum(gray - cv2.dilate(prev, k), 0) + np.maximum(cv2.erode(prev, k) - gray, 0)
                 hmax = max(int(c[0]) for c in o.cores)
                 margin = hmax + 2 * o.surround_pad + o.change_px
-                valid = cv2.erode(valid, np.ones((2 * margin + 1, 2 * margin + 1), np.uint8)).astype(bool)
-                change = np.where(valid, change, 0).astype(np.float32)
-                best = None
-                for ch, cw in o.cores:
-                    r = blob_filter(change, int(ch), int(cw), o.surround_pad)
-                    best = r if best is None else np.maximum(best, r)
+                valid = cv2.erode(valid, np.ones((2 * margin + 1, 2 * margin + 1), np.uint8)).view(bool)
+                # the masked change goes straight into the padded frame of its integral image
+                padding, geo = ring_geometry(o.cores, o.surround_pad)
+                I = change_integral(gray, prev, valid, int(o.change_px), padding)
+                best = ring_response(I, geo, *self._counts(), gray.shape)
                 sv = (struct & valid)[::5, ::5]
                 noise = _robust_sigma(best[::5, ::5][sv]) if sv.any() else 1.0
                 # local clutter (CFAR-like) [reconstructed]: where parallax or misregistration change a
                 # whole area (the near terrain), a change is no evidence; a lone compact change is
                 busy = cv2.blur(np.abs(best), (o.clutter_px, o.clutter_px))
-                s_ter = np.where(valid, best / (noise + o.clutter_k * busy), 0.0)
-                score = np.where(struct, s_ter, score).astype(np.float32)
+                score = terrain_score(best, busy, valid, struct, score, noise, o.clutter_k)
         self._prev = gray
         self._prev_R = None if ctx.R_cam_from_world is None else np.asarray(ctx.R_cam_from_world, float)
         b = max(int(c[1]) for c in o.cores) // 2 + o.surround_pad + 1  # filter borders are not evidence
         score[:b], score[-b:], score[:, :b], score[:, -b:] = 0, 0, 0, 0
         # candidates per region: the terrain's many changes must not crowd the sky's few out of the list
         vs, us = [], []
-        for region in (sky, struct):
-            a, b_ = local_maxima(np.where(region, score, 0.0).astype(np.float32), o.candidate_score, radius_px=4,
-                                 max_count=o.max_candidates)
+        for a, b_ in sparse_local_maxima(score, (sky, struct), o.candidate_score, radius_px=4,
+                                         max_count=o.max_candidates):
             vs.append(a)
             us.append(b_)
         vs, us = np.concatenate(vs).astype(int), np.concatenate(us).astype(int)

@@ -18,14 +18,17 @@ __all__ = ["wingtips_table"]
 
 
 def wingtips_table(ds, frames=None, *, subpixel=False, roi_from_groundtruth=False, track=False, options=None,
-                   progress=True, detections=None) -> pd.DataFrame:
+                   progress=True, detections=None, window_options=None) -> pd.DataFrame:
     """Run the extractor on the frames of a dataset; one row per frame (columns ``WINGTIP_COLUMNS`` + extras).
 
     ``roi_from_groundtruth`` seeds the window at the ground-truth centroid; ``track`` at the previous
     frame's blob centroid, falling back to the full-frame candidate search when that fails;
-    ``detections`` (a detections DataFrame, :mod:`evaluation.detection.io`) at each frame's best declared
-    detection, and a frame without one is a failure ``no_detection`` (no full-frame fallback).
+    ``detections`` (a detections DataFrame, :mod:`evaluation.detection.io`): inside each frame's best declared
+    detection window (:func:`evaluation.direction.window.extract_wingtips_in_window`, ``window_options``;
+    ``options`` is then unused), and a frame without one is a failure ``no_detection`` (no full-frame
+    fallback).
     """
+    from .window import extract_wingtips_in_window
     from .wingtips import WingtipResult, extract_wingtips
 
     best = None
@@ -52,6 +55,9 @@ def wingtips_table(ds, frames=None, *, subpixel=False, roi_from_groundtruth=Fals
             hint = last
         if best is not None and hint is None:
             r = WingtipResult(ok=False, reason="no_detection")
+        elif best is not None:
+            # inside the detection's window: local background, adaptive threshold, trust checks
+            r = extract_wingtips_in_window(img, hint, max(float(best[int(f)][2]), 1.0), window_options)
         else:
             r = extract_wingtips(img, roi_centre_uv=hint, options=options)
         if track and hint is not None and not r.ok:

@@ -36,6 +36,12 @@ FAILURE_REASONS = {
     "several_blobs": "more than one blob of comparable mass in the region of interest",
     "touches_border": "the blob touches the image border (the intruder may be cut off)",
     "too_small": "the blob is smaller than min_area_px",
+    # the detection window (evaluation.direction.window) and the detection-fed chain
+    "low_snr": "the blob's summed residual is below min_snr noise units (not trustworthy)",
+    "cluttered": "a blob elsewhere in the window is as strong as the detected one (textured terrain)",
+    "unresolved": "the tips are too close to be the wing's (the blob is the fuselage; its extent is not the span)",
+    "size_mismatch": "the extracted span is far from the detection's size (another object)",
+    "no_detection": "no declared detection in this frame",
 }
 
 

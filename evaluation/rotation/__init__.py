@@ -5,7 +5,8 @@ Public entry points: :func:`solve` with :data:`SOLVER_NAMES`, :class:`RotationRe
 ``vsaa rotation-study`` subcommand in :mod:`.cli`. Layout (imports run one way): :mod:`.geometry` and
 :mod:`.result` <- :mod:`.linear` (DLT, 8-point, closed-form E -> R) <- :mod:`.refine` (Sampson
 Levenberg-Marquardt) <- :mod:`.robust` (MLESAC/MSAC) <- :mod:`.solvers` (registry); :mod:`.photos` builds
-real-photograph pairs with a known rotation for the bench and the tests.
+real-photograph pairs with a known rotation for the bench and the tests. The compiled (numba) inner loops
+live in :mod:`._kernels`, imported by the kernels' users only.
 """
 
 from .geometry import body_from_cam_relative, euler_errors_deg, rotation_angle_rad

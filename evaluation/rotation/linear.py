@@ -14,13 +14,16 @@ import cv2
 import numpy as np
 from scipy.linalg import lapack
 
+from . import _kernels
 from .geometry import essential_rotation_candidates, hartley_normalisation
 
 __all__ = [
+    "eight_point_core",
     "eight_point_normalised",
     "fit_fundamental_8point",
     "fit_homography_dlt",
     "rotation_from_essential",
+    "rotation_from_essential_reference",
     "rotations_from_essential",
 ]
 
@@ -66,34 +69,15 @@ def fit_homography_dlt(uv1, uv2):
 def _design(uv1, uv2, weights=None):
     """Isotropically normalised 8-point system ``A`` (N, 9), Fortran-ordered, and the two normalisations.
 
-    Normalisation (Hartley): centroid to the origin and RMS distance sqrt(2) (the RMS form needs one
-    5 x 5 moment matrix instead of N square roots; H&Z 4.4.4: the precise scaling is not critical).
-    Rows of A: ``[u x, u y, u, v x, v y, v, x, y, 1]`` with (x, y) in image 1 and (u, v) in image 2.
+    Normalisation (Hartley): centroid to the origin and RMS distance sqrt(2) (the RMS form needs no
+    square root per point; H&Z 4.4.4: the precise scaling is not critical). Rows of A:
+    ``[u x, u y, u, v x, v y, v, x, y, 1]`` with (x, y) in image 1 and (u, v) in image 2. One compiled
+    pass (:func:`._kernels.design8`).
     """
-    n = uv1.shape[0]
-    Ut = np.empty((5, n))  # rows u1, v1, u2, v2, 1: every later product runs along contiguous rows
-    Ut[0:2] = uv1.T
-    Ut[2:4] = uv2.T
-    Ut[4] = 1.0
-    # centroids and second moments from one BLAS call; variance by cancellation is fine for a scale
-    M = (Ut @ Ut.T).tolist()
-    inv_n = 1.0 / M[4][4]
-    c1x, c1y, c2x, c2y = M[0][4] * inv_n, M[1][4] * inv_n, M[2][4] * inv_n, M[3][4] * inv_n
-    v1 = (M[0][0] + M[1][1]) * inv_n - c1x * c1x - c1y * c1y
-    v2 = (M[2][2] + M[3][3]) * inv_n - c2x * c2x - c2y * c2y
-    s1 = _SQRT2 / math.sqrt(v1) if v1 > 0 else 1.0
-    s2 = _SQRT2 / math.sqrt(v2) if v2 > 0 else 1.0
-    # homogeneous normalised points [x, y, 1, u, v, 1] of both images (rows) from one product
-    Ht = np.array((s1, 0.0, 0.0, 0.0, -s1 * c1x,
-                   0.0, s1, 0.0, 0.0, -s1 * c1y,
-                   0.0, 0.0, 0.0, 0.0, 1.0,
-                   0.0, 0.0, s2, 0.0, -s2 * c2x,
-                   0.0, 0.0, 0.0, s2, -s2 * c2y,
-                   0.0, 0.0, 0.0, 0.0, 1.0)).reshape(6, 5) @ Ut
-    At = (Ht[3:6, None, :] * Ht[None, 0:3, :]).reshape(9, n)
+    At, nm, _ = _kernels.design8(uv1, uv2, True)
     if weights is not None:
         At *= weights
-    return At.T, (s1, c1x, c1y), (s2, c2x, c2y)  # A (N, 9), Fortran-ordered: LAPACK takes it as is
+    return At.T, (nm[0], nm[1], nm[2]), (nm[3], nm[4], nm[5])  # A (N, 9), Fortran-ordered: LAPACK takes it as is
 
 
 def _normalisation_matrix(s, cx, cy):
@@ -122,11 +106,20 @@ def eight_point_normalised(uv1, uv2, weights=None, method="qr"):
     conditioning : float
         s[-2] / s[0] of the normalised system (near 0: F not determined).
     """
-    A, n1, n2 = _design(uv1, uv2, weights)
+    Fn, nm, cond = eight_point_core(uv1, uv2, weights, method)
+    return Fn, (nm[0], nm[1], nm[2]), (nm[3], nm[4], nm[5]), cond
+
+
+def eight_point_core(uv1, uv2, weights=None, method="qr"):
+    """:func:`eight_point_normalised` with the normalisations as one (6,) array ``s1, c1x, c1y, s2, c2x, c2y``."""
+    At, nm, _ = _kernels.design8(uv1, uv2, True)
+    if weights is not None:
+        At *= weights
+    A = At.T  # (N, 9), Fortran-ordered: LAPACK takes it as is
     if method == "qr":
         # A = Q R: R (9 x 9) has the singular values and right singular vectors of A
         if A.shape[0] < 9:
-            return None, n1, n2, 0.0
+            return None, nm, 0.0
         w, _, vt = cv2.SVDecomp(lapack.dgeqrf(A)[0][:9] * _TRIU9)
         f, cond = vt[8], (w[7, 0] / w[0, 0] if w[0, 0] > 0 else 0.0)
     elif method == "svd":
@@ -139,7 +132,7 @@ def eight_point_normalised(uv1, uv2, weights=None, method="qr"):
         raise ValueError(f"method: {method!r} is not allowed; expected 'qr', 'svd' or 'eigh'")
     w3, u3, vt3 = cv2.SVDecomp(f.reshape(3, 3))
     Fn = (u3[:, :2] * w3[:2, 0]) @ vt3[:2]
-    return Fn, n1, n2, float(cond)
+    return Fn, nm, float(cond)
 
 
 def fit_fundamental_8point(uv1, uv2, weights=None, method="qr"):
@@ -170,6 +163,9 @@ def fit_fundamental_8point(uv1, uv2, weights=None, method="qr"):
 def rotation_from_essential(E):
     """Rotation of ``E`` closest to identity, in closed form, with the angles of both candidates.
 
+    Compiled (:func:`._kernels.essential_rotation`); :func:`rotation_from_essential_reference` is the same
+    closed form in Python (the derivation below).
+
     For ``E = [t]_x R`` the cofactor matrix is ``t t^T R`` and ``[t]_x E = (t t^T - |t|^2 I) R``, so
     ``R = (cof(E) - [t]_x E) / |t|^2``; ``-t`` gives the twisted-pair rotation ``(2 t t^T - I) R``. A rank-2
     E with unequal singular values ``a, b`` is first mapped to the closest essential matrix (singular
@@ -189,6 +185,17 @@ def rotation_from_essential(E):
     candidate_angles_deg : tuple of float
         Angles of the two candidate rotations (one near 0, the other near 180 at small motion).
     """
+    E = np.ascontiguousarray(E, dtype=np.float64)
+    R, ang, status = _kernels.essential_rotation(E)
+    if status == 0:
+        return R, (float(ang[0]), float(ang[1]))
+    if status == 1:
+        return None, (math.nan, math.nan)
+    return rotation_from_essential_reference(E)
+
+
+def rotation_from_essential_reference(E):
+    """:func:`rotation_from_essential` in Python (the reference the compiled kernel is tested against)."""
     (a, b, c), (d, e, f), (g, h, i) = E.tolist()
     C = (e * i - f * h, f * g - d * i, d * h - e * g, h * c - i * b, i * a - g * c, g * b - h * a,
          b * f - c * e, c * d - a * f, a * e - b * d)

@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 from scipy.linalg import lapack
 
+from . import _kernels
 from .linear import rotation_from_essential
 
 __all__ = [
@@ -26,6 +27,7 @@ __all__ = [
     "refine_on_inliers",
     "refine_pose",
     "refine_rotation_sampson",
+    "refine_rotation_sampson_reference",
     "refine_two_starts",
     "sampson_cost",
     "sampson_signed",
@@ -45,16 +47,12 @@ def sampson_signed(E, x1, x2):
 
 def sampson_cost(R, t, x1, x2):
     """Sum of squared Sampson distances (normalised units) of ``E = [t]_x R``."""
-    r = sampson_signed(_skew(t.tolist()) @ R, x1, x2)
-    return float(r @ r)
+    return float(_kernels.sampson_cost_rt(R, np.asarray(t, dtype=np.float64), x1, x2))
 
 
 def baseline_from_essential(E, R):
     """Unit baseline ``t`` with ``E ~ [t]_x R`` (sign undetermined): the skew part of ``E R^T``."""
-    M = (E @ R.T).tolist()
-    t = (M[2][1] - M[1][2], M[0][2] - M[2][0], M[1][0] - M[0][1])
-    n = math.sqrt(t[0] * t[0] + t[1] * t[1] + t[2] * t[2])
-    return np.array(t) / n if n > 0 else np.array([0.0, 0.0, 1.0])
+    return _kernels.baseline(np.ascontiguousarray(E, dtype=np.float64), np.ascontiguousarray(R, dtype=np.float64))
 
 
 def _skew(t):
@@ -115,8 +113,21 @@ def _residual_jacobian(R, t, W, V):
     return r, J, b1, b2
 
 
-def refine_rotation_sampson(R0, t0, x1, x2, *, max_iterations=10, tol=1e-3, design=None):
-    """Levenberg-Marquardt (analytic Jacobian) on the Sampson error of ``E = [t]_x R``.
+def refine_rotation_sampson(R0, t0, x1, x2, *, max_iterations=10, tol=1e-3):
+    """Levenberg-Marquardt (analytic Jacobian) on the Sampson error of ``E = [t]_x R``, compiled.
+
+    :func:`._kernels.lm_sampson`: the algorithm of :func:`refine_rotation_sampson_reference` (same
+    parametrisation, damping and stopping rules) with the 5 x 5 normal equations accumulated point by
+    point; about 15x faster at N = 350. Arguments and returns as there (without ``design``).
+    """
+    R, t, it, cost0, cost = _kernels.lm_sampson(np.ascontiguousarray(R0, dtype=np.float64),
+                                                np.ascontiguousarray(t0, dtype=np.float64), x1, x2,
+                                                int(max_iterations), float(tol))
+    return R, t, {"iterations": int(it), "cost0": float(cost0), "cost": float(cost)}
+
+
+def refine_rotation_sampson_reference(R0, t0, x1, x2, *, max_iterations=10, tol=1e-3, design=None):
+    """Levenberg-Marquardt (analytic Jacobian) on the Sampson error of ``E = [t]_x R`` (NumPy reference).
 
     Parameters
     ----------
@@ -186,19 +197,26 @@ def refine_rotation_sampson(R0, t0, x1, x2, *, max_iterations=10, tol=1e-3, desi
     return R, t, {"iterations": it, "cost0": cost0, "cost": cost}
 
 
-def _eight_point_start(W):
-    """Rotation and baseline of the linear 8-point on ``W`` = x2 (x) x1 in normalised camera coordinates.
+_ALL = np.zeros(0, bool)  # "every point" for _kernels.reselect
+_NO_NORMALISATION = np.array([1.0, 0.0, 0.0, 1.0, 0.0, 0.0])
+_I3 = np.eye(3)
+
+
+def _eight_point_start(x1, x2):
+    """Rotation and baseline of the linear 8-point on normalised camera coordinates x1, x2 (3, N).
 
     Not Hartley-centred (normalised camera coordinates are already of order 1); used only as a second
     starting point, exact on exact points. Returns None when the points do not determine it.
     """
-    w, _, vt = cv2.SVDecomp(lapack.dgeqrf(W.T)[0][:9] * _TRIU9)
-    if not w[7, 0] > 1e-12 * w[0, 0]:
+    At, _, _ = _kernels.design8(x1[:2].T, x2[:2].T, False)  # rows x2 (x) x1 (third coordinates are 1)
+    E, R, _, status, cond = _kernels.eight_point_post(lapack.dgeqrf(At.T)[0], _NO_NORMALISATION, _I3)
+    if not cond > 1e-12 or status == 1:
         return None
-    w3, u3, vt3 = cv2.SVDecomp(vt[8].reshape(3, 3))
-    E = (u3[:, :2] * w3[:2, 0]) @ vt3[:2]
-    R, _ = rotation_from_essential(E)
-    return None if R is None else (R, baseline_from_essential(E, R))
+    if status == 2:
+        R, _ = rotation_from_essential(E)
+        if R is None:
+            return None
+    return R, baseline_from_essential(E, R)
 
 
 def refine_two_starts(R0, E0, x1, x2, *, max_iterations=10):
@@ -218,21 +236,20 @@ def refine_two_starts(R0, E0, x1, x2, *, max_iterations=10):
         As :func:`refine_rotation_sampson`, plus ``start`` ('robust' or 'eight_point'); ``iterations``
         counts both runs.
     """
-    design = _design(x1, x2)
     n = x1.shape[1]
     floor = 1e-26 * n
     start, c8 = None, math.inf
     if n >= 9:
-        start = _eight_point_start(design[0])
+        start = _eight_point_start(x1, x2)
         if start is not None:
             c8 = sampson_cost(*start, x1, x2)
             if c8 <= floor:  # an exact fit of every point is the global minimum: nothing to refine
                 return start[0], start[1], {"iterations": 0, "cost0": c8, "cost": c8, "start": "eight_point"}
     R, t, info = refine_rotation_sampson(R0, baseline_from_essential(E0, R0), x1, x2,
-                                         max_iterations=max_iterations, design=design)
+                                         max_iterations=max_iterations)
     info["start"] = "robust"
     if start is not None and c8 < info["cost"]:
-        R8, t8, info8 = refine_rotation_sampson(*start, x1, x2, max_iterations=max_iterations, design=design)
+        R8, t8, info8 = refine_rotation_sampson(*start, x1, x2, max_iterations=max_iterations)
         if info8["cost"] < info["cost"]:
             R, t, info = R8, t8, dict(info8, start="eight_point", cost0=info["cost0"],
                                       iterations=info["iterations"] + info8["iterations"])
@@ -279,26 +296,31 @@ def refine_pose(R0, E0, uv1, uv2, K, inliers, threshold_px, *, eight_point_start
         ``iterations`` (all runs), ``cost0``, ``cost``, ``start``, ``reselected`` (rounds that changed the
         inlier set).
     """
-    Kinv = np.linalg.inv(K)
-    X1, X2 = normalised_points(uv1, Kinv), normalised_points(uv2, Kinv)
-    inl = np.ones(uv1.shape[0], bool) if inliers is None else np.asarray(inliers, bool)
-    x1, x2 = (X1, X2) if inl.all() else (X1[:, inl], X2[:, inl])
+    X = _kernels.normalised_pair(uv1, uv2, K)
+    X1, X2 = X[0], X[1]
+    if inliers is None:
+        inl = _ALL
+        x1, x2 = X1, X2
+    else:
+        inl = np.asarray(inliers, bool)
+        x1, x2 = X1[:, inl], X2[:, inl]
     if eight_point_start:
         R, t, info = refine_two_starts(R0, E0, x1, x2, max_iterations=max_iterations)
     else:
-        R, t, info = refine_rotation_sampson(R0, baseline_from_essential(E0, R0), x1, x2,
-                                             max_iterations=max_iterations)
+        R, t, info = refine_rotation_sampson(R0, _kernels.baseline(E0, R0), x1, x2, max_iterations=max_iterations)
         info["start"] = "robust"
     thr = threshold_px / math.sqrt(K[0, 0] * K[1, 1])
     info["reselected"] = 0
     for _ in range(reselect):
-        new = np.abs(sampson_signed(_skew(t.tolist()) @ R, X1, X2)) < thr
-        if new.sum() < 8 or np.array_equal(new, inl):
+        new, count, changed = _kernels.reselect(R, t, X1, X2, thr, inl)
+        if count < 8 or not changed:
             break
         inl = new
         R, t, more = refine_rotation_sampson(R, t, X1[:, inl], X2[:, inl], max_iterations=max_iterations)
         info.update(cost=more["cost"], iterations=info["iterations"] + more["iterations"])
         info["reselected"] += 1
+    if inl is _ALL:
+        inl = np.ones(uv1.shape[0], bool)
     return R, inl, info
 
 

@@ -17,10 +17,12 @@ of those inliers (:mod:`.refine`; the paper refines its F non-linearly too).
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
 
+from . import _kernels
 from .geometry import hartley_normalisation
 from .linear import fit_fundamental_8point, rotation_from_essential
 from .refine import refine_pose
@@ -228,14 +230,29 @@ class RobustFit:
     conditioning: float = 0.0
 
 
+_SEED_STATES: dict = {}
+_LOCAL = threading.local()
+
+
+def _generator(seed):
+    """``np.random.default_rng(seed)`` without its seed hashing on every call (about 50 us): the PCG64
+    state of each seed is computed once and loaded into this thread's generator."""
+    state = _SEED_STATES.get(seed)
+    if state is None:
+        state = _SEED_STATES[seed] = np.random.PCG64(seed).state
+    gen = getattr(_LOCAL, "gen", None)
+    if gen is None:
+        gen = _LOCAL.gen = np.random.Generator(np.random.PCG64(0))
+    gen.bit_generator.state = state
+    return gen
+
+
 def robust_fundamental(uv1, uv2, opts: RobustOptions) -> RobustFit | str:
     """Sample, score, keep the best hypothesis, refine. Returns a RobustFit or a failure reason (str)."""
     n = len(uv1)
-    rng = np.random.default_rng(opts.seed)
+    rng = _generator(opts.seed)
     T1, p = hartley_normalisation(uv1)
     T2, q = hartley_normalisation(uv2)
-    x1h = np.column_stack([uv1, np.ones(n)])
-    x2h = np.column_stack([uv2, np.ones(n)])
     if opts.outlier_range_px is None:
         ext = np.ptp(np.vstack([uv1, uv2]), axis=0)
         v = float(max(np.hypot(*ext), 10.0 * opts.sigma_px))
@@ -243,43 +260,41 @@ def robust_fundamental(uv1, uv2, opts: RobustOptions) -> RobustFit | str:
         v = float(opts.outlier_range_px)
     s2 = opts.sigma_px ** 2
     t2 = _CHI2_1DOF_95 * s2
-    best = (np.inf, None, 0.0, None, None)
+    mlesac = opts.scoring == "mlesac"
+    best = (np.inf, None, 0.0, None)
     needed, drawn, n_hyp = opts.max_samples, 0, 0
-    log_fail = np.log(1.0 - opts.confidence)
+    log_fail = math.log(1.0 - opts.confidence)
     while drawn < min(needed, opts.max_samples):
         m = min(opts.batch_size, opts.max_samples - drawn)
         # Seven distinct indices per sample: argpartition of uniform keys (vectorised, seeded).
         idx = np.argpartition(rng.random((m, n)), 7, axis=1)[:, :7]
         drawn += m
-        Fn, valid = seven_point_batch(p[idx], q[idx])
+        Fn, valid = _kernels.seven_point(p, q, idx)  # compiled seven_point_batch(p[idx], q[idx])
         Fh = T2.T @ Fn[valid] @ T1  # pixel-coordinate F, (H, 3, 3)
         if len(Fh) == 0:
             continue
-        sample_of = np.nonzero(valid)[0]
         n_hyp += len(Fh)
-        e2 = sampson_sq_px(Fh, x1h, x2h)
-        if opts.scoring == "mlesac":
-            score, gamma = mixture_nll(e2, opts.sigma_px, v, iterations=opts.em_iterations, tol=opts.em_tol)
-        else:
-            score = np.minimum(e2, t2).sum(axis=1)
-            gamma = (e2 < t2).mean(axis=1)
+        # every hypothesis of the batch scored in one compiled call (Sampson error, EM weight, score)
+        score, gamma = _kernels.robust_scores(Fh, uv1, uv2, opts.sigma_px, v, mlesac, opts.em_iterations,
+                                              opts.em_tol)
         i = int(np.argmin(score))
         if score[i] < best[0]:
-            best = (float(score[i]), Fh[i], float(gamma[i]), idx[sample_of[i]], e2[i])
-            # Adaptive count from the inlier fraction of the best hypothesis so far.
+            best = (float(score[i]), Fh[i], float(gamma[i]), idx[np.nonzero(valid)[0][i]])
+            # Adaptive count (the standard bound): samples until an all-inlier 7-point sample has been
+            # drawn with probability `confidence`, from the inlier fraction of the best hypothesis so far.
             w7 = min(max(best[2], 1e-9), 1.0) ** 7
-            needed = opts.min_samples if w7 >= 1.0 - 1e-15 else int(np.ceil(log_fail / np.log1p(-w7)))
+            needed = opts.min_samples if w7 >= 1.0 - 1e-15 else math.ceil(log_fail / math.log1p(-w7))
             needed = max(needed, opts.min_samples)
     if best[1] is None:
         return "no valid 7-point hypothesis (degenerate configuration)"
-    score, F, gamma, sample, e2_best = best
-    inl = e2_best < t2
+    score, F, gamma, sample = best
+    inl = _kernels.sampson_sq(F[None], uv1, uv2)[0] < t2
     cond = None
     for _ in range(opts.refine_iterations):
         if inl.sum() < 8:
             break
         F, cond = fit_fundamental_8point(uv1[inl], uv2[inl])
-        inl_new = sampson_sq_px(F[None], x1h, x2h)[0] < t2
+        inl_new = _kernels.sampson_sq(F[None], uv1, uv2)[0] < t2
         if inl_new.sum() < 8:
             break
         inl = inl_new

@@ -42,10 +42,12 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.linalg import lapack
 
+from . import _kernels
 from .geometry import project_to_so3
 from .linear import (
-    eight_point_normalised,
+    eight_point_core,
     fit_fundamental_8point,
     fit_homography_dlt,
     rotation_from_essential,
@@ -193,16 +195,7 @@ class EightPointOptions:
 
 
 _EIGHT_POINT_DEFAULT = EightPointOptions()
-
-
-def _essential_from_normalised(Fn, n1, n2, K):
-    """``E = K^T T2^T Fn T1 K`` with the normalisations folded into K (two 3 x 3 products)."""
-    (fx, sk, cx), (_, fy, cy), _ = K.tolist()
-    s1, c1x, c1y = n1
-    s2, c2x, c2y = n2
-    M1 = np.array([[s1 * fx, s1 * sk, s1 * (cx - c1x)], [0.0, s1 * fy, s1 * (cy - c1y)], [0.0, 0.0, 1.0]])
-    M2 = np.array([[s2 * fx, 0.0, 0.0], [s2 * sk, s2 * fy, 0.0], [s2 * (cx - c2x), s2 * (cy - c2y), 1.0]])
-    return M2 @ Fn @ M1
+_NO_NORMALISATION = np.array([1.0, 0.0, 0.0, 1.0, 0.0, 0.0])
 
 
 def eight_point_rotation(uv1, uv2, K, options: EightPointOptions | None = None) -> RotationResult:
@@ -226,17 +219,29 @@ def eight_point_rotation(uv1, uv2, K, options: EightPointOptions | None = None) 
     n = uv1.shape[0]
     if n < 8:
         return failure(name, f"too few points: {n} < 8")
-    if opts.method == "opencv":
+    if opts.method == "qr":
+        # one compiled pass for the normalised system, LAPACK's QR, one compiled call for the rest
+        At, nm, _ = _kernels.design8(uv1, uv2, True)
+        if n < 9:
+            return failure(name, "degenerate configuration: 8-point conditioning 0", conditioning=0.0)
+        E, R, ang, status, cond = _kernels.eight_point_post(lapack.dgeqrf(At.T)[0], nm, K)
+        if not cond > opts.min_conditioning:
+            return failure(name, f"degenerate configuration: 8-point conditioning {cond:.3g}", conditioning=cond)
+        if status == 0:
+            return success_owned(name, R, n, {"conditioning": cond, "candidate_angles_deg": (ang[0], ang[1])})
+        R, angles = rotation_from_essential(E)
+    elif opts.method == "opencv":
         F, _ = cv2.findFundamentalMat(uv1, uv2, cv2.FM_8POINT)
         if F is None or F.shape != (3, 3):
             return failure(name, "degenerate configuration: OpenCV's 8-point returned no F")
-        E, cond = K.T @ F @ K, math.nan
+        E, cond = _kernels.essential_from_normalised(F, _NO_NORMALISATION, K), math.nan  # K^T F K
+        R, angles = rotation_from_essential(E)
     else:
-        Fn, n1, n2, cond = eight_point_normalised(uv1, uv2, method=opts.method)
+        Fn, nm, cond = eight_point_core(uv1, uv2, method=opts.method)
         if Fn is None or not cond > opts.min_conditioning:
             return failure(name, f"degenerate configuration: 8-point conditioning {cond:.3g}", conditioning=cond)
-        E = _essential_from_normalised(Fn, n1, n2, K)
-    R, angles = rotation_from_essential(E)
+        E = _kernels.essential_from_normalised(Fn, nm, K)
+        R, angles = rotation_from_essential(E)
     if R is None:
         return failure(name, "degenerate configuration: essential matrix of rank < 2", conditioning=cond)
     return success_owned(name, R, n, {"conditioning": cond, "candidate_angles_deg": angles})

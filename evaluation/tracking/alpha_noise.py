@@ -24,6 +24,7 @@ infinite.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -180,11 +181,32 @@ def alpha_with_sigma(tips_uv, R_cam_from_world, K, options: AlphaNoiseOptions | 
             d = _fold(a - base.alpha_deg)
             d = np.where(np.isfinite(d), d, 90.0)  # a sigma point off the plane: no information
             var += d**2 / 8.0
+    # The rounding lattice: the true tips lie anywhere in a box of +-sqrt(3) sigma_px (+-0.5 px) about the
+    # rounded ones. Where the box's corners give alphas tens of degrees apart (tips a few pixels apart near
+    # the horizontal plane, where their vertical difference is a fraction of a pixel), the sigma points
+    # above can still land on one branch and claim ~10 deg (seen: an 84 deg error with sigma 12 deg at
+    # 0.9 deg elevation on issue 14's converging NMAC). Alpha's spread over the box, as a uniform
+    # distribution over that range, is a floor on its variance; a corner off the plane means no information.
+    half = np.sqrt(3.0) * o.sigma_px
+    lo_a, hi_a = np.zeros(m), np.zeros(m)
+    for signs in itertools.product((-1.0, 1.0), repeat=4):
+        pt = flat + half * np.asarray(signs)
+        a = estimate_alpha(pt[:, :2], pt[:, 2:], None, K, R_level_from_cam=R_lc).alpha_deg
+        d = _fold(a - base.alpha_deg)
+        d = np.where(np.isfinite(d), d, 90.0)
+        lo_a, hi_a = np.minimum(lo_a, d), np.maximum(hi_a, d)
+    var = np.maximum(var, (hi_a - lo_a) ** 2 / 12.0)
     var += o.attitude_sigma_deg**2
     s = o.inflation * np.sqrt(np.maximum(var, o.min_sigma_deg**2))
     est = base.estimable & np.isfinite(s)
     s = np.where(est, s, np.inf)
-    unin = est & (s > o.max_sigma_deg)
+    # Alpha's information is the tips' vertical difference, at most span * sin|elevation| (alpha = 90 deg):
+    # below a quarter of the rounding quantum (2 sqrt(3) sigma_px = 1 px) the rounded tips resolve it only by
+    # the lattice's phase, whatever the sigma points say (thesis 1.2: tens of degrees of error below 1 deg of
+    # elevation; seen: errors of 60-84 deg claimed at 12 deg on the converging NMAC at 0.9 deg elevation
+    # with a 5 px span, where that difference is 0.08 px).
+    resolvable = span * np.abs(np.sin(np.radians(base.elevation_deg))) >= 0.5 * np.sqrt(3.0) * o.sigma_px
+    unin = est & ((s > o.max_sigma_deg) | ~resolvable)
     s = np.where(unin, np.inf, s)
     sigma[ok] = np.radians(s)
     r = reason[ok]

@@ -18,6 +18,7 @@ import pandas as pd
 from .encounters import (
     EncounterEvalOptions,
     alerts_from_p,
+    component_table,
     confusion_table,
     encounter_table,
     evaluate_encounter,
@@ -231,8 +232,21 @@ def _goals(enc: pd.DataFrame, steps: pd.DataFrame, conf: pd.DataFrame, runs: pd.
     return pd.DataFrame(rows)
 
 
+def _component_summary(comps: pd.DataFrame) -> pd.DataFrame:
+    """Mean square of each line-of-sight component's normalised error per (encounter, source), all bins."""
+    if comps is None or comps.empty:
+        return pd.DataFrame()
+    ms = [c for c in comps.columns if c.startswith("ms_")]
+    rows = []
+    for (enc, src), g in comps.groupby(["encounter", "source"], sort=False):
+        ww = g.steps.to_numpy(float)
+        rows.append({"encounter": enc, "role": g.role.iloc[0], "source": src,
+                     **{c[3:]: float(np.average(g[c], weights=ww)) for c in ms}})
+    return pd.DataFrame(rows)
+
+
 def write_report(out: Path, enc, bins, conf, goals, wing, tuning, notes, opts, suite_name, cmd,
-                 noise_tuned=False) -> Path:
+                 noise_tuned=False, comps=None) -> Path:
     lines = [f"# Tracking and collision risk on the encounter suite `{suite_name}` (issue 14)", "",
              f"Written by `{cmd}`. Every number below comes from the CSV files beside this report.", "",
              "## What the booklet says, and what we measure", "",
@@ -266,6 +280,10 @@ def write_report(out: Path, enc, bins, conf, goals, wing, tuning, notes, opts, s
                              "median_abs_ttc_err_s_last20s", "median_abs_miss_err_m_last20s", "anees", "anees_lo95",
                              "anees_hi95", "n_true_alert", "n_late_alert", "n_missed_alert", "n_false_alert",
                              "median_ttc_at_first_alert_s", "status"]), "",
+             "## Consistency by state component", "",
+             ("Mean square of each error over its own predicted sigma in the true line-of-sight frame (1 = honest; "
+              "per range bin, with the means that show a bias, in `consistency_components.csv`):"), "",
+             _md_table(_component_summary(comps)) if comps is not None and len(comps) else "(none)\n", "",
              "Per range bin: `range_bins.csv`; per step: `steps.csv.gz`; per run: `runs.csv`.", "",
              "![error vs range](fig_error_vs_range.png)", "", "![ANEES](fig_anees.png)", ""]
     if notes:
@@ -277,22 +295,32 @@ def write_report(out: Path, enc, bins, conf, goals, wing, tuning, notes, opts, s
     return f
 
 
-def tune_noise_scale(entries, opts: EncounterEvalOptions, scales) -> pd.DataFrame:
+def _evaluate_task(task):
+    """One encounter (a picklable unit for :func:`vsaa.fanout.run_tasks`): ``(entry, opts, dataset_dir,
+    detections)`` -> ``evaluate_encounter``'s (steps, runs, notes)."""
+    entry, o, ds_dir, det = task
+    return evaluate_encounter(entry, o, dataset_dir=ds_dir, detections=det)
+
+
+def tune_noise_scale(entries, opts: EncounterEvalOptions, scales, fanout=None) -> pd.DataFrame:
     """ANEES of the ground-truth tips sources on the tune encounters for each candidate noise scale.
 
     The pick is the scale whose ANEES is closest to the 6 of a consistent filter in the mean of
     ``|log(ANEES / 6)|`` over the tune encounters and the two ground-truth EKF sources.
     """
+    from vsaa.fanout import FanoutOptions, run_tasks
+
     tune = [e for e in entries if e.role == "tune"]
     rows = []
-    for sc in scales:
-        o = replace(opts, noise_scale=float(sc), sources=("gt_tips", "gt_tips_wing"))
-        for e in tune:
-            st, ru, _ = evaluate_encounter(e, o)
-            enc = encounter_table(st, ru, o)
-            for r in enc.itertuples():
-                rows.append({"noise_scale": float(sc), "encounter": e.name, "source": r.source, "anees": r.anees,
-                             "anees_lo95": r.anees_lo95, "anees_hi95": r.anees_hi95, "anis": r.anis})
+    # ANEES only: a few risk samples (p(NMAC) is not scored here)
+    tasks = [(e, replace(opts, noise_scale=float(sc), sources=("gt_tips", "gt_tips_wing"), risk_samples=10),
+              None, None) for sc in scales for e in tune]
+    results = run_tasks(_evaluate_task, tasks, fanout or FanoutOptions(progress=False), desc="noise scales",
+                        unit="encounter")
+    for (e, o, _, _), (st, ru, _) in zip(tasks, results):
+        for r in encounter_table(st, ru, o).itertuples():
+            rows.append({"noise_scale": float(o.noise_scale), "encounter": e.name, "source": r.source,
+                         "anees": r.anees, "anees_lo95": r.anees_lo95, "anees_hi95": r.anees_hi95, "anis": r.anis})
     df = pd.DataFrame(rows)
     if len(df):
         score = df.assign(d=np.abs(np.log(df.anees / 6.0))).groupby("noise_scale")["d"].mean()
@@ -302,8 +330,8 @@ def tune_noise_scale(entries, opts: EncounterEvalOptions, scales) -> pd.DataFram
 
 
 def run_track_benchmark(suite, out, opts: EncounterEvalOptions | None = None, *, bench_dir=None,
-                        only=None, noise_scales=None,
-                        command: str = "vsaa track-benchmark") -> tuple[list[Path], pd.DataFrame]:
+                        only=None, noise_scales=None, command: str = "vsaa track-benchmark",
+                        fanout=None) -> tuple[list[Path], pd.DataFrame]:
     """Evaluate every encounter of ``suite`` and write the report into ``out``.
 
     Parameters
@@ -320,6 +348,8 @@ def run_track_benchmark(suite, out, opts: EncounterEvalOptions | None = None, *,
     noise_scales : list of float or None
         Candidate ``noise_scale`` values, chosen on the tune encounters (:func:`tune_noise_scale`);
         None keeps ``opts.noise_scale``.
+    fanout : vsaa.fanout.FanoutOptions or None
+        Spread the encounters over local processes or a Dask cluster (default: serial).
 
     Returns
     -------
@@ -338,19 +368,24 @@ def run_track_benchmark(suite, out, opts: EncounterEvalOptions | None = None, *,
         entries = [e for e in entries if e.name in only]
     noise_tab = pd.DataFrame()
     if noise_scales:
-        noise_tab = tune_noise_scale(entries, opts, noise_scales)
+        noise_tab = tune_noise_scale(entries, opts, noise_scales, fanout)
         if len(noise_tab):
             opts = replace(opts, noise_scale=float(noise_tab.loc[noise_tab.chosen, "noise_scale"].iloc[0]))
         atomic_write_text(out / "tuning_noise_scale.csv", noise_tab.to_csv(index=False))
+    from vsaa.fanout import FanoutOptions, run_tasks
+
     all_steps, all_runs, notes = [], [], []
+    tasks = []
     for e in entries:
         ds_dir = det = None
         if bench_dir is not None:
             b = Path(bench_dir)
             ds_dir = b / "datasets" / e.name
             det = {p.parent.name: p for p in sorted((b / "detections").glob(f"*/{e.name}.csv"))} or None
-        log.info("track-benchmark: %s (%s)", e.name, e.role)
-        st, ru, nt = evaluate_encounter(e, opts, dataset_dir=ds_dir, detections=det)
+        tasks.append((e, opts, ds_dir, det))
+    results = run_tasks(_evaluate_task, tasks, fanout or FanoutOptions(progress=False), desc="track-benchmark",
+                        unit="encounter")
+    for (e, _, _, _), (st, ru, nt) in zip(tasks, results):
         all_steps.append(st)
         all_runs.append(ru)
         notes += [f"{e.name}: {n}" for n in nt]
@@ -376,7 +411,9 @@ def run_track_benchmark(suite, out, opts: EncounterEvalOptions | None = None, *,
     wing = wing_vs_plain(steps)
     goals = _goals(enc, steps, conf, runs)
     files = []
+    comps = component_table(steps)
     for name, df in (("encounters.csv", enc), ("range_bins.csv", bins), ("confusion.csv", conf),
+                     ("consistency_components.csv", comps),
                      ("runs.csv", runs), ("tuning.csv", tuning), ("wing_vs_plain.csv", wing), ("goals.csv", goals)):
         atomic_write_text(out / name, df.to_csv(index=False))
         files.append(out / name)
@@ -390,7 +427,7 @@ def run_track_benchmark(suite, out, opts: EncounterEvalOptions | None = None, *,
     atomic_write_text(out / "tracking.json", json.dumps(meta, indent=2, default=str))
     files.append(out / "tracking.json")
     files.append(write_report(out, enc, bins, conf, goals, wing, tuning, notes, opts, suite_name, command,
-                              noise_tuned=bool(len(noise_tab))))
+                              noise_tuned=bool(len(noise_tab)), comps=comps))
     return files, conf
 
 

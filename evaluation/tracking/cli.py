@@ -104,9 +104,11 @@ def register(subparsers, parents):
     p.add_argument("--risk-samples", type=int, default=300, help="Monte Carlo samples of p(NMAC) per step (300)")
     p.add_argument("--noise-scales", nargs="+", type=float, default=None, metavar="S",
                    help="candidate factors on the rounding sigmas, chosen on the tune encounters by ANEES "
-                        "(default: the built-in 2)")
+                        "(default: the built-in 1)")
     p.add_argument("--no-extend", action="store_true",
                    help="ground-truth sources use the scenario's frames only (default: extended to CPA - 1 s)")
+    p.add_argument("--workers", type=int, default=1, help="encounters in N local processes (Dask LocalCluster)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run the encounters on a Dask scheduler")
     p.set_defaults(func=run_track_benchmark)
 
 
@@ -316,8 +318,10 @@ def run_track_benchmark(args) -> int:
         cmd += f" --risk-samples {args.risk_samples}"
     if args.sources:
         cmd += " --sources " + " ".join(args.sources)
+    from vsaa.fanout import FanoutOptions
+    fan = FanoutOptions(workers=args.workers, scheduler=args.scheduler, progress=False)
     files, conf = _run(args.suite, out, opts, bench_dir=args.bench_dir, only=args.only,
-                       noise_scales=args.noise_scales, command=cmd)
+                       noise_scales=args.noise_scales, command=cmd, fanout=fan)
     if not getattr(args, "quiet", False):
         for f in files:
             print(f)

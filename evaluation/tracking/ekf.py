@@ -47,6 +47,7 @@ __all__ = [
     "alpha_function",
     "alpha_jacobian",
     "blended_size_measurement",
+    "broadside_direction_world",
     "camera_yaw_rad",
     "fold_half_turn_rad",
     "heading_blend_weight",
@@ -235,6 +236,14 @@ def _wing_g(Xc, w_c, fx, fy):
     return g, dg
 
 
+def _pinhole(Xc, fx, fy, cx, cy):
+    """Pixel of camera point ``Xc`` (3,) and its Jacobian d(u, v)/dXc (2, 3)."""
+    X, Y, Z = Xc
+    uv = np.array([fx * X / Z + cx, fy * Y / Z + cy])
+    A = np.array([[fx / Z, 0.0, -fx * X / Z**2], [0.0, fy / Z, -fy * Y / Z**2]])
+    return uv, A
+
+
 def measurement_function(x, R_cam_from_world, camera: Camera, wingspan_m: float = 11.0, *,
                          wing_dir_world=None) -> np.ndarray:
     """h(x): centroid pixel and image size predicted from the state.
@@ -247,10 +256,13 @@ def measurement_function(x, R_cam_from_world, camera: Camera, wingspan_m: float 
     camera : Camera
     wingspan_m : float
     wing_dir_world : (3,) ndarray or None
-        None: the size model of SPEC §7.3, ``s = fx b / range`` (a wing seen square-on). A unit wing
-        direction (NED; e.g. from alpha, see :func:`wing_direction_from_alpha`): ``s`` is the length of
-        the projected wing, ``b |A(X_c) R w|`` with ``A`` the pinhole Jacobian (first order in b/range),
-        which accounts for foreshortening when the wing is seen obliquely [reconstructed].
+        None: the size model of SPEC §7.3, ``s = fx b / range`` (a wing seen square-on) and the centroid
+        the projection of ``p``. A unit wing direction (NED; e.g. from alpha, see
+        :func:`wing_direction_from_alpha`): the two tips ``p +- (b/2) w`` are projected through the pinhole;
+        the centroid is the midpoint of the projected tips (as measured: the midpoint of the two tip
+        pixels, which sits up to ~2 px off the projection of ``p`` for a wing seen obliquely inside 100 m,
+        issue 14) and ``s`` their distance, which accounts for foreshortening and the perspective's
+        off-axis stretch [reconstructed].
 
     Returns
     -------
@@ -259,18 +271,21 @@ def measurement_function(x, R_cam_from_world, camera: Camera, wingspan_m: float 
     x = np.asarray(x, dtype=np.float64)
     R = np.asarray(R_cam_from_world, dtype=np.float64)
     b = x[6] if x.shape[0] == 7 else wingspan_m
+    fx, fy, cx, cy = camera.fx_px, camera.fy, camera.cx, camera.cy
     Xc = R @ x[:3]
     if wing_dir_world is None:
-        s = camera.fx_px * b / np.linalg.norm(x[:3])
-    else:
-        g, _ = _wing_g(Xc, R @ np.asarray(wing_dir_world, dtype=np.float64), camera.fx_px, camera.fy)
-        s = b * np.linalg.norm(g)
-    return np.array([camera.fx_px * Xc[0] / Xc[2] + camera.cx, camera.fy * Xc[1] / Xc[2] + camera.cy, s])
+        s = fx * b / np.linalg.norm(x[:3])
+        return np.array([fx * Xc[0] / Xc[2] + cx, fy * Xc[1] / Xc[2] + cy, s])
+    d = 0.5 * b * (R @ np.asarray(wing_dir_world, dtype=np.float64))
+    up, _ = _pinhole(Xc + d, fx, fy, cx, cy)
+    um, _ = _pinhole(Xc - d, fx, fy, cx, cy)
+    c = 0.5 * (up + um)
+    return np.array([c[0], c[1], np.linalg.norm(up - um)])
 
 
 def measurement_jacobian(x, R_cam_from_world, camera: Camera, wingspan_m: float = 11.0, *,
                          wing_dir_world=None) -> np.ndarray:
-    """Analytic Jacobian of :func:`measurement_function`, (3, len(x))."""
+    """Analytic Jacobian of :func:`measurement_function`, (3, len(x)) (the wing direction held fixed)."""
     x = np.asarray(x, dtype=np.float64)
     R = np.asarray(R_cam_from_world, dtype=np.float64)
     b = x[6] if x.shape[0] == 7 else wingspan_m
@@ -279,19 +294,25 @@ def measurement_jacobian(x, R_cam_from_world, camera: Camera, wingspan_m: float 
     X, Y, Z = Xc
     fx, fy = camera.fx_px, camera.fy
     H = np.zeros((3, x.shape[0]))
-    H[0, :3] = np.array([fx / Z, 0.0, -fx * X / Z**2]) @ R
-    H[1, :3] = np.array([0.0, fy / Z, -fy * Y / Z**2]) @ R
     if wing_dir_world is None:
+        H[0, :3] = np.array([fx / Z, 0.0, -fx * X / Z**2]) @ R
+        H[1, :3] = np.array([0.0, fy / Z, -fy * Y / Z**2]) @ R
         r = np.linalg.norm(p)
         H[2, :3] = -fx * b * p / r**3
         if x.shape[0] == 7:
             H[2, 6] = fx / r
-    else:
-        g, dg = _wing_g(Xc, R @ np.asarray(wing_dir_world, dtype=np.float64), fx, fy)
-        ng = np.linalg.norm(g)
-        H[2, :3] = b * (g / ng) @ dg @ R
-        if x.shape[0] == 7:
-            H[2, 6] = ng
+        return H
+    wc = R @ np.asarray(wing_dir_world, dtype=np.float64)
+    d = 0.5 * b * wc
+    up, Ap = _pinhole(Xc + d, fx, fy, camera.cx, camera.cy)
+    um, Am = _pinhole(Xc - d, fx, fy, camera.cx, camera.cy)
+    diff = up - um
+    s = np.linalg.norm(diff)
+    H[:2, :3] = 0.5 * (Ap + Am) @ R
+    H[2, :3] = (diff / s) @ (Ap - Am) @ R
+    if x.shape[0] == 7:  # d(tips)/db = +-(1/2) w
+        H[:2, 6] = 0.25 * (Ap - Am) @ wc
+        H[2, 6] = (diff / s) @ (0.5 * (Ap + Am) @ wc)
     return H
 
 
@@ -305,6 +326,23 @@ def _heading_terms(x, own_vel_ned_mps):
     dw = np.array([-np.cos(psi), -np.sin(psi), 0.0])
     dpsi = np.array([-vi[1] / h2, vi[0] / h2]) if h2 > 0 else np.zeros(2)
     return w, dw, dpsi, h2
+
+
+def broadside_direction_world(p_ned_m):
+    """Unit wing direction (NED) of a wings-level wing seen square-on: horizontal and perpendicular to the
+    line of sight ``p`` (3,). None when the line of sight is (nearly) vertical, where it is undefined.
+
+    The ``"broadside"`` size model projects this wing through the pinhole (:func:`measurement_function` with
+    ``wing_dir_world``): unlike ``fx b / |p|`` it keeps the off-axis stretch of the perspective projection,
+    ``1 / cos^2`` of the angle off the optical axis for a wing along the image radius (13 % at 20 deg off
+    axis, where issue 14's oblique encounters sit), and leaves only the wing's unknown foreshortening
+    (heading) unmodelled.
+    """
+    p = np.asarray(p_ned_m, dtype=np.float64)
+    h = np.hypot(p[0], p[1])
+    if not h > 1e-6 * max(np.linalg.norm(p), 1e-12):
+        return None
+    return np.array([-p[1] / h, p[0] / h, 0.0])
 
 
 def heading_sigma_rad(x, P, own_vel_ned_mps) -> float:
@@ -334,15 +372,17 @@ def wing_direction_from_state(x, own_vel_ned_mps) -> np.ndarray:
 
 
 def blended_size_measurement(x, R_cam_from_world, camera: Camera, wingspan_m: float, wing_dir_world,
-                             weight: float):
+                             weight: float, base_dir_world=None):
     """h(x) and H of the ``"wing"`` size model [reconstructed].
 
-    ``s = (1 - lam) fx b / |p| + lam b |A(X_c) R w|``: the plain size model blended with the projected
+    ``h = (1 - lam) h_plain + lam h_wing`` (centroid and size): the plain model blended with the projected
     length of a wing along ``w`` (from the state's heading before the update, see
     :func:`wing_direction_from_state`) by ``lam`` = ``weight`` (:func:`heading_blend_weight`). The wing
     direction is held fixed within an update: a size does not inform the heading (near a broadside wing
     the size is flat in the heading, and letting it pull the velocity was seen to wreck the track); the
     heading's own uncertainty enters the size noise instead (:meth:`IntruderEKF.update`).
+    ``base_dir_world`` (e.g. :func:`broadside_direction_world`) replaces the plain model by the projected
+    wing along that direction (the ``"broadside"`` base: off-axis-correct).
 
     Returns
     -------
@@ -350,20 +390,18 @@ def blended_size_measurement(x, R_cam_from_world, camera: Camera, wingspan_m: fl
     H : (3, len(x)) ndarray
     """
     lam = float(weight)
-    z0 = measurement_function(x, R_cam_from_world, camera, wingspan_m)
-    H0 = measurement_jacobian(x, R_cam_from_world, camera, wingspan_m)
+    z0 = measurement_function(x, R_cam_from_world, camera, wingspan_m, wing_dir_world=base_dir_world)
+    H0 = measurement_jacobian(x, R_cam_from_world, camera, wingspan_m, wing_dir_world=base_dir_world)
     if lam <= 0.0:
         return z0, H0
     z1 = measurement_function(x, R_cam_from_world, camera, wingspan_m, wing_dir_world=wing_dir_world)
     H1 = measurement_jacobian(x, R_cam_from_world, camera, wingspan_m, wing_dir_world=wing_dir_world)
-    z, H = z0.copy(), H0.copy()
-    z[2] = (1 - lam) * z0[2] + lam * z1[2]
-    H[2] = (1 - lam) * H0[2] + lam * H1[2]
-    return z, H
+    return (1 - lam) * z0 + lam * z1, (1 - lam) * H0 + lam * H1
 
 
 def size_heading_derivative(x, R_cam_from_world, camera: Camera, wingspan_m: float, own_vel_ned_mps) -> float:
-    """d(projected wing length)/d(heading) at the state (px/rad), for the heading's share of the size noise."""
+    """d(projected wing length)/d(heading) at the state (px/rad), for the heading's share of the size noise
+    (the two-tip projection of :func:`measurement_function`)."""
     x = np.asarray(x, dtype=np.float64)
     R = np.asarray(R_cam_from_world, dtype=np.float64)
     b = x[6] if x.shape[0] == 7 else wingspan_m
@@ -371,11 +409,11 @@ def size_heading_derivative(x, R_cam_from_world, camera: Camera, wingspan_m: flo
     if h2 < 1e-6:
         return 0.0
     Xc = R @ x[:3]
-    X, Y, Z = Xc
-    fx, fy = camera.fx_px, camera.fy
-    g, _ = _wing_g(Xc, R @ w, fx, fy)
-    A = np.array([[fx / Z, 0.0, -fx * X / Z**2], [0.0, fy / Z, -fy * Y / Z**2]])
-    return float(b * (g / np.linalg.norm(g)) @ A @ R @ dw)
+    d = 0.5 * b * (R @ w)
+    up, Ap = _pinhole(Xc + d, camera.fx_px, camera.fy, camera.cx, camera.cy)
+    um, Am = _pinhole(Xc - d, camera.fx_px, camera.fy, camera.cx, camera.cy)
+    diff = up - um
+    return float((diff / np.linalg.norm(diff)) @ (Ap + Am) @ (0.5 * b * (R @ dw)))
 
 
 def wing_direction_from_alpha(alpha_rad: float, R_cam_from_world) -> np.ndarray:
@@ -490,7 +528,8 @@ class IntruderEKF:
 
     # -- initialisation -----------------------------------------------------------------------------
     def initialise(self, z, R_cam_from_world, *, own_vel_ned_mps=None, alpha_rad=None,
-                   wing_dir_world=None, alpha_sigma_rad: float | None = None) -> InitResult:
+                   wing_dir_world=None, alpha_sigma_rad: float | None = None,
+                   broadside: bool = False) -> InitResult:
         """Initialise from one measurement: direction from the centroid ray, range from the size.
 
         Parameters
@@ -511,6 +550,9 @@ class IntruderEKF:
         alpha_sigma_rad : float or None
             Standard deviation of ``alpha_rad`` (default ``options.sigma_alpha_deg``); it sets the spread of
             the heading prior.
+        broadside : bool
+            Without ``wing_dir_world``: range from the ``"broadside"`` size model (a wing perpendicular to the
+            ray, projected through the pinhole; :func:`broadside_direction_world`) instead of ``fx b / s``.
 
         Returns
         -------
@@ -531,6 +573,8 @@ class IntruderEKF:
         d_c = q / nq
         R_wc = R_cw.T
         d_w = R_wc @ d_c
+        if wing_dir_world is None and broadside:
+            wing_dir_world = broadside_direction_world(d_w)
         if wing_dir_world is None:
             r0 = cam.fx_px * b / s
         else:  # s = b |g(d_c)| / r  (g scales as 1 / depth)
@@ -618,7 +662,8 @@ class IntruderEKF:
         self.K = K
 
     def update(self, z, R_cam_from_world, wing_dir_world=None, *, size_model: str = "range",
-               own_vel_ned_mps=None, R=None, heading_weight_max: float = 1.0) -> UpdateResult:
+               own_vel_ned_mps=None, R=None, heading_weight_max: float = 1.0,
+               wing_base: str = "range") -> UpdateResult:
         """Measurement update with ``z = [u_px, v_px, size_px]`` (NaN anywhere = missed detection).
 
         Parameters
@@ -628,22 +673,32 @@ class IntruderEKF:
         wing_dir_world : (3,) ndarray or None
             A given wing direction: the foreshortened size model of :func:`measurement_function`
             (``size_model`` must then be ``"range"``).
-        size_model : {'range', 'wing'}
-            ``'wing'``: the wing direction from the state's heading, blended with the plain model by the
-            heading's certainty (:func:`blended_size_measurement`); needs ``own_vel_ned_mps``.
+        size_model : {'range', 'broadside', 'wing'}
+            ``'range'``: ``s = fx b / |p|`` (SPEC §7.3). ``'broadside'``: a wings-level wing perpendicular to
+            the line of sight projected through the pinhole (:func:`broadside_direction_world`; its direction
+            is recomputed from each iterate, its change with ``p`` is left out of ``H``: the pinhole Jacobian
+            annihilates it to first order). ``'wing'``: the wing direction from the state's heading, blended
+            with the plain model by the heading's certainty (:func:`blended_size_measurement`); needs
+            ``own_vel_ned_mps``.
         own_vel_ned_mps : (3,) array_like or None
         R : (3, 3) ndarray or None
             Measurement covariance of this step (default ``self.R``).
         heading_weight_max : float
             Cap on the wing model's blend weight (0 = the plain model; see :func:`run_tracker`, which
             holds it at 0 until alpha has informed the heading).
+        wing_base : {'range', 'broadside'}
+            The plain model the ``'wing'`` model blends with.
 
         Returns
         -------
         UpdateResult
         """
-        if size_model not in ("range", "wing"):
-            raise ValueError(f"size_model: {size_model!r} is not known; allowed: range, wing")
+        if size_model not in ("range", "broadside", "wing"):
+            raise ValueError(f"size_model: {size_model!r} is not known; allowed: range, broadside, wing")
+        if wing_base not in ("range", "broadside"):
+            raise ValueError(f"wing_base: {wing_base!r} is not known; allowed: range, broadside")
+        if size_model == "broadside" and wing_dir_world is not None:
+            raise ValueError("wing_dir_world: give either a wing direction or size_model='broadside', not both")
         if size_model == "wing" and wing_dir_world is not None:
             raise ValueError("wing_dir_world: give either a wing direction or size_model='wing', not both")
         Rm = self.R if R is None else np.asarray(R, dtype=np.float64)
@@ -662,7 +717,12 @@ class IntruderEKF:
                 Rm[2, 2] += (lam * ds * heading_sigma_rad(self.x, self.P, v_own)) ** 2
 
             def model(xx, R_cw):
-                return blended_size_measurement(xx, R_cw, self.camera, b0, w_dir, lam)
+                base = broadside_direction_world(xx[:3]) if wing_base == "broadside" else None
+                return blended_size_measurement(xx, R_cw, self.camera, b0, w_dir, lam, base)
+        elif size_model == "broadside":
+            def model(xx, R_cw):
+                w_b = broadside_direction_world(xx[:3])
+                return self.hx(xx, R_cw, w_b), self.HJacobian(xx, R_cw, w_b)
         else:
             def model(xx, R_cw):
                 return self.hx(xx, R_cw, wing_dir_world), self.HJacobian(xx, R_cw, wing_dir_world)

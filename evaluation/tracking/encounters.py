@@ -25,8 +25,11 @@ Measurement sources (:data:`SOURCES`):
     The automatic chain on rendered frames (``evaluation.tracking.io.measurements_from_frames``: the
     direction engineer's wingtip extraction), when the scenario's dataset has frames; the wing model.
 ``auto_det:<method>``
-    A detector's candidates (``vsaa detect`` CSV of the benchmark: the highest-scoring declared candidate
-    per frame, nearest the previous one), centroid and size only; the plain size model.
+    The automatic chain detection + wingtips: a detector's candidates (``vsaa detect`` CSV of the
+    benchmark), the wingtips extracted inside each frame's best declared detection window
+    (:func:`evaluation.detection.chain.measurements_from_detections`; a frame whose window gives no
+    trustworthy tips is a missed measurement); the wing model with alpha from those tips. The truth (and
+    the closest approach) is the rendered dataset's own scenario (``metadata.json``).
 
 Monte Carlo: the ground-truth sources run ``runs`` seeds per encounter (the scenario's seed + k: new
 intruder attitude jitter, acceleration noise and own turbulence); rendered data is one run.
@@ -100,10 +103,9 @@ class EncounterEvalOptions:
         Relative size noise added to the rounding noise (default 0.02: the 1 deg attitude jitter changes
         the projected span by up to ~2 % of the span).
     noise_scale : float
-        Factor on the rounding sigmas of centroid and size (tuned on the tune encounters): rounding errors
-        of a slowly moving target are correlated from frame to frame, which white noise of the nominal
-        ``1/sqrt(12)`` px understates. Default 2 (the pick of ``vsaa track-benchmark --noise-scales`` on the
-        tune encounters, see ``tracking.md``).
+        Factor on the rounding sigmas of centroid and size (``vsaa track-benchmark --noise-scales`` picks it
+        on the tune encounters). Default 1: the rounding itself, now that its frame-to-frame correlation is
+        modelled (``decorrelation_max_s``); the earlier 1.5-2 stood in for that correlation.
     alert_probability, alert_persistence_s : float
         The alert rule (:class:`~.risk.RiskOptions`): p(NMAC) >= p for >= the persistence.
     horizon_s : float
@@ -131,6 +133,25 @@ class EncounterEvalOptions:
         At most one alpha update per this interval (default 0.5 s: the jitter's correlation time).
     reinit_after_gated : int
         Re-initialise a track after this many consecutive gated measurements (default 5).
+    plain_size_model : {'broadside', 'range'}
+        The size model of ``gt_tips`` / ``auto_det`` and the base the wing model blends with. Default
+        'broadside' (the wing perpendicular to the line of sight, projected through the pinhole): SPEC §7.3's
+        ``fx b / range`` drops the perspective's off-axis stretch, 1/cos^2 of the angle off axis, which was
+        the main cause of the 15 % range errors and ANEES of 30+ on the oblique encounters (tracking.md).
+    size_rounding_factor : float
+        Rounding sigma of the size in units of ``noise_scale / sqrt(12)`` px: sqrt(2) (default) = the two tips'
+        rounding errors independent (the lattice phase is drawn per run, ``random_lattice_phase``); 2 = opposed
+        (a wing centred on a pixel boundary).
+    random_lattice_phase : bool
+        Draw the pixel lattice's sub-pixel phase per Monte Carlo run (default True; see
+        :func:`tips_measurements`). Off, the suite's head-on encounters sit on a pixel boundary of the centre
+        column in every run: the runs then share one rounding pattern and are not independent samples for
+        the ANEES band.
+    decorrelation_max_s : float
+        Pixel rounding is a sawtooth, correlated over the time the image takes to move one pixel: each
+        measurement's rounding variance is multiplied by that correlation length in frames, at most this
+        long and at most the track's age (:func:`~.track.run_tracker` ``decorrelation_max``). Default 10 s;
+        0 = white rounding noise.
     sources : tuple of str
         Which sources to run (subset of :data:`SOURCES`; ``auto_*`` only where data exist).
     seed : int
@@ -145,7 +166,7 @@ class EncounterEvalOptions:
     attitude_sigma_deg: float = 1.0
     alpha_inflation: float = 1.5
     size_sigma_rel: float = 0.02
-    noise_scale: float = 2.0
+    noise_scale: float = 1.0
     alert_probability: float = 0.3
     alert_persistence_s: float = 1.0
     horizon_s: float = 30.0
@@ -158,6 +179,10 @@ class EncounterEvalOptions:
     alpha_max_sigma_deg: float = 15.0
     alpha_min_interval_s: float = 0.5
     reinit_after_gated: int = 5
+    plain_size_model: str = "broadside"
+    size_rounding_factor: float = float(np.sqrt(2.0))
+    random_lattice_phase: bool = True
+    decorrelation_max_s: float = 10.0
     sources: tuple = SOURCES
     seed: int = 0
 
@@ -167,11 +192,16 @@ class EncounterEvalOptions:
         bad = [s for s in self.sources if s not in SOURCES]
         if bad:
             raise ValueError(f"sources: {bad} are not known; allowed: {', '.join(SOURCES)}")
-        for name in ("stop_before_cpa_s", "accel_psd_floor", "attitude_sigma_deg", "size_sigma_rel"):
+        if self.plain_size_model not in ("broadside", "range"):
+            raise ValueError(f"plain_size_model: {self.plain_size_model!r} is not allowed; expected 'broadside' or "
+                             "'range'")
+        for name in ("stop_before_cpa_s", "accel_psd_floor", "attitude_sigma_deg", "size_sigma_rel",
+                     "decorrelation_max_s"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"{name}: {v!r} is not allowed; expected a finite number >= 0")
-        for name in ("horizon_s", "alert_lead_s", "mono_window_s", "wingspan_m", "noise_scale"):
+        for name in ("horizon_s", "alert_lead_s", "mono_window_s", "wingspan_m", "noise_scale",
+                     "size_rounding_factor"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: {v!r} is not allowed; expected a finite number > 0")
@@ -346,9 +376,16 @@ def encounter_truth(scenario: Scenario, *, seed: int | None = None, extend_to_cp
                                         "attitude_jitter_deg": sc.intruder.attitude_jitter_deg})
 
 
-def tips_measurements(tips_uv):
-    """Rounded tips -> ``z = [u, v, size]`` (centroid = midpoint of the rounded tips) and the rounded tips."""
-    t = np.round(np.asarray(tips_uv, dtype=np.float64))
+def tips_measurements(tips_uv, lattice_offset_px=None):
+    """Rounded tips -> ``z = [u, v, size]`` (centroid = midpoint of the rounded tips) and the rounded tips.
+
+    ``lattice_offset_px`` (2,): the pixel lattice's sub-pixel phase, ``round(tips + o) - o`` (None = 0). The
+    Monte Carlo runs draw it per run: a real encounter's phase is arbitrary, while the suite's head-on
+    encounters sit exactly on a pixel boundary of the centre column, where every run would round alike
+    (centroid error 0, span error twice a tip's) and the runs would not be independent samples.
+    """
+    off = np.zeros(2) if lattice_offset_px is None else np.asarray(lattice_offset_px, dtype=np.float64).reshape(2)
+    t = np.round(np.asarray(tips_uv, dtype=np.float64) + off) - off
     z = np.column_stack([t.mean(axis=1), np.linalg.norm(t[:, 1] - t[:, 0], axis=1)])
     bad = ~np.all(np.isfinite(z), axis=1) | (z[:, 2] <= 0)
     z[bad] = np.nan
@@ -396,12 +433,25 @@ def _tracker_options(o: EncounterEvalOptions, truth: EncounterTruth, z) -> tuple
     if q is None:
         q = max(truth.info.get("accel_noise_mps2", 0.0) ** 2 / 100.0, o.accel_psd_floor)
     rounding = o.noise_scale / np.sqrt(12.0)
-    topt = TrackerOptions(alpha_init_max_sigma_deg=min(10.0, o.alpha_max_sigma_deg), wingspan_m=o.wingspan_m, wingspan_sigma_m=o.wingspan_sigma_m,
-                          wingspan_consider=True, accel_psd_m2ps3=q, sigma_uv_px=rounding / np.sqrt(2.0),
-                          sigma_size_px=rounding * np.sqrt(2.0))
+    # centroid = mean of two rounded tips: 1/24 px^2 per axis when their rounding errors are independent;
+    # size = their distance: the difference of the two errors, 1/6 px^2 when independent, up to 1/3 px^2
+    # when opposed (a wing centred on a pixel boundary: every head-on encounter of the suite, where the
+    # span's error is twice one tip's and the centroid's is zero). ``size_rounding_factor`` 2 = opposed.
+    sig_uv = rounding / np.sqrt(2.0)
+    sig_sr = rounding * o.size_rounding_factor
+    topt = TrackerOptions(alpha_init_max_sigma_deg=min(10.0, o.alpha_max_sigma_deg), wingspan_m=o.wingspan_m,
+                          wingspan_sigma_m=o.wingspan_sigma_m, wingspan_consider=True, accel_psd_m2ps3=q,
+                          sigma_uv_px=sig_uv, sigma_size_px=sig_sr)
     size = np.asarray(z)[:, 2]
-    sig_s = np.sqrt((rounding * np.sqrt(2.0)) ** 2 + (o.size_sigma_rel * np.nan_to_num(size)) ** 2)
+    sig_s = np.sqrt(sig_sr**2 + (o.size_sigma_rel * np.nan_to_num(size)) ** 2)
     return topt, sig_s
+
+
+def _decorrelation_factor(t_s, o: EncounterEvalOptions) -> float:
+    """``decorrelation_max_s`` in frames of this sequence (>= 1; 1 = white rounding noise)."""
+    if o.decorrelation_max_s <= 0 or len(t_s) < 2:
+        return 1.0
+    return max(1.0, o.decorrelation_max_s / float(np.median(np.diff(t_s))))
 
 
 def _run_ekf(truth, z, tips, o: EncounterEvalOptions, *, size_model: str, risk: RiskOptions):
@@ -415,7 +465,8 @@ def _run_ekf(truth, z, tips, o: EncounterEvalOptions, *, size_model: str, risk: 
     out = run_tracker(truth.t_s, z, truth.R_cam_from_world, truth.camera, own_vel_ned_mps=truth.own_vel_ned_mps,
                       alpha_rad=alpha, alpha_sigma_rad=alpha_sig, sigma_size_px=sig_s, size_model=size_model,
                       alpha_min_interval_s=o.alpha_min_interval_s, reinit_after_gated=o.reinit_after_gated,
-                      options=topt, risk_options=risk)
+                      wing_base=o.plain_size_model, decorrelation_max=_decorrelation_factor(truth.t_s, o), options=topt,
+                      risk_options=risk)
     return out, alpha_sig
 
 
@@ -473,7 +524,7 @@ def evaluate_run(truth: EncounterTruth, source: str, run: int, o: EncounterEvalO
         rng_m, tcpa, miss, p = _bauer(truth, z, o)
         nan = np.full(n, np.nan)
         return _steps_frame(truth, z, label, run, rng_m, nan, tcpa, miss, p, nan, nan)
-    size_model = "wing" if source in ("gt_tips_wing", "auto_tips") else "range"
+    size_model = "wing" if source in ("gt_tips_wing", "auto_tips", "auto_det") else o.plain_size_model
     out, alpha_sig = _run_ekf(truth, z, tips if size_model == "wing" else None, o, size_model=size_model, risk=risk)
     init = out.initialised
     e = out.x[:, :6] - truth.x_true
@@ -482,9 +533,60 @@ def evaluate_run(truth: EncounterTruth, source: str, run: int, o: EncounterEvalO
         nees[init] = np.einsum("ni,nij,nj->n", e[init], np.linalg.inv(out.P[init][:, :6, :6]), e[init])
     extra = {"status": out.reason,
              "alpha_sigma_deg": np.degrees(alpha_sig) if alpha_sig is not None else np.nan,
-             "alpha_status": out.alpha_status, "alpha_nis": out.alpha_nis, "heading_weight": out.heading_weight}
+             "alpha_status": out.alpha_status, "alpha_nis": out.alpha_nis, "heading_weight": out.heading_weight,
+             **los_normalised_errors(truth.x_true, out.x[:, :6], out.P[:, :6, :6])}
     return _steps_frame(truth, z, label, run, out.range_m, out.range_sigma_m, out.tcpa_s, out.miss_m, out.p_nmac,
                         nees, out.nis, extra)
+
+
+LOS_COMPONENTS = ("range", "cross_h", "cross_v", "range_rate", "cross_h_rate", "cross_v_rate")
+
+
+def los_normalised_errors(x_true, x_est, P) -> dict:
+    """Each state error over its own predicted sigma, in the true line-of-sight frame (range, horizontal and
+    vertical cross-range, and their rates): ``{"z_<component>": (N,) ndarray}`` (NaN before initialisation).
+
+    Where ANEES is off, this says which component's error the covariance misjudges (mean square ~1 when
+    honest; a mean far from 0 is a bias), e.g. per range bin (:func:`component_table`).
+    """
+    x_true, x_est, P = (np.asarray(a, dtype=np.float64) for a in (x_true, x_est, P))
+    p = x_true[:, :3]
+    d = p / np.linalg.norm(p, axis=1, keepdims=True)
+    a = np.cross(d, [0.0, 0.0, 1.0])
+    na = np.linalg.norm(a, axis=1, keepdims=True)
+    a = np.where(na > 1e-9, a / np.where(na > 1e-9, na, 1.0), [1.0, 0.0, 0.0])
+    c = np.cross(d, a)
+    T3 = np.stack([d, a, c], 1)  # (N, 3, 3): rows = range, horizontal cross, vertical cross
+    e = x_est - x_true
+    el = np.concatenate([np.einsum("nij,nj->ni", T3, e[:, :3]), np.einsum("nij,nj->ni", T3, e[:, 3:6])], 1)
+    T = np.zeros((len(p), 6, 6))
+    T[:, :3, :3] = T3
+    T[:, 3:, 3:] = T3
+    var = np.einsum("nij,njk,nik->ni", T, P, T)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        zz = el / np.sqrt(var)
+    return {f"z_{k}": zz[:, i] for i, k in enumerate(LOS_COMPONENTS)}
+
+
+def component_table(steps: pd.DataFrame) -> pd.DataFrame:
+    """Per encounter, source and true-range bin: mean square and mean of each line-of-sight component's
+    normalised error (:func:`los_normalised_errors`) beside the ANEES: the per-component consistency."""
+    cols = [f"z_{k}" for k in LOS_COMPONENTS]
+    s = steps.dropna(subset=["nees"])
+    if s.empty or not set(cols) <= set(s.columns):
+        return pd.DataFrame()
+    labels = [f"{int(a)}-{'inf' if not np.isfinite(b) else int(b)} m" for a, b in itertools.pairwise(RANGE_BINS_M)]
+    s = s.assign(range_bin=pd.cut(s["true_range_m"], RANGE_BINS_M, labels=labels, right=False))
+    rows = []
+    for key, g in s.groupby(["encounter", "role", "source", "range_bin"], observed=True):
+        r = dict(zip(("encounter", "role", "source", "range_bin"), key))
+        r.update(steps=len(g), nees_mean=float(g.nees.mean()))
+        for k in LOS_COMPONENTS:
+            v = g[f"z_{k}"]
+            r[f"ms_{k}"] = float(np.nanmean(v**2))
+            r[f"mean_{k}"] = float(np.nanmean(v))
+        rows.append(r)
+    return pd.DataFrame(rows)
 
 
 def run_summary(steps: pd.DataFrame, truth: EncounterTruth, o: EncounterEvalOptions, probability=None,
@@ -506,33 +608,19 @@ def run_summary(steps: pd.DataFrame, truth: EncounterTruth, o: EncounterEvalOpti
 
 
 # ------------------------------------------------------------------------------------------------------
-def _auto_det_measurements(csv_path, frames) -> np.ndarray:
-    """Detector candidates -> one ``[u, v, size]`` per frame: declared candidates, nearest the previous pick
-    (the highest score when there is none)."""
-    df = pd.read_csv(csv_path)
-    need = {"frame", "u", "v", "size_px", "score", "detected"}
-    if not need <= set(df.columns):
-        raise ValueError(f"{csv_path}: detections need columns {sorted(need)}; found {list(df.columns)}")
-    df = df[df["detected"].astype(int) == 1]
-    z = np.full((len(frames), 3), np.nan)
-    prev = None
-    by = {int(f): g for f, g in df.groupby("frame")}
-    for i, f in enumerate(frames):
-        g = by.get(int(f))
-        if g is None or len(g) == 0:
-            continue
-        uv = g[["u", "v"]].to_numpy(dtype=float)
-        j = int(np.argmin(np.hypot(*(uv - prev).T))) if prev is not None else int(np.argmax(g["score"].to_numpy()))
-        r = g.iloc[j]
-        if not (np.isfinite(r["size_px"]) and r["size_px"] > 0):
-            continue
-        z[i] = [r["u"], r["v"], r["size_px"]]
-        prev = z[i, :2]
-    return z
+def _dataset_scenario(ds, fallback: Scenario) -> Scenario:
+    """The scenario the dataset was rendered from (its ``metadata.json``), else ``fallback``: a suite file may
+    have changed since the render, and the closest approach must be the rendered encounter's."""
+    from vsaa.scenario import parse_scenario
+
+    data = ds.metadata.get("scenario")
+    if not isinstance(data, dict):
+        return fallback
+    return parse_scenario(data, source=f"{ds.root}/metadata.json")
 
 
 def _dataset_truth(dataset_dir, scenario, o: EncounterEvalOptions):
-    """Truth of a rendered dataset's frames (its own groundtruth.csv; CPA from the scenario model)."""
+    """Truth of a rendered dataset's frames (its own groundtruth.csv; CPA from the rendered scenario model)."""
     from vsaa.dataset import Dataset
 
     from .io import dataset_inputs
@@ -541,7 +629,7 @@ def _dataset_truth(dataset_dir, scenario, o: EncounterEvalOptions):
     inp = dataset_inputs(ds)
     if inp.x_true is None:
         raise ValueError(f"{dataset_dir}: the dataset has no intruder ground truth")
-    full = encounter_truth(scenario, extend_to_cpa=False)
+    full = encounter_truth(_dataset_scenario(ds, scenario), extend_to_cpa=False)
     gt = ds.groundtruth.sort_values("frame").reset_index(drop=True)
     tips = gt[["left_u", "left_v", "right_u", "right_v"]].to_numpy(dtype=np.float64, copy=True).reshape(-1, 2, 2)
     keep = inp.t_s <= full.t_cpa_s - o.stop_before_cpa_s + 1e-9
@@ -550,8 +638,21 @@ def _dataset_truth(dataset_dir, scenario, o: EncounterEvalOptions):
                         np.full(keep.sum(), np.nan), gt["elevation_deg"].to_numpy(float)[keep],
                         gt["alpha_true_deg"].to_numpy(float)[keep], full.t_cpa_s, full.miss_m,
                         full.miss_horizontal_m, full.miss_vertical_m, full.nmac, ds.camera,
-                        {**full.info, "dataset": str(ds.root)})
+                        {**full.info, "dataset": str(ds.root), "frames_rendered": len(gt)})
     return ds, tr, keep
+
+
+def _auto_det_tips(ds, csv_path, keep):
+    """Detector CSV -> wingtips inside each frame's best declared detection window
+    (:func:`evaluation.detection.chain.measurements_from_detections`), restricted to ``keep``."""
+    from evaluation.detection.chain import measurements_from_detections
+
+    df = pd.read_csv(csv_path)
+    need = {"frame", "u", "v", "size_px", "score", "detected"}
+    if not need <= set(df.columns):
+        raise ValueError(f"{csv_path}: detections need columns {sorted(need)}; found {list(df.columns)}")
+    m, reasons = measurements_from_detections(ds, df)
+    return m.z[keep], m.tips_uv[keep], [r for r, k in zip(reasons, keep) if k]
 
 
 def evaluate_encounter(entry: SuiteEntry, o: EncounterEvalOptions, *, dataset_dir=None, detections=None):
@@ -580,7 +681,9 @@ def evaluate_encounter(entry: SuiteEntry, o: EncounterEvalOptions, *, dataset_di
     for r in range(o.runs if gt_sources else 0):
         truth = encounter_truth(entry.scenario, seed=entry.scenario.seed + r, extend_to_cpa=o.extend_to_cpa,
                                 stop_before_cpa_s=o.stop_before_cpa_s)
-        z, tips = tips_measurements(truth.tips_uv)
+        off = (np.random.default_rng([entry.scenario.seed, r, 14]).uniform(-0.5, 0.5, 2) if o.random_lattice_phase
+               else None)
+        z, tips = tips_measurements(truth.tips_uv, off)
         for src in gt_sources:
             st = evaluate_run(truth, src, r, o, z=z, tips=tips)
             steps.append(st)
@@ -592,21 +695,35 @@ def evaluate_encounter(entry: SuiteEntry, o: EncounterEvalOptions, *, dataset_di
             notes.append("auto_tips: no rendered frames for this scenario (run `vsaa benchmark` first)")
         else:
             from .io import measurements_from_frames
-            ds, truth, keep = _dataset_truth(dataset_dir, entry.scenario, o)
-            m = measurements_from_frames(ds)
-            st = evaluate_run(truth, "auto_tips", 0, o, z=m.z[keep], tips=m.tips_uv[keep])
-            steps.append(st)
-            runs.append(run_summary(st, truth, o))
+            try:  # a dataset still being rendered (frames missing) says so instead of stopping the suite
+                ds, truth, keep = _dataset_truth(dataset_dir, entry.scenario, o)
+                m = measurements_from_frames(ds)
+            except (ValueError, OSError, KeyError) as exc:
+                notes.append(f"auto_tips: the rendered dataset could not be read ({exc})")
+            else:
+                st = evaluate_run(truth, "auto_tips", 0, o, z=m.z[keep], tips=m.tips_uv[keep])
+                st["measurement_reason"] = np.where(np.isfinite(m.z[keep, 0]), "ok", "no_tips")
+                steps.append(st)
+                runs.append(run_summary(st, truth, o))
     if "auto_det" in o.sources:
         if not detections:
             notes.append("auto_det: no detector output for this scenario")
         elif not have_ds:
             notes.append("auto_det: detections given but no rendered dataset (its ground truth) beside them")
         else:
-            ds, truth, keep = _dataset_truth(dataset_dir, entry.scenario, o)
+            try:
+                ds, truth, keep = _dataset_truth(dataset_dir, entry.scenario, o)
+            except (ValueError, OSError, KeyError) as exc:
+                notes.append(f"auto_det: the rendered dataset could not be read ({exc})")
+                detections = {}
             for method, path in sorted(detections.items()):
-                z = _auto_det_measurements(path, truth.frame)
-                st = evaluate_run(truth, "auto_det", 0, o, z=z, tips=None, source_label=f"auto_det:{method}")
+                try:
+                    z, tips, reasons = _auto_det_tips(ds, path, keep)
+                except (ValueError, OSError, KeyError) as exc:
+                    notes.append(f"auto_det:{method}: could not be read ({exc})")
+                    continue
+                st = evaluate_run(truth, "auto_det", 0, o, z=z, tips=tips, source_label=f"auto_det:{method}")
+                st["measurement_reason"] = reasons
                 steps.append(st)
                 runs.append(run_summary(st, truth, o))
     steps_df = pd.concat(steps, ignore_index=True) if steps else pd.DataFrame()
@@ -685,8 +802,16 @@ def encounter_table(steps: pd.DataFrame, runs: pd.DataFrame, o: EncounterEvalOpt
                                                        "correct_no_alert", "not_tracked")},
             "median_ttc_at_first_alert_s": float(ru.ttc_at_first_alert_s.median()) if ru.alerted.any() else np.nan,
             "status": "tracked" if tracked else f"not tracked: {int(ru.measured_frames.max())} measured frames "
-                                                f"(< {o.min_measurements})"})
+                                                f"(< {o.min_measurements})" + _why_missed(st)})
     return pd.DataFrame(rows)
+
+
+def _why_missed(st: pd.DataFrame) -> str:
+    """``; frames without a measurement: reason x count, ...`` for the automatic sources (else '')."""
+    if "measurement_reason" not in st or st.measurement_reason.isna().all():
+        return ""
+    vc = st.loc[st.measurement_reason != "ok", "measurement_reason"].value_counts()
+    return "; missed frames: " + ", ".join(f"{k} x{v}" for k, v in vc.items()) if len(vc) else ""
 
 
 def confusion_table(runs: pd.DataFrame) -> pd.DataFrame:

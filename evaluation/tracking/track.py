@@ -101,14 +101,14 @@ def _check_inputs(t, z, R):
         raise ValueError(f"z: size_px must be > 0 (row {int(np.argmax(bad))} has {z[np.argmax(bad), 2]!r})")
 
 
-SIZE_MODELS = ("range", "wing", "wing_alpha")
+SIZE_MODELS = ("range", "broadside", "wing", "wing_alpha")
 
 
 def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=None, own_acc_ned_mps2=None,
                 alpha_rad=None, alpha_sigma_rad=None, sigma_size_px=None, use_alpha_init: bool = False,
                 use_alpha_update: bool = False,
                 size_model: str = "range", alpha_min_interval_s: float = 0.0, reinit_after_gated: int = 0,
-                alpha_evidence: int = 0,
+                alpha_evidence: int = 0, wing_base: str = "range", decorrelation_max: float = 1.0,
                 options: TrackerOptions | None = None, risk_options: RiskOptions | None = None,
                 compute_risk: bool = True) -> TrackOutput:
     """Filter a whole sequence.
@@ -135,8 +135,11 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
         None = ``options.sigma_size_px``.
     use_alpha_init, use_alpha_update : bool
         Use alpha for the velocity-direction prior at initialisation / as a measurement (NIS-gated).
-    size_model : {'range', 'wing', 'wing_alpha'}
-        'range': ``s = fx b / range`` (SPEC §7.3). 'wing' (issue 14): the projected length of a wings-level
+    size_model : {'range', 'broadside', 'wing', 'wing_alpha'}
+        'range': ``s = fx b / range`` (SPEC §7.3). 'broadside' (issue 14): a wings-level wing perpendicular to
+        the line of sight projected through the pinhole, which keeps the perspective's off-axis stretch that
+        ``fx b / range`` drops (13 % at 20 deg off axis; see
+        :func:`~evaluation.tracking.ekf.broadside_direction_world`). 'wing' (issue 14): the projected length of a wings-level
         wing perpendicular to the *state's* heading, blended with 'range' by how well that heading is known
         (:func:`~evaluation.tracking.ekf.blended_size_measurement`); alpha, when given, informs the heading
         through NIS-gated updates with its own sigma (init and update are then implied), so the model
@@ -152,6 +155,18 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
         included) have been accepted in the current track. Default 0: the track's own heading may drive the
         foreshortening (on the suite, requiring 2 accepted alphas lost most of the wing model's gain on the
         oblique encounters and did not cure the converging NMAC near the horizon; see tracking.md).
+    wing_base : {'range', 'broadside'}
+        The plain model that 'wing' blends with (and initialises from).
+    decorrelation_max : float
+        >= 1. Pixel rounding is not white noise: the error of a coordinate moving by ``d`` px per frame is a
+        sawtooth that stays correlated for ~``1 / d`` frames, so treating each frame as independent
+        over-counts the information by that factor where the image moves slowly (long range, a steady
+        bearing). The rounding share of each measurement variance (``options.sigma_uv_px``,
+        ``options.sigma_size_px``; the rest of ``sigma_size_px`` is left alone) is multiplied by
+        ``clip(1 / d, 1, decorrelation_max)`` with ``d`` the predicted per-frame change of that coordinate
+        (u, v, size) from the previous posterior, and by at most the track's age in frames (a coordinate
+        frozen for the whole track carries one frame's worth of information). Default 1: off (white
+        rounding noise).
     reinit_after_gated : int
         > 0: after this many consecutive gated measurements the track is dropped and re-initialised from
         the next measurement (reason ``"reinit"``); 0 (default) never.
@@ -197,6 +212,8 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
         if s_sig.shape != (n,) or np.any(~(s_sig > 0)) or not np.all(np.isfinite(s_sig)):
             raise ValueError(f"sigma_size_px: expected ({n},) finite values > 0, got shape {s_sig.shape}")
     u_in = own_acceleration_inputs(t, own_vel_ned_mps, own_acc_ned_mps2)
+    if not (np.isfinite(decorrelation_max) and decorrelation_max >= 1):
+        raise ValueError(f"decorrelation_max: {decorrelation_max!r} is not allowed; expected a finite number >= 1")
 
     ekf = IntruderEKF(camera, options)
     risk = RiskAssessor(risk_options or RiskOptions(), ekf.dim_x)
@@ -218,15 +235,19 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
     n_gated = 0
     ever_init = False
     n_alpha_ok = 0
+    k_init = 0
     for k in range(n):
         if reinit_after_gated > 0 and n_gated >= reinit_after_gated:
             ekf = IntruderEKF(camera, options)
             R0 = ekf.R.copy()
             n_gated = 0
             last_alpha_t = -np.inf
+        ekf.R = R0.copy()  # per-step R (size sigma, decorrelation) starts from the options' one
         if sigma_size_px is not None:
-            ekf.R = R0.copy()
             ekf.R[2, 2] = s_sig[k] ** 2
+        z_prev = None
+        if decorrelation_max > 1 and ekf.initialised and k > 0:
+            z_prev = ekf.hx(ekf.x, R[k - 1])
         wing = None
         if size_model == "wing_alpha" and np.isfinite(alpha[k]):
             wing = wing_direction_from_alpha(alpha[k], R[k])
@@ -235,7 +256,9 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
             if use_alpha_init and alpha is not None and np.isfinite(alpha[k]) and a_sig[k] <= a_init_max:
                 a0 = alpha[k]
             res = ekf.initialise(z[k], R[k], own_vel_ned_mps=v_own[k], alpha_rad=a0, wing_dir_world=wing,
-                                 alpha_sigma_rad=a_sig[k] if a0 is not None else None)
+                                 alpha_sigma_rad=a_sig[k] if a0 is not None else None,
+                                 broadside=size_model == "broadside" or (size_model == "wing" and
+                                                                        wing_base == "broadside"))
             if not res.ok:
                 continue
             n_alpha_ok = 0
@@ -243,16 +266,28 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
                 last_alpha_t = t[k]
                 n_alpha_ok = 1
             reason[k] = "reinit" if ever_init else "init"
+            k_init = k
             ever_init = True
             updated[k] = True
             alpha_status[k] = "init" if a0 is not None else "none"
         else:
             ekf.predict(t[k] - t[k - 1], u_in[k - 1])
+            if z_prev is not None and (R[k] @ ekf.x[:3])[2] > 1e-6:
+                step_px = np.abs(ekf.hx(ekf.x, R[k]) - z_prev)
+                # a coordinate frozen for the whole track carries one frame's worth of information in all:
+                # the correlation length is at most the track's age
+                f = np.clip(1.0 / np.maximum(step_px, 1e-12), 1.0, min(decorrelation_max, max(k - k_init, 1)))
+                base = np.diag(ekf.R).copy()
+                rnd = np.diag(R0).copy()
+                ekf.R = np.diag(base + rnd * (f - 1.0))
             if size_model == "wing":
                 # optionally wait for alpha before trusting the track's heading for the foreshortening
                 cap = 1.0 if (alpha is None or n_alpha_ok >= alpha_evidence) else 0.0
-                res = ekf.update(z[k], R[k], size_model="wing", own_vel_ned_mps=v_own[k], heading_weight_max=cap)
+                res = ekf.update(z[k], R[k], size_model="wing", own_vel_ned_mps=v_own[k], heading_weight_max=cap,
+                                 wing_base=wing_base)
                 heading_w[k] = ekf.last_heading_weight
+            elif size_model == "broadside":
+                res = ekf.update(z[k], R[k], size_model="broadside")
             else:
                 res = ekf.update(z[k], R[k], wing)
             reason[k] = res.reason

@@ -1,0 +1,399 @@
+"""Compiled per-pixel passes of the detectors (numba, ``cache=True``; issue 13 speed).
+
+Each kernel fuses a chain of whole-frame NumPy operations (each a pass over the frame and a new
+temporary) into one pass, with the same float32 operations in the same order, so the results are the
+NumPy results bit for bit (the tests compare them with the NumPy expressions they replace):
+
+- :func:`ring_response` -- the SZTAKI blob filter ``core / n_core - (outer - core) / n_ring`` of every
+  core from one integral image (:func:`integral_padded`, reflected border as ``cv2.boxFilter``): for
+  the sky ``max_k |r_k| / d_k`` inside the sky mask, for the terrain change ``max_k r_k``. On a uint8
+  frame the sums are exact integers, i.e. ``cv2.boxFilter``'s values; on the float change image the
+  float64 integral may differ from OpenCV's sliding double sums in the last bit of the float32 result;
+- :func:`change_integral` -- the terrain change (how far a pixel leaves the ``[min, max]`` range of the
+  registered previous frame, fused with that dilation/erosion) written into the padded frame, and its
+  integral image (``cv2.integral``'s order of sums): what ``copyMakeBorder`` + ``cv2.integral`` give;
+- :func:`masked_change` -- the same change from a dilated and an eroded previous frame (small frames);
+- :func:`terrain_score` -- the clutter-normalised terrain score merged with the sky score;
+- :func:`or_below_line` -- the pixels below the horizon line added to a mask;
+- :func:`sparse_local_maxima` -- the peaks of a masked score map among its few pixels above a threshold
+  (what ``cv2.dilate`` + comparison gives, without the whole-frame passes).
+
+Loops run over rows and, inside a row, from index 0 (LLVM then knows the indices are non-negative and
+vectorises; numba's negative-index wrap-around otherwise costs ~30x).
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+__all__ = ["change_integral", "integral_padded", "masked_change", "or_below_line", "ring_geometry", "ring_response", "sparse_local_maxima",
+           "terrain_score"]
+
+
+@nb.njit(cache=True, nogil=True)
+def _masked_change(gray, hi, lo, valid, out):
+    H, W = gray.shape
+    zero = np.float32(0.0)
+    for v in range(H):
+        g, h, l_, m, o = gray[v], hi[v], lo[v], valid[v], out[v]
+        for u in range(W):
+            a = g[u] - h[u]
+            b = l_[u] - g[u]
+            x = (max(zero, a)) + (max(zero, b))
+            o[u] = x if m[u] else zero
+
+
+def masked_change(gray, hi, lo, valid, out=None):
+    """``where(valid, max(gray - hi, 0) + max(lo - gray, 0), 0)`` (float32, one pass).
+
+    Parameters
+    ----------
+    gray, hi, lo : (H, W) float32 ndarrays
+        The frame, the dilated and the eroded registered previous frame.
+    valid : (H, W) bool or uint8 ndarray
+
+    Returns
+    -------
+    (H, W) float32 ndarray
+    """
+    if out is None:
+        out = np.empty_like(gray)
+    _masked_change(gray, hi, lo, valid, out)
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def _terrain_score(best, busy, valid, struct, sky_score, noise, k, out):
+    H, W = best.shape
+    zero = np.float32(0.0)
+    for v in range(H):
+        b, y, m, s, sk, o = best[v], busy[v], valid[v], struct[v], sky_score[v], out[v]
+        for u in range(W):
+            x = b[u] / (noise + k * y[u])
+            t = x if m[u] else zero
+            o[u] = t if s[u] else sk[u]
+
+
+def terrain_score(best, busy, valid, struct, sky_score, noise, k, out=None):
+    """``where(struct, where(valid, best / (noise + k * busy), 0), sky_score)`` (float32, one pass)."""
+    if out is None:
+        out = np.empty_like(best)
+    _terrain_score(best, busy, valid, struct, sky_score, np.float32(noise), np.float32(k), out)
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def _sparse_peaks(score, mask, vs, us, r):
+    H, W = score.shape
+    keep = np.zeros(vs.shape[0], np.bool_)
+    for i in range(vs.shape[0]):
+        v, u = vs[i], us[i]
+        s = score[v, u]
+        ok = True
+        for a in range(max(0, v - r), min(H, v + r + 1)):
+            row, mrow = score[a], mask[a]
+            for b in range(max(0, u - r), min(W, u + r + 1)):
+                x = row[b] if mrow[b] else np.float32(0.0)
+                if x > s:
+                    ok = False
+                    break
+            if not ok:
+                break
+        keep[i] = ok
+    return keep
+
+
+def sparse_local_maxima(score, masks, threshold, *, radius_px=3, max_count=50, dense_fraction=0.02):
+    """:func:`.base.local_maxima` of ``where(mask, score, 0)`` per mask, visiting only the pixels above ``threshold``.
+
+    A pixel is a peak when it is above ``threshold`` (``threshold >= 0``) and no pixel of the masked map in
+    its (2r+1)^2 neighbourhood (inside the frame) is larger: exactly what ``cv2.dilate`` + comparison
+    gives. Where more than ``dense_fraction`` of the frame is above the threshold the dense version runs.
+
+    Parameters
+    ----------
+    score : (H, W) float32 ndarray
+    masks : (H, W) bool ndarray, or a tuple of them (the score is scanned once for all)
+
+    Returns
+    -------
+    vs, us : (M,) int ndarrays, by decreasing score (ties in raster order), at most ``max_count``; a list
+    of such pairs, one per mask, when ``masks`` is a tuple.
+    """
+    import cv2
+
+    from .base import local_maxima
+
+    if threshold < 0:
+        raise ValueError(f"threshold: {threshold!r}; expected >= 0 (masked-out pixels are 0)")
+    many = isinstance(masks, tuple)
+    above = score > np.float32(threshold)
+    if not many:
+        above &= masks                     # one mask: only its pixels are scanned
+    masks = masks if many else (masks,)
+    pts = cv2.findNonZero(above.view(np.uint8))
+    out = []
+    for mask in masks:
+        if pts is None:
+            out.append((np.zeros(0, np.intp), np.zeros(0, np.intp)))
+            continue
+        us, vs = pts[:, 0, 0].astype(np.intp), pts[:, 0, 1].astype(np.intp)
+        inside = mask[vs, us]
+        vs, us = vs[inside], us[inside]
+        if len(vs) > dense_fraction * score.size:
+            masked = np.where(mask, score, np.float32(0.0)).astype(np.float32)
+            out.append(local_maxima(masked, threshold, radius_px=radius_px, max_count=max_count))
+            continue
+        keep = _sparse_peaks(score, mask, vs, us, int(radius_px))
+        vs, us = vs[keep], us[keep]
+        s = score[vs, us]
+        order = np.argsort(-s, kind="stable")[:max_count]
+        out.append((vs[order], us[order]))
+    return out if many else out[0]
+
+
+@nb.njit(cache=True, nogil=True)
+def _or_below_line(mask, uu, vv):
+    H, W = mask.shape
+    zero = np.float32(0.0)
+    for v in range(H):
+        m = mask[v]
+        c = vv[v]
+        for u in range(W):
+            if uu[u] + c <= zero:
+                m[u] = True
+
+
+def or_below_line(mask, uu, vv):
+    """``mask |= uu[None, :] + vv[:, None] <= 0`` in place (float32 sums, one pass, no temporaries).
+
+    Parameters
+    ----------
+    mask : (H, W) bool ndarray
+    uu : (W,) float32 ndarray
+    vv : (H,) float32 ndarray
+    """
+    _or_below_line(mask, np.asarray(uu, np.float32), np.asarray(vv, np.float32))
+    return mask
+
+
+# -- centre-surround box sums from one integral image ---------------------------------------------------
+def ring_geometry(cores, pad):
+    """Padding and box offsets of the blob filter's boxes for :func:`ring_response` (BORDER_REFLECT).
+
+    A (h, w) box at pixel (v, u) covers rows ``v - h // 2 .. v - h // 2 + h - 1`` (``cv2.boxFilter``'s
+    default anchor), columns likewise. Returns ``(top, bottom, left, right)`` padding and a (K, 8) int64
+    array: per core, the integral-image row/column offsets ``y0, y1, x0, x1`` of the core box, then of its
+    surround box, relative to the padded pixel.
+    """
+    boxes = []
+    for ch, cw in cores:
+        ch, cw = int(ch), int(cw)
+        boxes.append(((ch, cw), (ch + 2 * pad, cw + 2 * pad)))
+    top = max(h // 2 for b in boxes for h, _ in b)
+    bottom = max(h - 1 - h // 2 for b in boxes for h, _ in b)
+    left = max(w // 2 for b in boxes for _, w in b)
+    right = max(w - 1 - w // 2 for b in boxes for _, w in b)
+    geo = np.zeros((len(boxes), 8), np.int64)
+    for k, b in enumerate(boxes):
+        for j, (h, w) in enumerate(b):
+            geo[k, 4 * j:4 * j + 4] = (top - h // 2, top - h // 2 + h, left - w // 2, left - w // 2 + w)
+    return (top, bottom, left, right), geo
+
+
+@nb.njit(cache=True, nogil=True)
+def _ring_row(a0, a1, b0, b1, g, nc, nr, dk, absolute, first, o):
+    # one row, one core: a*/b* are the four integral rows of the core / surround box
+    cx0, cx1, sx0, sx1 = g[2], g[3], g[6], g[7]
+    Wo = o.shape[0]
+    a00, a01, a10, a11 = a0[cx0:cx0 + Wo], a0[cx1:cx1 + Wo], a1[cx0:cx0 + Wo], a1[cx1:cx1 + Wo]
+    b00, b01, b10, b11 = b0[sx0:sx0 + Wo], b0[sx1:sx1 + Wo], b1[sx0:sx0 + Wo], b1[sx1:sx1 + Wo]
+    for j in range(Wo):
+        c = np.float32(a11[j] - a01[j] - a10[j] + a00[j])
+        s = np.float32(b11[j] - b01[j] - b10[j] + b00[j])
+        r = c / nc - (s - c) / nr
+        if absolute:
+            r = abs(r) / dk
+        if first or r > o[j]:
+            o[j] = r
+
+
+@nb.njit(cache=True, nogil=True)
+def _ring(I, geo, n_core, n_ring, d, mask, absolute, step, Wfull, out):
+    K = geo.shape[0]
+    Ho, Wo = out.shape
+    zero = np.float32(0.0)
+    if step == 1:
+        for v in range(Ho):
+            o = out[v]
+            for k in range(K):
+                g = geo[k]
+                _ring_row(I[v + g[0]], I[v + g[1]], I[v + g[4]], I[v + g[5]], g, n_core[k], n_ring[k], d[k],
+                          absolute, k == 0, o)
+            if absolute:
+                m = mask[v]
+                for j in range(Wo):
+                    if not m[j]:
+                        o[j] = zero
+        return
+    # strided sample (the noise estimate): the sampled rows in full (contiguous, vectorised), every
+    # step-th column kept
+    tmp = np.empty(Wfull, np.float32)
+    for i in range(Ho):
+        v = i * step
+        for k in range(K):
+            g = geo[k]
+            _ring_row(I[v + g[0]], I[v + g[1]], I[v + g[4]], I[v + g[5]], g, n_core[k], n_ring[k], d[k],
+                      absolute, k == 0, tmp)
+        o = out[i]
+        for j in range(Wo):
+            o[j] = tmp[j * step]
+        if absolute:
+            for j in range(Wo):
+                if not mask[v, j * step]:
+                    o[j] = zero
+
+
+def integral_padded(img, padding, border=None):
+    """Integral image of ``img`` padded by ``(top, bottom, left, right)`` (BORDER_REFLECT by default).
+
+    uint8 gives exact integer sums (int32 while they fit, else float64); float32 gives float64.
+    """
+    import cv2
+
+    t, b, l_, r = padding
+    p = cv2.copyMakeBorder(img, t, b, l_, r, cv2.BORDER_REFLECT if border is None else border)
+    if img.dtype == np.uint8 and 255.0 * p.size < 2 ** 31:
+        return cv2.integral(p, sdepth=cv2.CV_32S)
+    return cv2.integral(p, sdepth=cv2.CV_64F)
+
+
+def ring_response(I, geo, n_core, n_ring, shape, *, d=None, mask=None, step=1, out=None):
+    """Blob-filter response ``core / n_core - (outer - core) / n_ring`` of every core from one integral image.
+
+    Parameters
+    ----------
+    I : integral image from :func:`integral_padded` with :func:`ring_geometry`'s padding
+    geo : (K, 8) int64 ndarray from :func:`ring_geometry`
+    n_core, n_ring : (K,) sequences of float
+    shape : (H, W) of the frame
+    d : (K,) sequence of float or None
+        With ``d``: ``|response_k| / d_k`` (the sky score), maximum over k, 0 outside ``mask``.
+        Without: the maximum over k of the signed response (the terrain change filter).
+    mask : (H, W) bool ndarray (with ``d``)
+    step : int
+        Every ``step``-th row and column only (the noise sample).
+
+    Returns
+    -------
+    (ceil(H / step), ceil(W / step)) float32 ndarray
+    """
+    H, W = shape
+    Ho, Wo = -(-H // step), -(-W // step)
+    if out is None:
+        out = np.empty((Ho, Wo), np.float32)
+    absolute = d is not None
+    dd = np.asarray(d if absolute else np.ones(len(geo)), np.float32)
+    mm = mask if absolute else np.ones((1, 1), np.bool_)
+    _ring(I, geo, np.asarray(n_core, np.float32), np.asarray(n_ring, np.float32), dd, mm, absolute, int(step), int(W),
+          out)
+    return out
+
+
+
+# -- the terrain change image and its integral in two passes -------------------------------------------
+@nb.njit(cache=True, nogil=True)
+def _change_padded(gray, prev, valid, r, top, left, out):
+    H, W = gray.shape
+    zero = np.float32(0.0)
+    big = np.float32(np.inf)
+    # column max / min rows with r sentinels each side (the frame's outside is ignored, as by cv2.dilate)
+    pmax = np.full(W + 2 * r, -big, np.float32)
+    pmin = np.full(W + 2 * r, big, np.float32)
+    hi = np.empty(W, np.float32)
+    lo = np.empty(W, np.float32)
+    cmax, cmin = pmax[r:r + W], pmin[r:r + W]
+    for v in range(H):
+        a0, a1 = max(0, v - r), min(H, v + r + 1)
+        row = prev[a0]
+        for u in range(W):
+            cmax[u] = row[u]
+            cmin[u] = row[u]
+        for a in range(a0 + 1, a1):
+            row = prev[a]
+            for u in range(W):
+                cmax[u] = max(cmax[u], row[u])
+                cmin[u] = min(cmin[u], row[u])
+        for u in range(W):
+            hi[u] = pmax[u]
+            lo[u] = pmin[u]
+        for d in range(1, 2 * r + 1):
+            smax, smin = pmax[d:d + W], pmin[d:d + W]
+            for u in range(W):
+                hi[u] = max(hi[u], smax[u])
+                lo[u] = min(lo[u], smin[u])
+        g, m = gray[v], valid[v]
+        o = out[top + v, left:left + W]
+        for u in range(W):
+            x = max(g[u] - hi[u], zero) + max(lo[u] - g[u], zero)
+            o[u] = x if m[u] else zero
+
+
+@nb.njit(cache=True, nogil=True)
+def _integral64(p, out):
+    # cv2.integral's order: a running row sum added to the row above
+    Hp, Wp = p.shape
+    for x in range(Wp + 1):
+        out[0, x] = 0.0
+    for y in range(Hp):
+        above, cur, src = out[y], out[y + 1], p[y]
+        cur[0] = 0.0
+        s = 0.0
+        for x in range(Wp):
+            s += np.float64(src[x])
+            cur[x + 1] = above[x + 1] + s
+
+
+def change_integral(gray, prev, valid, change_px, padding):
+    """Integral image of the reflected-padded terrain change, in two passes (float64, ``cv2.integral``'s values).
+
+    The change is ``where(valid, max(gray - dilate(prev), 0) + max(erode(prev) - gray, 0), 0)`` with a
+    (2 change_px + 1)^2 square (OpenCV's dilation/erosion border: the outside is ignored), written
+    straight into the padded frame; the BORDER_REFLECT padding is copied in; the integral follows.
+
+    Parameters
+    ----------
+    gray, prev : (H, W) float32 ndarrays
+        The frame and the registered previous frame.
+    valid : (H, W) bool ndarray
+    change_px : int
+    padding : (top, bottom, left, right) from :func:`ring_geometry`
+
+    Returns
+    -------
+    (H + top + bottom + 1, W + left + right + 1) float64 ndarray
+    """
+    t, b, l_, r = padding
+    H, W = gray.shape
+    if min(H, W) <= max(t, b, l_, r):
+        import cv2
+
+        change = masked_change(gray, cv2.dilate(prev, np.ones((2 * change_px + 1,) * 2, np.uint8)),
+                               cv2.erode(prev, np.ones((2 * change_px + 1,) * 2, np.uint8)), valid)
+        return integral_padded(change, padding)
+    p = np.empty((H + t + b, W + l_ + r), np.float32)
+    _change_padded(gray, prev, valid, int(change_px), t, l_, p)
+    # BORDER_REFLECT (fedcba|abcdef|fedcba): rows, then columns (corners follow)
+    if t:
+        p[:t, l_:l_ + W] = p[2 * t - 1:t - 1:-1, l_:l_ + W]
+    if b:
+        p[t + H:, l_:l_ + W] = p[t + H - 1:t + H - 1 - b:-1, l_:l_ + W]
+    if l_:
+        p[:, :l_] = p[:, 2 * l_ - 1:l_ - 1:-1]
+    if r:
+        p[:, l_ + W:] = p[:, l_ + W - 1:l_ + W - 1 - r:-1]
+    out = np.empty((p.shape[0] + 1, p.shape[1] + 1), np.float64)
+    _integral64(p, out)
+    return out
+

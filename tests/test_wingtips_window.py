@@ -1,0 +1,205 @@
+"""Wingtips inside a detection window (evaluation.direction.window; issue 13), on real renders: the
+FlightGear fixtures and a tiny Blender render of a faint Cessna against haze at the micro camera's pixel
+scale; and the chain's "no silent garbage" rule (evaluation.detection.chain)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from evaluation.direction.window import WindowOptions, extract_wingtips_in_window, wing_line_extent
+from evaluation.direction.wingtips import FAILURE_REASONS, ExtractOptions, extract_wingtips
+
+ROOT = Path(__file__).resolve().parents[1]
+FIX = ROOT / "tests" / "fixtures"
+
+# 160x100 at the focal length of wvga_70 (537 px): a crop of the micro camera's view; flat world, sky
+# with haze; head-on Cessna 172P passing 30 m above at 900 / 720 / 540 m (spans 6.7 / 8.4 / 11.2 px).
+FAINT = """
+kind = "encounter"
+name = "faint-cessna"
+seed = 7
+[camera]
+preset = "wvga_70"
+width_px = 160
+height_px = 100
+hfov_deg = 16.93
+[own]
+kind = "straight"
+altitude_m = 300.0
+speed_mps = 30.0
+duration_s = 20.0
+[intruder]
+speed_mps = 60.0
+[intruder.cpa]
+t_cpa_s = 11.5
+miss_distance_m = 30.0
+miss_angle_deg = 0.0
+rel_heading_deg = 180.0
+[frames]
+start_s = 1.5
+step = 200
+count = 3
+[render]
+samples = 4
+[scene]
+terrain = "none"
+haze = 0.6
+"""
+
+
+def _tip_error_px(res, row) -> float:
+    """Larger of the two tip errors (pixels), tips matched in the better order."""
+    t = np.array([[row.left_u, row.left_v], [row.right_u, row.right_v]])
+    a, b = np.asarray(res.left_uv), np.asarray(res.right_uv)
+    e1 = max(np.hypot(*(a - t[0])), np.hypot(*(b - t[1])))
+    e2 = max(np.hypot(*(a - t[1])), np.hypot(*(b - t[0])))
+    return float(min(e1, e2))
+
+
+def _centre(row):
+    return np.array([(row.left_u + row.right_u) / 2, (row.left_v + row.right_v) / 2])
+
+
+@pytest.fixture(scope="module")
+def faint(tmp_path_factory):
+    pytest.importorskip("bpy")
+    from vsaa.dataset import Dataset
+    d = tmp_path_factory.mktemp("faint")
+    (d / "faint.toml").write_text(FAINT)
+    proc = subprocess.run([sys.executable, "-m", "vsaa.cli", "render", str(d / "faint.toml"), "--out", str(d / "ds"),
+                           "--no-progress", "-q"], capture_output=True, text=True, cwd=ROOT, check=False)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return Dataset.open(d / "ds")
+
+
+def test_encounter_fixture_tips_from_a_rough_detection():
+    """FlightGear render (480x270, spans 38-52 px): a detection 1 px off with a size 20 % small gives tips
+    within a few pixels and the span within 10 %."""
+    from vsaa.dataset import Dataset
+    ds = Dataset.open(FIX / "encounter")
+    gt = ds.groundtruth.set_index("frame")
+    ok = 0
+    for f in ds.frames:
+        row = gt.loc[int(f)]
+        r = extract_wingtips_in_window(ds.read_frame(int(f)), _centre(row) + [1.0, -1.0], 0.8 * row.span_px)
+        assert r.reason in FAILURE_REASONS
+        if r.ok:
+            ok += 1
+            assert abs(r.span_px - row.span_px) / row.span_px < 0.10, (f, r.span_px, row.span_px)
+            assert _tip_error_px(r, row) < 3.5
+    assert ok >= 3
+
+
+def test_faint_cessna_against_haze(faint):
+    """The full-frame extractor's window (as the chain used it) finds nothing on any of the three faint
+    frames; the detection window gives tips on the clearest one, and every tip it gives is close (at
+    8 px the faint wing's end may be lost in the haze: up to ~20 % short)."""
+    gt = faint.groundtruth.set_index("frame")
+    new_ok, old_ok = [], []
+    for f in faint.frames:
+        row = gt.loc[int(f)]
+        img = faint.read_frame(int(f))
+        c, size = _centre(row), float(row.span_px)
+        half = int(np.clip(2 * size + 8, 8, 48))
+        old = extract_wingtips(img, roi_centre_uv=c, options=ExtractOptions(roi_half_px=half,
+                                                                             max_roi_half_px=min(192, 4 * half)))
+        old_ok.append(old.ok)
+        r = extract_wingtips_in_window(img, c, size)
+        assert r.reason in FAILURE_REASONS
+        if r.ok:
+            new_ok.append(int(f))
+            assert abs(r.span_px - row.span_px) / row.span_px < 0.25, (f, r.span_px, row.span_px)
+            assert _tip_error_px(r, row) < 2.5
+    assert not any(old_ok)
+    assert 2 in new_ok            # the 11 px frame: one wing is lost in the haze, mirrored about the root
+
+
+def test_no_tips_on_empty_sky(faint):
+    """A window on empty hazy sky (no aircraft) is a reasoned failure, not tips of noise."""
+    img = faint.read_frame(0)
+    for u, v in ((25, 25), (130, 25), (25, 75), (130, 75)):
+        for size in (3.0, 6.0, 12.0):
+            r = extract_wingtips_in_window(img, (u, v), size)
+            assert not r.ok and r.reason in FAILURE_REASONS and np.isnan(r.span_px)
+
+
+def test_flyover_windows_rarely_give_tips():
+    """Intruder-free FlightGear frames (752x480, sky, ridge, city): almost every window is refused with a
+    reason; what passes is what a detector's false alarm would hand over (the chain's business)."""
+    from vsaa.dataset import Dataset
+    ds = Dataset.open(FIX / "flyover")
+    img = ds.read_frame(0)
+    n = ok = 0
+    for v in range(40, 460, 60):
+        for u in range(40, 720, 60):
+            r = extract_wingtips_in_window(img, (u, v), 4.0)
+            n += 1
+            ok += r.ok
+            assert r.reason in FAILURE_REASONS
+    assert ok / n < 0.1
+
+
+def test_line_filter_follows_a_faint_wing():
+    """A 12-px line at 4 noise units per pixel (below the 4.5-unit pixel threshold) beside a bright
+    fuselage is followed to its ends (eight noise draws; at 3 noise units of profile threshold one draw
+    in eight may stop short or run on)."""
+    errs = []
+    for seed in range(8):
+        rng = np.random.default_rng(seed)
+        img = rng.normal(0.0, 1.0, (41, 41))
+        img[20, 14:26] += 4.0          # u = 14..25: ends at the pixel edges 13.5 and 25.5
+        img[20, 19:21] += 20.0         # the fuselage
+        a, b, snr = wing_line_extent(img, (19.5, 20.0), 10.0, k=3.0)
+        assert snr > 6 and abs(a[1] - 20) < 1 and abs(b[1] - 20) < 1
+        errs.append(max(abs(a[0] - 13.5), abs(b[0] - 25.5)))
+    assert np.median(errs) <= 0.75 and sorted(errs)[-2] <= 1.0, errs    # 7 of 8 draws within 1 px
+
+
+def test_window_validation():
+    img = np.zeros((50, 50, 3), np.uint8)
+    with pytest.raises(ValueError, match="centre_uv"):
+        extract_wingtips_in_window(img, (np.nan, 3), 4.0)
+    with pytest.raises(ValueError, match="centre_uv"):
+        extract_wingtips_in_window(img, (80, 3), 4.0)
+    with pytest.raises(ValueError, match="size_px"):
+        extract_wingtips_in_window(img, (20, 20), 0.0)
+    with pytest.raises(ValueError, match="k_low"):
+        WindowOptions(k_low=5.0, k_high=4.0)
+    with pytest.raises(TypeError):
+        WindowOptions(bogus=1)
+    with pytest.raises(TypeError, match="WindowOptions"):
+        extract_wingtips_in_window(img, (20, 20), 4.0, options=ExtractOptions())
+    r = extract_wingtips_in_window(img, (20, 20), 4.0)      # flat image: nothing there
+    assert not r.ok and r.reason == "no_blob"
+
+
+def test_chain_misses_rather_than_guesses():
+    """Detection-fed measurements on the FlightGear encounter fixture: a detection on the aircraft gives a
+    measurement near the truth; one on empty sky, or none, is a missed measurement with its reason."""
+    from evaluation.detection.chain import measurements_from_detections
+    from vsaa.dataset import Dataset
+    ds = Dataset.open(FIX / "encounter")
+    gt = ds.groundtruth.set_index("frame")
+    f0, f1, f2, f3 = (int(f) for f in ds.frames)
+    rows = []
+    for f in (f0, f1):
+        c = _centre(gt.loc[f])
+        rows.append((f, 0, c[0], c[1], 0.8 * gt.loc[f, "span_px"], 5.0, 1, 1))
+    rows.append((f2, 0, 20.0, 20.0, 8.0, 5.0, 1, 1))          # a false alarm in the sky corner
+    rows.append((f3, 0, 50.0, 50.0, 8.0, 5.0, 1, 0))          # a candidate not declared
+    det = pd.DataFrame(rows, columns=["frame", "candidate_id", "u", "v", "size_px", "score", "above_horizon",
+                                      "detected"])
+    meas, reasons = measurements_from_detections(ds, det)
+    assert reasons[2] != "ok" and reasons[3] == "no_detection"
+    assert np.isnan(meas.z[2]).all() and np.isnan(meas.z[3]).all()
+    for i, f in enumerate((f0, f1)):
+        if reasons[i] == "ok":
+            assert abs(meas.z[i, 2] - gt.loc[f, "span_px"]) / gt.loc[f, "span_px"] < 0.1
+            assert np.hypot(*(meas.z[i, :2] - _centre(gt.loc[f]))) < 3
+    assert reasons[:2].count("ok") >= 1
