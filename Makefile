@@ -120,7 +120,7 @@ bench-rotation: $(STAMP) ## Rotation solvers: speed and accuracy targets vs Open
 reports/rotation/table1.md: $(STAMP)
 	$(VSAA) rotation-study --out reports/rotation --workers 2
 
-rotation-study: reports/rotation/table1.md ## Thesis 2 rotation study -> reports/rotation (~12 min on 2 cores)
+rotation-study: reports/rotation/table1.md ## Thesis 2 rotation study -> reports/rotation (~900 s CPU: ~8 min on 2 free cores)
 
 # --- full-size reproduction (long; every step resumable: rerun to continue) -----------------------------
 FULL_SCENARIOS := calibration sweep-1km approach-1km flyover-sinusoidal flyover-zigzag
@@ -176,7 +176,7 @@ bench-detect: $(STAMP) ## Detection per 752x480 frame on one core: every detecto
 	$(PY) bench/bench_detect.py --frames 12 --repeat 3 --out reports/bench/bench_detect.json
 
 reports/suite-fg/table.md: $(STAMP) datasets/suite/suite.toml $(wildcard datasets/suite/*.toml) ## Detection benchmark on the FlightGear encounter suite (renders what is missing, ~50 min)
-	$(VSAA) benchmark datasets/suite --out reports/suite-fg --methods baseline,sztaki,cmo_hmm,cmo_viterbi --workers 1
+	$(VSAA) benchmark datasets/suite --out reports/suite-fg --methods baseline,sztaki,cmo_hmm,cmo_viterbi,stabilised,sztaki_confirmed,stabilised_confirmed --workers 1
 
 detect-benchmark: reports/suite-fg/table.md ## Alias: the encounter-suite detection benchmark -> reports/suite-fg (table in evaluation/detection/README.md)
 

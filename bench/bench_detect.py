@@ -54,15 +54,16 @@ def synthetic_frames(n, seed=0, H=480, W=752):
         out.append(np.repeat(np.clip(img, 0, 255).astype(np.uint8)[..., None], 3, -1))
     K = np.array([[537.0, 0, (W - 1) / 2], [0, 537.0, (H - 1) / 2], [0, 0, 1]])
     R = np.array([[0.0, 1, 0], [0, 0, 1], [1, 0, 0]])
-    return out, [K] * n, [R] * n, "synthetic 752x480"
+    return out, [K] * n, [R] * n, "synthetic 752x480", [np.zeros(3)] * n
 
 
 def dataset_frames(root, n):
     from vsaa.dataset import Dataset
     ds = Dataset.open(root)
     frames = ds.frames[:n]
-    return ([ds.read_frame(int(f)) for f in frames], [ds.K] * len(frames),
-            [ds.cam_from_world(int(f)).R for f in frames], f"{ds.root.name} ({ds.camera.width_px}x{ds.camera.height_px})")
+    poses = [ds.cam_from_world(int(f)) for f in frames]
+    return ([ds.read_frame(int(f)) for f in frames], [ds.K] * len(frames), [c.R for c in poses],
+            f"{ds.root.name} ({ds.camera.width_px}x{ds.camera.height_px})", [c.t for c in poses])
 
 
 def goal_text(median_ms: float) -> str:
@@ -72,8 +73,11 @@ def goal_text(median_ms: float) -> str:
     return f"missed by +{median_ms - GOAL_MS:.1f} ms ({median_ms / GOAL_MS:.1f}x)"
 
 
-def time_methods(methods, imgs, Ks, Rs, repeat):
-    """Per method: seconds per frame over ``repeat`` interleaved rounds (after one untimed warm-up round)."""
+def time_methods(methods, imgs, Ks, Rs, repeat, ts=None):
+    """Per method: seconds per frame over ``repeat`` interleaved rounds (after one untimed warm-up round).
+
+    ``ts``: the frames' ``t_cam_from_world`` (the ground-stabilised detector warps by the ground plane
+    with them; None: rotation only)."""
     from evaluation.detection import FrameContext, make_detector
 
     dets = {m: make_detector(m) for m in methods}
@@ -83,7 +87,8 @@ def time_methods(methods, imgs, Ks, Rs, repeat):
             d = dets[m]
             d.reset()
             for k, (img, K, R) in enumerate(zip(imgs, Ks, Rs)):
-                ctx = FrameContext(frame=k, t_s=0.1 * k, K=K, R_cam_from_world=R)
+                ctx = FrameContext(frame=k, t_s=0.1 * k, K=K, R_cam_from_world=R,
+                                   t_cam_from_world=None if ts is None else ts[k])
                 t0 = time.perf_counter()
                 d.detect(img, ctx)
                 if rnd > 0:  # round 0 warms up (numba loads its compiled kernels on the first call)
@@ -98,7 +103,8 @@ def main(argv=None) -> int:
     ap.add_argument("--dataset", action="append", default=None,
                     help="wvga_70 dataset folder (repeatable; default: the suite's straight head-on and sinusoid "
                          "crossing, if rendered)")
-    ap.add_argument("--methods", default="baseline,sztaki,cmo_hmm,cmo_viterbi")
+    ap.add_argument("--methods", default="baseline,sztaki,cmo_hmm,cmo_viterbi,stabilised,sztaki_confirmed,"
+                    "stabilised_confirmed")
     ap.add_argument("--out", default=None, help="JSON results file")
     a = ap.parse_args(argv)
     if a.frames < 2 or a.repeat < 1:
@@ -118,19 +124,19 @@ def main(argv=None) -> int:
     if "baseline" not in methods:
         methods.insert(0, "baseline")
     res = {"repeat": a.repeat, "opencv_threads": cv2.getNumThreads(), "goal_ms": GOAL_MS, "datasets": []}
-    for imgs, Ks, Rs, source in sources:
-        times = time_methods(methods, imgs, Ks, Rs, a.repeat)
+    for imgs, Ks, Rs, source, ts in sources:
+        times = time_methods(methods, imgs, Ks, Rs, a.repeat, ts)
         base = float(np.median(times["baseline"])) * 1000
         entry = {"source": source, "frames": len(imgs), "methods": {}}
         print(f"\ndetection per frame, one core, {source}, {len(imgs)} frames x {a.repeat} rounds")
-        print(f"{'method':<12} {'median ms':>10} {'p90 ms':>8} {'x baseline':>11}   goal < {GOAL_MS:g} ms")
+        print(f"{'method':<22} {'median ms':>10} {'p90 ms':>8} {'x baseline':>11}   goal < {GOAL_MS:g} ms")
         for m in methods:
             t = np.asarray(times[m]) * 1000
             med = float(np.median(t))
             r = {"median_ms": med, "p90_ms": float(np.percentile(t, 90)), "ratio_to_baseline": med / base,
                  "meets_goal": bool(med < GOAL_MS), "goal": goal_text(med)}
             entry["methods"][m] = r
-            print(f"{m:<12} {med:>10.2f} {r['p90_ms']:>8.2f} {r['ratio_to_baseline']:>11.2f}   {r['goal']}")
+            print(f"{m:<22} {med:>10.2f} {r['p90_ms']:>8.2f} {r['ratio_to_baseline']:>11.2f}   {r['goal']}")
         res["datasets"].append(entry)
     if a.out:
         Path(a.out).parent.mkdir(parents=True, exist_ok=True)

@@ -1,6 +1,6 @@
 """A render shard's start-up and frames per hour for a 100-frame flyover at 752x480 (issue 15 item 3).
 
-    .venv/bin/python bench/bench_startup.py [--frames 3] [--configs before after] [--json PATH]
+    .venv/bin/python bench/bench_startup.py [--frames 2] [--configs before after after_two_pass] [--json PATH]
 
 Each configuration runs like one shard of ``vsaa render --frames A:B`` (``render.distributed`` starts a
 fresh process per shard): a new Python process imports bpy, plans the scenario, builds the scene once
@@ -16,10 +16,14 @@ rendering 2 x 100 frames would cost ~30 min of these shared cores:
 
 with ``n_shards`` the shard plan of ``render.distributed`` for one worker (shards of 25 frames: 4).
 
-Configurations: ``before`` = today's default ``[render]`` (16 samples, adaptive 0.05, OIDN fast);
-``after`` = ``[render] strategy = "two_pass"`` with a 2-spp OIDN-fast background (issue 15 item 2,
-``render/README.md``); the start-up path (one process and one scene build per shard, parse caches,
-persistent data) is the same in both.
+Configurations (today's default ``[render]``: 16 samples, adaptive 0.05, OIDN fast):
+``before`` = the mesh builder as it was before issue 15 (per-element ``MeshVertex``/``MeshLoop``/
+``MeshPolygon`` properties, ``validate()``; kept below as the baseline), default ``[render]``;
+``after`` = ``render.meshes.mesh_from_triangles`` (attribute arrays, numpy checks instead of
+``validate()``; the same mesh, tests/test_render_meshes.py), default ``[render]``;
+``after_two_pass`` = ``after`` with ``[render] strategy = "two_pass"`` and a 2-spp OIDN-fast background
+(issue 15 item 2, ``render/README.md``). Stage times are wall seconds, with the child's CPU seconds
+(``time.process_time``, all threads) beside them: wall time on this shared machine follows the load.
 """
 
 from __future__ import annotations
@@ -42,9 +46,12 @@ N_FLYOVER = 100
 SHARD_SIZE = 25  # render.distributed's default for 100 frames on one worker: min(25, ceil(100 / 4))
 CONFIGS = {
     "before": {},
+    "after": {},
     # issue 15's two-pass option (render/README.md); a flyover has no intruder, so only its background pass
-    "after": {"render": {"strategy": "two_pass", "samples": 2, "adaptive_sampling": False, "denoise": "fast"}},
+    "after_two_pass": {"render": {"strategy": "two_pass", "samples": 2, "adaptive_sampling": False,
+                                  "denoise": "fast"}},
 }
+LEGACY_MESH = {"before"}  # configurations built with render.meshes.mesh_from_triangles_reference
 
 
 def _flyover(overrides: dict):
@@ -64,8 +71,13 @@ def _child(spec: dict) -> dict:
 
     t_bpy = time.perf_counter() - t0
     import render.scene as rscene
+    import render.terrain_fg as tfg
     from assets import fgterrain
+    from render import meshes
     from render.engine import render_dataset
+
+    if spec.get("legacy_mesh"):
+        tfg.mesh_from_triangles = meshes.mesh_from_triangles_reference
 
     stages: dict = {}
     frames: list = []
@@ -74,11 +86,12 @@ def _child(spec: dict) -> dict:
         fn = getattr(owner, name)
 
         def wrap(*a, **k):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             try:
                 return fn(*a, **k)
             finally:
                 stages[key] = stages.get(key, 0.0) + time.perf_counter() - t
+                stages[key[:-2] + "_cpu_s"] = stages.get(key[:-2] + "_cpu_s", 0.0) + time.process_time() - c
         setattr(owner, name, wrap)
 
     timed(rscene.BlenderScene, "__init__", "scene_init_s")
@@ -107,7 +120,8 @@ def _child(spec: dict) -> dict:
 
 def _run_shard(name: str, frames: int) -> dict:
     with tempfile.TemporaryDirectory(prefix="vsaa_bench_startup_") as tmp:
-        spec = {"overrides": CONFIGS[name], "frames": frames, "out": str(Path(tmp) / "ds")}
+        spec = {"overrides": CONFIGS[name], "frames": frames, "out": str(Path(tmp) / "ds"),
+                "legacy_mesh": name in LEGACY_MESH}
         res = Path(tmp) / "res.json"
         code = (f"import json, sys; sys.path.insert(0, {str(ROOT)!r}); from bench.bench_startup import _child; "
                 "r = _child(json.loads(sys.argv[1])); open(sys.argv[2], 'w').write(json.dumps(r))")
@@ -129,7 +143,7 @@ def _run_shard(name: str, frames: int) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--frames", type=int, default=3, help="frames per measured shard (>= 2)")
+    ap.add_argument("--frames", type=int, default=2, help="frames per measured shard (>= 2)")
     ap.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=list(CONFIGS))
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
@@ -146,15 +160,20 @@ def main(argv=None) -> int:
         print(f"{name}: process {r['process_wall_s']:.1f} s for {args.frames} frames | import bpy "
               f"{r['import_bpy_s']:.2f} s, build {r['build_s']:.2f} s (scene init {r.get('scene_init_s', 0):.2f}, "
               f"sky {r.get('sky_s', 0):.2f}, terrain load {r.get('terrain_load_s', 0):.2f}, terrain add "
-              f"{r.get('terrain_add_s', 0):.2f}), first frame {r['first_frame_s']:.2f} s, warm frame "
+              f"{r.get('terrain_add_s', 0):.2f} s wall = {r.get('terrain_add_cpu_s', 0):.2f} CPU-s; build "
+              f"{r.get('build_cpu_s', 0):.2f} CPU-s), first frame {r['first_frame_s']:.2f} s, warm frame "
               f"{r['warm_frame_s']:.2f} s (+{r['warm_frame_total_s'] - r['warm_frame_s']:.2f} s camera model and "
               f"writes) | start-up per shard {r['startup_s']:.1f} s | 100-frame flyover "
               f"{wall100 / 60:.1f} min = {r['frames_per_hour']:.0f} frames/h", flush=True)
-    if "before" in rows and "after" in rows:
-        b, a = rows["before"], rows["after"]
-        print(f"\nframes/h after / before: {a['frames_per_hour'] / b['frames_per_hour']:.2f}x; start-up per shard "
-              f"before {b['startup_s']:.1f} s, after {a['startup_s']:.1f} s; start-up share of the 100-frame "
-              f"flyover: before {n_shards * b['startup_s'] / b['flyover_wall_s_model']:.1%}, after "
+    b = rows.get("before")
+    for name in [n for n in ("after", "after_two_pass") if n in rows and b is not None]:
+        a = rows[name]
+        print(f"\n{name} / before: frames/h {a['frames_per_hour'] / b['frames_per_hour']:.2f}x; terrain add "
+              f"{b.get('terrain_add_s', 0):.2f} -> {a.get('terrain_add_s', 0):.2f} s wall "
+              f"({b.get('terrain_add_cpu_s', 0):.2f} -> {a.get('terrain_add_cpu_s', 0):.2f} CPU-s, "
+              f"{b.get('terrain_add_cpu_s', 0) / max(a.get('terrain_add_cpu_s', 0), 1e-9):.1f}x); start-up per shard "
+              f"{b['startup_s']:.1f} -> {a['startup_s']:.1f} s; start-up share of the 100-frame flyover "
+              f"{n_shards * b['startup_s'] / b['flyover_wall_s_model']:.1%} -> "
               f"{n_shards * a['startup_s'] / a['flyover_wall_s_model']:.1%}")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))

@@ -372,6 +372,49 @@ nbu.savefig(fig, "fig_suite_consistency")
 plt.show()
 
 # %% [markdown]
+# ### Pixel rounding is correlated frame to frame, and the wing is barely foreshortened on the suite
+# The filter's measurement noise is the rounding of the two tips to pixels. It is not white: over a random
+# lattice phase the errors of one coordinate at two frames correlate as the sawtooth's own
+# `rho = 1 - 6 f (1 - f)` of the fractional difference of its exact values, smoothed by the intruder's attitude
+# jitter (`evaluation.tracking.rounding`). Left: that correlation against the frames' separation, for a tip
+# creeping at 0.02 px per frame with and without 0.1 px of jitter. The tracker turns it into a variance factor
+# per measurement (the third pass of `evaluation/tracking/README.md`). Right: why the wing model cannot earn
+# much over the plain (broadside) one on the suite's oblique encounters: beyond ~300 m, where most of their steps
+# are, the true span at >= 5° elevation is within 1–3 % of the broadside model's
+# (`encounters.broadside_span_ratio`), under the wingspan prior's −2.4 % bias (11.0 m against the c172p mesh's
+# 11.27 m); only the last few steps, seen steeply from above or below inside 300 m, differ by 5–23 %. The booklet says nothing on either; thesis 1.2's statement is
+# about α near the horizon (tens of degrees of error below 1° of elevation), which α's own σ carries.
+
+# %%
+from evaluation.tracking.encounters import broadside_span_ratio, encounter_truth, load_suite
+from evaluation.tracking.rounding import sawtooth_correlation
+
+fig, axes = plt.subplots(1, 2, figsize=(13, 3.8))
+lag = np.arange(0, 120)
+for sd, lab in ((0.0, "no jitter"), (0.1, "0.1 px jitter (tau = 2 frames)")):
+    share = 2 * sd**2 * (1 - np.exp(-lag / 2.0))
+    axes[0].plot(lag, sawtooth_correlation(0.02 * lag, share), label=lab)
+axes[0].set(xlabel="frames apart", ylabel="correlation of the rounding errors",
+            title="a tip creeping 0.02 px per frame")
+axes[0].axhline(0, c="k", lw=0.6)
+axes[0].legend(fontsize=7)
+_, suite_entries = load_suite(nbu.resolve("datasets/suite"))
+for entry in suite_entries:
+    if not any(t in entry.tags for t in ("oblique", "converging", "crossing")):
+        continue
+    tr = encounter_truth(entry.scenario)
+    ratio = broadside_span_ratio(tr)
+    ok = np.isfinite(ratio) & (np.abs(tr.elevation_deg) >= 5)
+    if ok.sum() >= 5:
+        axes[1].plot(np.linalg.norm(tr.x_true[ok, :3], axis=1), 100 * (ratio[ok] - 1), ".", ms=3, label=entry.name)
+axes[1].axhline(100 * (11.0 / 11.27 - 1), c="k", ls="--", lw=0.8, label="wingspan prior's bias (11.0 / 11.27)")
+axes[1].set(xscale="log", xlabel="true range (m)", ylabel="true span / broadside model - 1 (%)",
+            title="foreshortening at >= 5° elevation")
+axes[1].legend(fontsize=6)
+nbu.savefig(fig, "fig_suite_rounding_and_foreshortening")
+plt.show()
+
+# %% [markdown]
 # ### Automatic measurements (detection + wingtips)
 # The same confusion table for the automatic chain on the rendered suite (`--bench-dir`): `auto_tips` (wingtip
 # extraction on the whole frame) and `auto_det:<method>` (tips inside each detection window). Encounters without a

@@ -86,13 +86,16 @@ def parse_frame_range(text: str | None, n_frames: int) -> range:
     return range(a, b)
 
 
+_DENOISE = {"none": "none", "fast": "fast", "fast_prefilter": "fast_prefilter", "oidn": "accurate"}  # scenario -> Cycles
+
+
 def renderer_settings(sc: Scenario) -> dict:
     """The render settings derived from a scenario (what the pixels depend on besides the plan)."""
     r = sc.render
     out = {
         "engine": "CYCLES", "device": r.device, "samples": r.samples,
         "adaptive_threshold": 0.05 if r.adaptive_sampling else 0.0,
-        "denoise": {"none": "none", "fast": "fast", "oidn": "accurate"}[r.denoise],
+        "denoise": _DENOISE[r.denoise],
         "seed": r.seed if r.seed is not None else sc.seed, "seed_per_frame": "seed + frame",
         "threads": r.threads, "persistent_data": True, "view_transform": "AgX", "display": "sRGB",
         "max_bounces": 4, "filter_width_px": 1.5, "pass_for_masks": "Object Index (not anti-aliased)",
@@ -101,7 +104,7 @@ def renderer_settings(sc: Scenario) -> dict:
     if r.strategy == "two_pass":  # only then: single-pass datasets keep their recorded settings
         out.update({"strategy": "two_pass", "region_samples": r.region_samples,
                     "region_adaptive_threshold": 0.05 if r.adaptive_sampling else 0.0,
-                    "region_denoise": {"none": "none", "fast": "fast", "oidn": "accurate"}[r.region_denoise],
+                    "region_denoise": _DENOISE[r.region_denoise],
                     "region_margin_px": float(r.region_margin_px),
                     "region": "ground-truth projection of the intruder's body box + margin, render border"})
     return out

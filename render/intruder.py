@@ -16,6 +16,7 @@ from .passes import INTRUDER_PASS_INDEX
 __all__ = ["INTRUDER_OBJECT_NAME", "add_c172p", "add_cessna172"]
 
 INTRUDER_OBJECT_NAME = "intruder"
+CREASE_ATTRIBUTE = "vsaa_crease_rad"  # per-face crease angle, carried through the mesh repairs
 
 
 def add_cessna172(scene, mesh):
@@ -154,12 +155,17 @@ def add_c172p(scene, mesh):
         mids.append(np.full(len(t), slots[key], np.int32))
         crease.append(np.full(len(t), np.radians(float(p.crease_deg)), np.float64))
         off += len(v)
+    # per-face values go in with the triangles: validate() drops one of each of the model's 6 pairs of
+    # reversed duplicate triangles, and values set afterwards would shift onto the wrong faces
     me = mesh_from_triangles("intruder_c172p", np.concatenate(verts), np.concatenate(tris),
-                             uv=np.concatenate(uvs), smooth=False)
+                             uv=np.concatenate(uvs), material_ids=np.concatenate(mids), smooth=False,
+                             face_floats={CREASE_ATTRIBUTE: np.concatenate(crease)})
     for m in mats:
         me.materials.append(m)
-    me.polygons.foreach_set("material_index", np.concatenate(mids))
-    _mark_creases(me, np.concatenate(crease))
+    crease_rad = np.empty(len(me.polygons), np.float32)
+    me.attributes[CREASE_ATTRIBUTE].data.foreach_get("value", crease_rad)
+    me.attributes.remove(me.attributes[CREASE_ATTRIBUTE])
+    _mark_creases(me, crease_rad.astype(np.float64))
     me.update()
     obj = bpy.data.objects.new(INTRUDER_OBJECT_NAME, me)
     scene.collection.objects.link(obj)

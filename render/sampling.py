@@ -19,8 +19,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["PassSettings", "Region", "body_box_m", "intruder_region", "render_two_pass", "set_border",
+__all__ = ["DENOISERS", "PassSettings", "Region", "body_box_m", "intruder_region", "render_two_pass", "set_border",
            "validate_sampling"]
+
+
+DENOISERS = ("none", "fast", "fast_prefilter", "accurate")  # render.settings.apply_pass_sampling
 
 
 def validate_sampling(samples, adaptive_threshold, denoise) -> None:
@@ -29,8 +32,8 @@ def validate_sampling(samples, adaptive_threshold, denoise) -> None:
         raise ValueError(f"samples: {samples!r} is not allowed; expected an integer 1..65536")
     if not 0.0 <= adaptive_threshold <= 1.0:
         raise ValueError(f"adaptive_threshold: {adaptive_threshold!r} is not allowed; expected 0..1")
-    if denoise not in ("none", "fast", "accurate"):
-        raise ValueError(f"denoise: {denoise!r} is not allowed; expected none|fast|accurate")
+    if denoise not in DENOISERS:
+        raise ValueError(f"denoise: {denoise!r} is not allowed; expected {'|'.join(DENOISERS)}")
 
 
 @dataclass(frozen=True)
@@ -130,7 +133,7 @@ def body_box_m(obj) -> np.ndarray:
 class PassSettings:
     """Cycles sampling of one pass.
 
-    samples, adaptive_threshold (0 = off), denoise (none|fast|accurate); ``bounces``: light-path limit for
+    samples, adaptive_threshold (0 = off), denoise (none|fast|fast_prefilter|accurate); ``bounces``: light-path limit for
     this pass (max, diffuse, glossy and transmission bounces all set to it; None = the scene's);
     ``pattern``: Cycles sampling pattern (TABULATED_SOBOL | BLUE_NOISE; None = the scene's).
     """

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import bpy
 
-from .sampling import validate_sampling
+from .sampling import DENOISERS, validate_sampling
 
 __all__ = ["RenderSettings", "apply_pass_sampling", "configure_render", "gpu_devices"]
 
@@ -18,7 +18,9 @@ class RenderSettings:
 
     samples : max samples per pixel; adaptive sampling stops earlier where noise is low.
     adaptive_threshold : Cycles' noise threshold (0 disables adaptive sampling).
-    denoise : 'none' | 'fast' (OIDN, quality FAST, no prefilter) | 'accurate' (OIDN default).
+    denoise : 'none' | 'fast' (OIDN, quality FAST, no prefilter) | 'fast_prefilter' (OIDN quality FAST,
+        albedo and normal guides prefiltered FAST: at 1-2 spp whole-frame SSIM 0.89 / 0.92 instead of
+        0.78 / 0.83, render/README.md) | 'accurate' (OIDN default).
     device : 'cpu' | 'gpu'.
     seed : Cycles' sampling seed (fixed: CPU renders are bit-identical).
     threads : 0 = all cores.
@@ -86,8 +88,8 @@ def _select_device(c, st: RenderSettings) -> list:
 
 def apply_pass_sampling(c, samples: int, adaptive_threshold: float, denoise: str) -> None:
     """Samples, adaptive sampling and denoiser of ``scene.cycles`` (per pass of a two-pass frame)."""
-    if denoise not in ("none", "fast", "accurate"):
-        raise ValueError(f"denoise: {denoise!r} is not allowed; expected none|fast|accurate")
+    if denoise not in DENOISERS:
+        raise ValueError(f"denoise: {denoise!r} is not allowed; expected {'|'.join(DENOISERS)}")
     c.samples = int(samples)
     c.use_adaptive_sampling = adaptive_threshold > 0
     if adaptive_threshold > 0:
@@ -96,9 +98,10 @@ def apply_pass_sampling(c, samples: int, adaptive_threshold: float, denoise: str
     if denoise != "none":
         c.denoiser = "OPENIMAGEDENOISE"
         c.denoising_input_passes = "RGB_ALBEDO_NORMAL"
-        if denoise == "fast":
+        if denoise in ("fast", "fast_prefilter"):
             c.denoising_quality = "FAST"
-            c.denoising_prefilter = "NONE"
+            # noisy guides at low spp pass their noise on; prefiltering them costs ~0.4 CPU-s at 480x270
+            c.denoising_prefilter = "FAST" if denoise == "fast_prefilter" else "NONE"
         else:  # OIDN's defaults: high quality, albedo and normal prefiltered
             c.denoising_quality = "HIGH"
             c.denoising_prefilter = "ACCURATE"

@@ -119,11 +119,12 @@ def add_fg_terrain(scene, terrain, h0_m: float = 0.0) -> tuple[list, dict]:
             ocean_part = part
     if not verts:
         raise ValueError("terrain: the TerrainMesh has no triangles (no tiles loaded around the origin?)")
+    # material indices go in with the triangles: the builder drops repeated triangles (the PHNL terrain has
+    # one), and indices set afterwards on the faces left would shift every face after a dropped one
     me = mesh_from_triangles("terrain_fg", np.concatenate(verts), np.concatenate(tris), uv=np.concatenate(uvs),
-                             smooth=True)
+                             material_ids=np.concatenate(mids), smooth=True)
     for n in names:
         me.materials.append(bpy.data.materials[n])
-    me.polygons.foreach_set("material_index", np.concatenate(mids))
     me.update()
     obj = bpy.data.objects.new("terrain_fg", me)
     scene.collection.objects.link(obj)

@@ -76,6 +76,31 @@ def test_scenario_render_strategy_is_validated():
     assert "strategy" not in renderer_settings(parse_scenario({"kind": "encounter"}, source="t"))
 
 
+def test_denoise_fast_prefilter_is_accepted_and_sets_the_guides_prefilter():
+    bpy = pytest.importorskip("bpy")
+    from render.engine import renderer_settings
+    from render.sampling import PassSettings, validate_sampling
+    from render.settings import apply_pass_sampling
+
+    sc = parse_scenario({"kind": "encounter", "render": {"strategy": "two_pass", "denoise": "fast_prefilter",
+                                                         "region_denoise": "fast_prefilter"}}, source="t")
+    st = renderer_settings(sc)
+    assert st["denoise"] == "fast_prefilter" and st["region_denoise"] == "fast_prefilter"
+    assert PassSettings(1, 0.0, "fast_prefilter").denoise == "fast_prefilter"
+    with pytest.raises(ValueError, match="denoise.*fast_prefilter"):
+        validate_sampling(2, 0.0, "prefilter")
+    with pytest.raises(ValueError, match="denoise"):
+        parse_scenario({"kind": "encounter", "render": {"denoise": "prefilter"}}, source="t")
+    c = bpy.data.scenes.new("t_denoise").cycles
+    for mode, quality, prefilter in (("fast", "FAST", "NONE"), ("fast_prefilter", "FAST", "FAST"),
+                                     ("accurate", "HIGH", "ACCURATE")):
+        apply_pass_sampling(c, 2, 0.0, mode)
+        assert c.use_denoising and (c.denoising_quality, c.denoising_prefilter) == (quality, prefilter), mode
+        assert c.denoising_input_passes == "RGB_ALBEDO_NORMAL"
+    apply_pass_sampling(c, 2, 0.0, "none")
+    assert not c.use_denoising
+
+
 @pytest.mark.render
 def test_two_pass_mask_and_groundtruth_equal_single_pass(tmp_path):
     """Frame 1 of the tiny encounter at 240x135: two-pass (1 spp background + denoiser, 2 spp region) vs one

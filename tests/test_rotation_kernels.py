@@ -157,3 +157,107 @@ def test_mlesac_unchanged_on_clean_and_outlier_pairs(pair):
         assert r.ok
         err_px = np.degrees(rotation_angle_rad(r.R_cam2_from_cam1 @ R_true.T)) / CAM.cpar_deg_per_px
         assert err_px < 0.5
+
+
+def _exact_pairs():
+    own = own_trajectory(OwnPathOptions(kind="sinusoidal", duration_s=3.0))
+    sc = project_along(prism_points(), own, CAM)
+    for i, step in [(0, 1), (120, 5), (250, 20)]:
+        v = sc.visible[i] & sc.visible[i + step]
+        yield sc.uv[i][v], sc.uv[i + step][v]
+
+
+def _angle_deg(A, B):
+    return float(np.degrees(rotation_angle_rad(A @ B.T)))
+
+
+def test_householder_r_factor_matches_lapack(pair):
+    from scipy.linalg import lapack
+
+    uv1, uv2, _ = pair
+    At, _, _ = kn.design8(uv1, uv2, True)
+    R_lapack = np.triu(lapack.dgeqrf(At.T)[0][:9])
+    R_ours = kn.householder_r9(At)
+    assert np.allclose(np.tril(R_ours, -1), 0.0)
+    np.testing.assert_allclose(np.abs(R_ours), np.abs(R_lapack), rtol=0, atol=1e-12 * np.abs(R_lapack).max())
+    # a rank-deficient system (a repeated column) keeps a zero pivot instead of producing NaN
+    At2 = At.copy()
+    At2[4] = 0.0
+    assert np.isfinite(kn.householder_r9(At2)).all()
+
+
+def test_hartley_pair_matches_numpy(pair):
+    uv1, uv2, _ = pair
+    T1, T2, p, q, diag = kn.hartley_pair(uv1, uv2)
+    for T, x, uv in ((T1, p, uv1), (T2, q, uv2)):
+        Tr, xr = hartley_normalisation(uv)
+        np.testing.assert_allclose(T, Tr, rtol=1e-13, atol=1e-12)
+        np.testing.assert_allclose(x, xr, rtol=0, atol=1e-12)
+    assert diag == pytest.approx(float(np.hypot(*np.ptp(np.vstack([uv1, uv2]), axis=0))), rel=1e-15)
+
+
+@pytest.mark.parametrize("case", ["clean", "outliers", "outliers_one_start", "exact"])
+def test_fused_refinement_matches_reference(pair, case):
+    """The one-call refinement (kernel) and its step-by-step composition give the same pose, inliers and
+    start on noisy, outlier and exact pairs, with and without the 8-point second start."""
+    from evaluation.rotation.refine import refine_pose, refine_pose_reference
+
+    uv1, uv2, _ = pair
+    K = CAM.K
+    cases = [(uv1, uv2)] if case in ("clean",) else list(_exact_pairs()) if case == "exact" else [
+        (uv1, with_outliers(uv2, seed=s)) for s in range(3)]
+    for a, b in cases:
+        cv2.setRNGSeed(0)
+        E, mask = cv2.findEssentialMat(a, b, K, cv2.RANSAC, 0.999, 1.0)
+        R0, _ = rotation_from_essential(E[:3])
+        m = mask.ravel().astype(bool)
+        inl = None if m.all() else m
+        two = case != "outliers_one_start"
+        Ra, ia, fa = refine_pose(R0, E[:3], a, b, K, inl, 1.0, eight_point_start=two)
+        Rb, ib, fb = refine_pose_reference(R0, E[:3], a, b, K, inl, 1.0, eight_point_start=two)
+        assert _angle_deg(Ra, Rb) < 1e-9
+        assert np.array_equal(ia, ib)
+        assert (fa["start"], fa["iterations"], fa["reselected"]) == (fb["start"], fb["iterations"], fb["reselected"])
+        assert fa["cost"] == pytest.approx(fb["cost"], rel=1e-6, abs=1e-24)
+        if case == "exact":
+            assert fa["start"] == "eight_point" and fa["cost"] < 1e-24
+
+
+def test_five_point_fused_path_matches_python_path(pair, monkeypatch):
+    """Status 3 of the fused five-point kernel hands over to the Python path (which has the SVD
+    fallback); both give the same result."""
+    uv1, uv2, R_true = pair
+    K = CAM.K
+    b = with_outliers(uv2)
+    fast = [solve("five_point", uv1, x, K) for x in (uv2, b)]
+    orig = kn.five_point_post
+
+    def python_path(*args):
+        return (*orig(*args)[:-1], 3)
+
+    monkeypatch.setattr(kn, "five_point_post", python_path)
+    slow = [solve("five_point", uv1, x, K) for x in (uv2, b)]
+    for f, s in zip(fast, slow, strict=True):
+        assert f.ok and s.ok
+        assert _angle_deg(f.R_cam2_from_cam1, s.R_cam2_from_cam1) < 1e-9
+        assert f.n_inliers == s.n_inliers
+        assert dict(f.diagnostics).keys() == dict(s.diagnostics).keys()
+        assert f.diagnostics["candidate_angles_deg"] == pytest.approx(s.diagnostics["candidate_angles_deg"])
+    assert _angle_deg(fast[0].R_cam2_from_cam1, R_true) < 0.05
+
+
+@pytest.mark.parametrize("scoring", ["mlesac", "msac"])
+def test_fused_robust_fundamental_matches_reference(pair, scoring):
+    """Same random keys, so the same samples, hypotheses, best model and refits as the step-by-step path."""
+    from evaluation.rotation.robust import robust_fundamental, robust_fundamental_reference
+
+    uv1, uv2, _ = pair
+    for b in (uv2, with_outliers(uv2, seed=1)):
+        o = RobustOptions(scoring=scoring, sigma_px=0.41)
+        fa, fb = robust_fundamental(uv1, b, o), robust_fundamental_reference(uv1, b, o)
+        assert min(np.abs(fa.F - fb.F).max(), np.abs(fa.F + fb.F).max()) < 1e-10
+        assert np.array_equal(fa.inliers, fb.inliers)
+        assert (fa.n_samples, fa.n_hypotheses) == (fb.n_samples, fb.n_hypotheses)
+        assert sorted(fa.best_sample.tolist()) == sorted(fb.best_sample.tolist())
+        assert fa.score == pytest.approx(fb.score, rel=1e-9)
+        assert fa.conditioning == pytest.approx(fb.conditioning, rel=1e-8)

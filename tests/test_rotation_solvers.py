@@ -338,27 +338,39 @@ def test_closed_form_rotation_from_essential_matches_the_svd():
     assert np.abs(closed_form(M)[0] - Rs[closest_to_identity(Rs)]).max() < 1e-12
 
 
-def test_rotation_modules_import_without_a_circle():
-    """robust.py and solvers.py used to import each other; the kernels now live in linear.py / refine.py."""
+def _relative_import_graph(package):
+    """Module -> modules of the same package it imports (``from .x import``, anywhere in the file, also
+    inside functions: a deferred import still ties the two modules together)."""
     import ast
+    import importlib
     from pathlib import Path
 
-    import evaluation.rotation as pkg
-
-    root = Path(pkg.__file__).parent
+    root = Path(importlib.import_module(package).__file__).parent
     graph = {}
     for f in root.glob("*.py"):
         mods = set()
         for node in ast.walk(ast.parse(f.read_text())):
-            if isinstance(node, ast.ImportFrom) and node.level == 1:
-                mods.add(node.module)
+            if isinstance(node, ast.ImportFrom) and node.level == 1 and node.module:
+                mods.add(node.module.split(".")[0])
         graph[f.stem] = mods
+    return graph
 
-    def reaches(a, b, seen=()):
-        return any(m == b or (m not in seen and reaches(m, b, (*seen, m))) for m in graph.get(a, ()))
 
-    assert "solvers" not in graph["robust"] and not reaches("robust", "solvers")
-    assert not any(reaches(m, m) for m in graph)
+def _reaches(graph, a, b, seen=()):
+    return any(m == b or (m not in seen and _reaches(graph, m, b, (*seen, m))) for m in graph.get(a, ()))
+
+
+@pytest.mark.parametrize(("package", "pair"), [("evaluation.rotation", ("robust", "solvers")),
+                                               ("evaluation.direction", ("study13", "cli"))])
+def test_modules_import_without_a_circle(package, pair):
+    """Issue 15 item 5: robust.py <-> solvers.py and direction/cli.py <-> study13.py used to import each
+    other; no module of either package reaches itself through its relative imports."""
+    graph = _relative_import_graph(package)
+    lower, upper = pair
+    assert lower in graph and upper in graph
+    assert _reaches(graph, upper, lower)  # the one direction that is allowed (the graph sees the edge)
+    assert not _reaches(graph, lower, upper), graph[lower]
+    assert not [m for m in graph if _reaches(graph, m, m)]
 
 
 def test_photographs_with_a_known_rotation():

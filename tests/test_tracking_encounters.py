@@ -13,6 +13,7 @@ from evaluation.tracking.encounters import (
     EncounterEvalOptions,
     SuiteEntry,
     alerts_from_p,
+    broadside_span_ratio,
     encounter_table,
     encounter_truth,
     evaluate_encounter,
@@ -102,9 +103,29 @@ def test_wing_model_never_worse_than_plain_by_more_than_its_sigma_and_better_whe
     assert len(obl) >= 2, w.to_string()  # the two 'oblique' encounters are seen at >= 5 deg elevation
     # Issue 14 also asks the wing model to be *better* there. Since the plain model became 'broadside' (the
     # off-axis stretch, which was most of the old plain model's error there, is now in both), it is not: the
-    # wing model is 1-1.6 points worse on the oblique steps (tracking.md, wing_vs_plain.csv). Checked here is
-    # that both stay near the goal on those steps, not a claim the suite does not support.
-    assert (obl.plain_oblique_err_pct < 5.0).all() and (obl.wing_oblique_err_pct < 5.0).all(), w.to_string()
+    # wing model is 0.1-1.8 points worse on the oblique steps (tracking.md, wing_vs_plain.csv), because the
+    # suite's oblique wings are foreshortened by 1-3 % only, under the wingspan prior's bias (see
+    # test_oblique_wings_of_the_suite_are_foreshortened_by_a_few_percent_only). Checked here: the plain model
+    # meets the goal on those steps, and the wing model is within its own 1 sigma of it there too.
+    assert (obl.plain_oblique_err_pct < 5.0).all(), w.to_string()
+    assert (obl.wing_oblique_err_pct <= obl.plain_oblique_err_pct + obl.wing_median_sigma_pct).all(), w.to_string()
+
+
+@pytest.mark.parametrize("name", ["oblique-above-converging-wvga", "oblique-below-crossing-wvga"])
+def test_oblique_wings_of_the_suite_are_foreshortened_by_a_few_percent_only(name):
+    """Why the wing model cannot be much better than the plain (broadside) one on the oblique encounters: at
+    >= 5 deg elevation their true span is within 1-3 % of the broadside model's (alpha's 30-35 deg image tilt
+    comes from looking down or up on a nearly broadside wing), the same size as, and of opposite sign to, the
+    wingspan prior's bias (11.0 m against the c172p mesh's 11.27 m: -2.4 %), which the plain model then
+    cancels by luck and the wing model exposes (tracking README, issue 14 item 2)."""
+    tr = encounter_truth(_entry(name).scenario)
+    ratio = broadside_span_ratio(tr)
+    obl = np.isfinite(ratio) & (np.abs(tr.elevation_deg) >= 5.0)
+    assert obl.sum() >= 50
+    med = float(np.median(ratio[obl]))
+    assert 0.965 < med < 0.995, med  # foreshortened by 0.5-3.5 %
+    assert tr.info["true_wingspan_m"] / 11.0 - 1 > 0.02  # the prior's -2.4 % bias, larger than that
+    assert np.all(np.abs(np.abs(tr.alpha_true_deg[obl]) - 30) < 25)  # and yet alpha is tens of degrees
 
 
 def test_nmac_encounters_alerted_in_time_and_no_false_alert_on_near_misses(ours):
@@ -145,7 +166,7 @@ def test_track_benchmark_command(tmp_path, capsys):
     out = tmp_path / "rep"
     rc = main(["track-benchmark", str(SUITE), "--quick", "--only", "nmac-headon-straight-wvga",
                "nearmiss-headon-straight-wvga", "--sources", "gt_tips", "bauer", "auto_tips", "--out", str(out),
-               "-q"])
+               "--wingspan-m", "11.27", "--rounding-model", "centroid", "-q"])
     assert rc == 0
     md = (out / "tracking.md").read_text()
     assert "confusion" in md.lower() and "12.5" in md and "booklet" in md.lower()
@@ -153,6 +174,8 @@ def test_track_benchmark_command(tmp_path, capsys):
     assert {"gt_tips", "bauer"} <= set(conf.source)
     meta = json.loads((out / "tracking.json").read_text())
     assert any("auto_tips" in n for n in meta["notes"])  # no rendered frames: said, not faked
+    assert meta["options"]["wingspan_m"] == 11.27 and meta["options"]["rounding_model"] == "centroid"
+    assert "--wingspan-m 11.27 --rounding-model centroid" in meta["command"]
     for f in ("encounters.csv", "range_bins.csv", "runs.csv", "tuning.csv", "fig_error_vs_range.png"):
         assert (out / f).is_file(), f
     assert main(["track-benchmark", str(SUITE), "--only", "nope", "--out", str(out)]) == 2

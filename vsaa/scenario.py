@@ -422,14 +422,14 @@ class RenderSpec(_Model):
     device: Literal["cpu", "gpu"] = "cpu"
     samples: int = Field(16, ge=1, le=8192)
     adaptive_sampling: bool = True
-    denoise: Literal["none", "fast", "oidn"] = "fast"
+    denoise: Literal["none", "fast", "fast_prefilter", "oidn"] = "fast"  # fast_prefilter: render/README.md
     threads: int = Field(0, ge=0, le=1024, description="0 = all cores")
     seed: int | None = Field(None, ge=0, le=2**31 - 1, description="Cycles seed; default: the scenario seed")
     # issue 15: "two_pass" renders the whole frame at `samples`/`denoise`, then the intruder's region
     # (ground-truth projection + region_margin_px) at region_samples/region_denoise (render.sampling)
     strategy: Literal["single", "two_pass"] = "single"
     region_samples: int = Field(16, ge=1, le=8192, description="two_pass: samples in the intruder's region")
-    region_denoise: Literal["none", "fast", "oidn"] = "fast"
+    region_denoise: Literal["none", "fast", "fast_prefilter", "oidn"] = "fast"
     region_margin_px: float = Field(8.0, ge=0.0, le=512.0, description="two_pass: margin around the projection")
 
 

@@ -93,12 +93,17 @@ class FrameContext:
     K : (3, 3) ndarray or None
     R_cam_from_world : (3, 3) ndarray or None
         Camera attitude (world = local NED).
+    t_cam_from_world : (3,) ndarray or None
+        Translation of ``cam_from_world`` (``x_cam = R x_world + t``), m; known from the ground truth only.
+        Detectors that stabilise the ground plane (:mod:`.stabilised`) need it; without it they fall back
+        to the rotation alone.
     """
 
     frame: int = 0
     t_s: float = 0.0
     K: np.ndarray | None = None
     R_cam_from_world: np.ndarray | None = None
+    t_cam_from_world: np.ndarray | None = None
 
 
 def as_gray(image) -> np.ndarray:

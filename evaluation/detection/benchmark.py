@@ -6,7 +6,8 @@ Steps, each resumable (finished files are kept and reused):
    ``vsaa render`` process per scenario, fanned out with :mod:`vsaa.fanout`; the scenario with the suite's
    render overrides is written to ``DIR/scenarios/<name>.toml``);
 2. **detect** with every method on every dataset (``DIR/detections/<method>/<name>.csv``; redone only
-   when the method's options or the attitude source changed);
+   when the method's options, the attitude source, the dataset or the detection code
+   (:func:`.io.code_version`) changed);
 3. **score** (:mod:`.metrics`): per method, the detector's own operating point (``declared``) and a
    threshold *tuned on the tune scenarios only*: the lowest score threshold whose false positives per
    frame on the tune frames (flyovers and encounters) stay within ``target_fppi``; the judge scenarios
@@ -116,7 +117,7 @@ def detect_task(task: tuple) -> str:
     """Run one detector on one dataset unless its detections file is up to date."""
     from vsaa.dataset import Dataset
 
-    from .io import detect_dataset, write_detections
+    from .io import code_version, detect_dataset, write_detections
     method, options, attitude, dataset_dir, out_csv = task
     out_csv = Path(out_csv)
     side = out_csv.with_suffix(".json")
@@ -126,7 +127,7 @@ def detect_task(task: tuple) -> str:
         from .registry import make_detector
         want = dataclasses.asdict(make_detector(method, **options).options)
         if (info.get("attitude") == attitude and json.loads(json.dumps(want)) == info.get("options")
-                and info.get("dataset_id") == ds.dataset_id):
+                and info.get("dataset_id") == ds.dataset_id and info.get("code_version") == code_version()):
             return str(out_csv)
     table, info = detect_dataset(ds, method, options=options, attitude=attitude, progress=False)
     write_detections(table, info, out_csv)

@@ -34,7 +34,9 @@ def register(subparsers, parents):
     p.add_argument("dataset", metavar="DIR", help="dataset folder (SPEC §5)")
     p.add_argument("--method", required=True, choices=sorted(METHODS),
                    help="baseline (the wingtip extractor's candidate pass), sztaki (edge density, sky blob "
-                        "filter, terrain inter-frame), cmo_hmm / cmo_viterbi (CMO + HMM track-before-detect)")
+                        "filter, terrain inter-frame), cmo_hmm / cmo_viterbi (CMO + HMM track-before-detect), "
+                        "stabilised (ground-stabilised differencing + the HMM bank), <base>_confirmed "
+                        "(clear-sky check + M-of-N persistence over sztaki / stabilised)")
     p.add_argument("--options", default=None, metavar="JSON",
                    help='method options as a JSON object, e.g. \'{"declare_score": 0.6}\'')
     p.add_argument("--attitude", choices=list(SOURCES), default="groundtruth",

@@ -205,7 +205,7 @@ class CmoHmmDetector(Detector):
     def _tile(self, H, W) -> int:
         return int(self.options.tile_px) if self.options.tile_px > 0 else max(H, W)
 
-    def _measurement(self, gray):
+    def _measurement(self, gray, ctx: FrameContext | None = None):
         """Likelihood ratio ``exp(gain (min(z, z_max) - z0))`` of a frame, (H, W) float32."""
         o = self.options
         g8 = getattr(self, "_gray_u8", None)
@@ -230,7 +230,7 @@ class CmoHmmDetector(Detector):
     def _detect(self, gray, ctx: FrameContext):
         o = self.options
         H, W = gray.shape
-        lr = self._measurement(gray)
+        lr = self._measurement(gray, ctx)
         T = self._tile(H, W)
         th, tw = -(-H // T), -(-W // T)
         Q = len(self._kernels)

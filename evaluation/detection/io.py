@@ -3,7 +3,7 @@
 One row per candidate: ``frame, candidate_id, u, v, size_px, score, above_horizon, detected``
 (``candidate_id`` 0.. per frame in decreasing score; ``detected`` 1 for the candidates declared at the
 detector's operating point; a frame without candidates has no row). A JSON sidecar beside the CSV
-records the method, its options, the attitude source, and per frame the status and processing time.
+records the method, its options, the code version (:func:`code_version`), the attitude source, and per frame the status and processing time.
 """
 
 from __future__ import annotations
@@ -21,9 +21,31 @@ from .registry import make_detector
 
 log = logging.getLogger("vsaa.detect")
 
-__all__ = ["DETECTION_COLUMNS", "best_detections", "detect_dataset", "read_detections", "write_detections"]
+__all__ = ["DETECTION_COLUMNS", "best_detections", "code_version", "detect_dataset", "read_detections", "write_detections"]
 
 DETECTION_COLUMNS = ["frame", "candidate_id", "u", "v", "size_px", "score", "above_horizon", "detected"]
+
+
+# scoring, reporting and the command line: their changes do not change a detection
+NOT_DETECTION_CODE = frozenset({"__init__.py", "benchmark.py", "chain.py", "cli.py", "metrics.py", "suite.py"})
+
+
+def code_version() -> str:
+    """sha256 (first 16 hex digits) of the detection package's sources (``evaluation/detection/*.py``,
+    file names included, less the modules that only score and report: :data:`NOT_DETECTION_CODE`):
+    detections cached by the benchmark are redone when any detector, kernel or the detections I/O
+    changed, not only when a method's options did."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for f in sorted(Path(__file__).parent.glob("*.py")):
+        if f.name in NOT_DETECTION_CODE:
+            continue
+        h.update(f.name.encode())
+        h.update(b"\0")
+        h.update(f.read_bytes())
+        h.update(b"\0")
+    return h.hexdigest()[:16]
 
 
 def detect_dataset(ds, method: str, *, options: dict | None = None, attitude: str = "groundtruth", frames=None,
@@ -66,15 +88,18 @@ def detect_dataset(ds, method: str, *, options: dict | None = None, attitude: st
     for k, f in enumerate(tqdm(frames, desc=f"detect {method}", unit="frame", disable=not progress,
                                dynamic_ncols=True)):
         img = ds.read_frame(int(f))
+        # the translation is known from the ground truth only (an estimated attitude has no position)
+        t_cw = ds.cam_from_world(int(f)).t if attitude == "groundtruth" else None
         ctx = FrameContext(frame=int(f), t_s=float(gt.loc[int(f), "t_s"]) if "t_s" in gt.columns else float(k),
-                           K=ds.K, R_cam_from_world=None if R is None else R[k])
+                           K=ds.K, R_cam_from_world=None if R is None else R[k], t_cam_from_world=t_cw)
         res = det.detect(img, ctx)
         status.append(res.reason)
         secs.append(res.seconds)
         for i, c in enumerate(res.candidates):
             rows.append((int(f), i, c.u, c.v, c.size_px, c.score, c.above_horizon, int(c.detected)))
     table = pd.DataFrame(rows, columns=DETECTION_COLUMNS)
-    info = {"method": method, "options": dataclasses.asdict(det.options), "attitude": attitude,
+    info = {"method": method, "options": dataclasses.asdict(det.options), "code_version": code_version(),
+            "attitude": attitude,
             "attitude_note": note, "dataset": str(ds.root), "dataset_id": ds.dataset_id,
             "frames": [int(f) for f in frames], "status": status, "seconds": secs,
             "median_ms_per_frame": 1000 * float(np.median(secs)) if secs else None,

@@ -6,6 +6,8 @@ import dataclasses
 
 from .baseline import BaselineDetector, BaselineOptions
 from .cmo_hmm import CmoHmmDetector, CmoHmmOptions
+from .confirm import ConfirmedDetector, ConfirmOptions
+from .stabilised import StabilisedDetector, StabilisedOptions
 from .sztaki import SztakiDetector, SztakiOptions
 
 __all__ = ["METHODS", "make_detector", "options_class"]
@@ -15,6 +17,10 @@ METHODS = {
     "sztaki": (SztakiDetector, SztakiOptions),
     "cmo_hmm": (CmoHmmDetector, CmoHmmOptions),
     "cmo_viterbi": (CmoHmmDetector, CmoHmmOptions),
+    "stabilised": (StabilisedDetector, StabilisedOptions),
+    # M-of-N persistence over the base's candidates (evaluation/detection/confirm.py)
+    "sztaki_confirmed": (ConfirmedDetector, ConfirmOptions),
+    "stabilised_confirmed": (ConfirmedDetector, ConfirmOptions),
 }
 
 
@@ -27,11 +33,14 @@ def options_class(method: str):
 def make_detector(method: str, **options):
     """A fresh detector ``method`` with its options dataclass built from ``options`` (unknown keys raise).
 
-    ``cmo_viterbi`` is ``cmo_hmm`` with ``viterbi=True``.
+    ``cmo_viterbi`` is ``cmo_hmm`` with ``viterbi=True``; ``<base>_confirmed`` is the confirmation stage
+    (:mod:`.confirm`) over ``<base>``.
     """
     cls, opt_cls = METHODS[method] if method in METHODS else (None, options_class(method))
     if method == "cmo_viterbi":
         options = {"viterbi": True, **options}
+    if method.endswith("_confirmed"):
+        options = {"base": method[: -len("_confirmed")], **options}
     names = {f.name for f in dataclasses.fields(opt_cls)}
     unknown = sorted(set(options) - names)
     if unknown:

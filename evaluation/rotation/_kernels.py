@@ -5,11 +5,16 @@ N = 350 points (issue 15): the 8-point design matrix with its normalisation and 
 pass, the closed-form E -> R, MLESAC/MSAC scoring of many hypotheses (Sampson error, mixing weight by
 Newton's method and the score fused per hypothesis: no (H, N) temporaries), and the whole Sampson
 Levenberg-Marquardt refinement (Jacobian and 5 x 5 normal equations accumulated point by point, a
-closed-form Cholesky solve, Rodrigues). The NumPy implementations they replace stay in :mod:`.robust` and
-:mod:`.refine` as references (the tests compare both).
+closed-form Cholesky solve, Rodrigues). Around them, whole stages in one call each, because at this size
+the Python between ten small compiled calls cost as much as their arithmetic: the refinement of a robust
+model with its 8-point second start and inlier re-selection (:func:`refine_pose`), everything of the
+default five point after ``cv2.findEssentialMat`` (:func:`five_point_post`), and MLESAC's normalisation,
+sampling and linear refits (:func:`hartley_pair`, :func:`sample_hypotheses`, :func:`robust_refit`). The
+NumPy / step-by-step implementations they replace stay in :mod:`.robust` and :mod:`.refine` as references
+(the tests compare both).
 
-The first call in a fresh checkout compiles (a few seconds per kernel); later processes load the
-compiled code from ``__pycache__``.
+The first call in a fresh checkout compiles (a few seconds per kernel, one to two minutes for all of them
+on a loaded 2-core machine); later processes load the compiled code from ``__pycache__``.
 """
 
 from __future__ import annotations
@@ -21,9 +26,17 @@ import numpy as np
 
 __all__ = [
     "design8",
+    "eight_point_start",
     "essential_rotation",
+    "fit8_pixels",
+    "five_point_post",
+    "hartley_pair",
+    "householder_r9",
     "lm_sampson",
+    "refine_pose",
+    "robust_refit",
     "robust_scores",
+    "sample_hypotheses",
     "sampson_abs",
     "sampson_sq",
 ]
@@ -860,3 +873,418 @@ def reselect(R, t, x1, x2, thr, inl):
         if (inl[i] if inl.shape[0] else True) != b:
             changed = True
     return new, count, changed
+
+
+# --------------------------------------------------------------------------------------------------
+# The whole refinement of a robust model in one call (:func:`.refine.refine_pose`)
+# --------------------------------------------------------------------------------------------------
+
+@nb.njit(cache=True, nogil=True, fastmath=_FAST)
+def householder_r9(At):
+    """R factor (9, 9) of the Householder QR of ``A = At.T`` (N, 9), N >= 9: LAPACK ``dgeqrf``'s upper
+    triangle up to the signs of its rows (which an SVD of R does not see). ``At`` (9, N) is not changed.
+
+    Rows of the copy are worked on as 1-D slices (contiguous, so the loops vectorise: about half of
+    LAPACK's time through SciPy at N = 350); each reflector is stored in place of its column.
+    """
+    W = At.copy()
+    Rf = np.zeros((9, 9))
+    for j in range(9):
+        wj = W[j, j:]
+        s = 0.0
+        for k in range(wj.shape[0]):
+            s += wj[k] * wj[k]
+        if s == 0.0:  # column already zero on and below the diagonal
+            for c in range(j + 1, 9):
+                Rf[j, c] = W[c, j]
+            continue
+        w0 = wj[0]
+        alpha = -math.sqrt(s) if w0 >= 0.0 else math.sqrt(s)
+        wj[0] = w0 - alpha
+        vn2 = s - w0 * w0 + wj[0] * wj[0]
+        Rf[j, j] = alpha
+        for c in range(j + 1, 9):
+            wc = W[c, j:]
+            d = 0.0
+            for k in range(wc.shape[0]):
+                d += wj[k] * wc[k]
+            f = 2.0 * d / vn2
+            for k in range(wc.shape[0]):
+                wc[k] -= f * wj[k]
+            Rf[j, c] = wc[0]
+    return Rf
+
+
+@nb.njit(cache=True, nogil=True)
+def eight_point_start(x1, x2):
+    """Linear 8-point on normalised camera points x1, x2 (3, N), N >= 9, third coordinates 1 (the second
+    start of :func:`.refine.refine_two_starts`; not Hartley-centred).
+
+    Returns
+    -------
+    E, R : (3, 3) ndarray
+    status : int
+        As :func:`essential_rotation`.
+    cond : float
+        s[-2] / s[0] of the system.
+    """
+    n = x1.shape[1]
+    At = np.empty((9, n))
+    for i in range(n):
+        x, y, u, v = x1[0, i], x1[1, i], x2[0, i], x2[1, i]
+        At[0, i], At[1, i], At[2, i] = u * x, u * y, u
+        At[3, i], At[4, i], At[5, i] = v * x, v * y, v
+        At[6, i], At[7, i], At[8, i] = x, y, 1.0
+    nm = np.array([1.0, 0.0, 0.0, 1.0, 0.0, 0.0])
+    E, R, _, status, cond = eight_point_post(householder_r9(At), nm, np.eye(3))
+    return E, R, status, cond
+
+
+@nb.njit(cache=True, nogil=True)
+def _gather(X, inl, m):
+    """Columns ``inl`` (N,) bool of X (3, N), m of them, as a contiguous (3, m) array."""
+    out = np.empty((3, m))
+    j = 0
+    for i in range(X.shape[1]):
+        if inl[i]:
+            out[0, j], out[1, j], out[2, j] = X[0, i], X[1, i], X[2, i]
+            j += 1
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def refine_pose(R0, E0, uv1, uv2, K, inl, thr, two_starts, max_iterations, tol, reselect_rounds):
+    """:func:`.refine.refine_pose_reference` in one call: normalised points, the robust inliers, the
+    8-point second start, Levenberg-Marquardt from one or both starts and the inlier re-selection rounds.
+
+    Parameters
+    ----------
+    R0, E0 : (3, 3) ndarray
+        Robust model's rotation and essential matrix.
+    uv1, uv2 : (N, 2) ndarray
+        Pixels.
+    K : (3, 3) ndarray
+    inl : (N,) bool ndarray, or empty for every point
+    thr : float
+        Inlier threshold on |Sampson|, normalised units.
+    two_starts : bool
+    max_iterations : int
+    tol : float
+    reselect_rounds : int
+
+    Returns
+    -------
+    R : (3, 3) ndarray
+    t : (3,) ndarray
+    inliers : (N,) bool ndarray
+    iterations : int
+    cost0, cost : float
+    start : int
+        0 the robust model, 1 the 8-point.
+    reselected : int
+    status : int
+        0 done; 1 the 8-point start's E was not of rank 2 (the caller runs the reference, which has
+        the SVD fallback).
+    """
+    N = uv1.shape[0]
+    X = normalised_pair(uv1, uv2, K)
+    X1 = X[0]
+    X2 = X[1]
+    cur = inl
+    if inl.shape[0] == 0:
+        x1, x2 = X1, X2
+    else:
+        m = 0
+        for i in range(N):
+            m += inl[i]
+        x1, x2 = _gather(X1, inl, m), _gather(X2, inl, m)
+    n = x1.shape[1]
+    floor = 1e-26 * n
+    R = R0.copy()
+    t = np.zeros(3)
+    R8 = R0.copy()
+    t8 = np.zeros(3)
+    it = 0
+    cost0 = cost = c8 = math.inf
+    start = 0
+    have8 = False
+    done = False
+    if two_starts and n >= 9:
+        E8, R8, st8, cond8 = eight_point_start(x1, x2)
+        have8 = cond8 > 1e-12 and st8 != 1
+        if have8 and st8 == 2:
+            return R, t, np.ones(N, dtype=np.bool_), 0, cost0, cost, 0, 0, 1
+        if have8:
+            t8 = baseline(E8, R8)
+            c8 = sampson_cost_rt(R8, t8, x1, x2)
+            if c8 <= floor:  # an exact fit of every point: the global minimum, nothing to refine
+                R, t, cost0, cost, start, done = R8, t8, c8, c8, 1, True
+    if not done:
+        R, t, it, cost0, cost = lm_sampson(R0, baseline(E0, R0), x1, x2, max_iterations, tol)
+        if have8 and c8 < cost:
+            Rb, tb, itb, _, cb = lm_sampson(R8, t8, x1, x2, max_iterations, tol)
+            if cb < cost:
+                R, t, cost, start = Rb, tb, cb, 1
+                it += itb
+    reselected = 0
+    for _ in range(reselect_rounds):
+        new, count, changed = reselect(R, t, X1, X2, thr, cur)
+        if count < 8 or not changed:
+            break
+        cur = new
+        R, t, more, _, cost = lm_sampson(R, t, _gather(X1, cur, count), _gather(X2, cur, count),
+                                         max_iterations, tol)
+        it += more
+        reselected += 1
+    out = cur.copy() if cur.shape[0] else np.ones(N, dtype=np.bool_)
+    return R, t, out, it, cost0, cost, start, reselected, 0
+
+
+@nb.njit(cache=True, nogil=True)
+def five_point_post(Es, mask, uv1, uv2, K, thr, refine, max_iterations, tol, reselect_rounds):
+    """Everything of the default five point after ``cv2.findEssentialMat``, in one call: the rotation
+    closest to identity over OpenCV's stacked essential matrices, then :func:`refine_pose` (two starts)
+    on its inliers.
+
+    Parameters
+    ----------
+    Es : (3 k, 3) ndarray
+        OpenCV's essential matrices, stacked.
+    mask : (N, 1) uint8 ndarray, or (0, 1) when OpenCV gave none (every point an inlier)
+    uv1, uv2, K, thr, max_iterations, tol, reselect_rounds
+        As :func:`refine_pose`.
+    refine : bool
+
+    Returns
+    -------
+    R : (3, 3) ndarray
+    angles : (2 k,) ndarray
+        Both candidate angles of every E, degrees.
+    n_inliers : int
+    iterations : int
+    cost0, cost : float
+    start, reselected : int
+        As :func:`refine_pose` (0 without refinement).
+    status : int
+        0 ok; 1 a non-finite E; 2 no E of rank 2; 3 an E or the 8-point start of full rank (the caller
+        runs the Python path, which has the SVD fallback).
+    """
+    N = uv1.shape[0]
+    k = Es.shape[0] // 3
+    angles = np.full(2 * k, np.nan)
+    best = -1
+    best_tr = -math.inf
+    R0 = np.zeros((3, 3))
+    E0 = np.zeros((3, 3))
+    for m in range(k):
+        Ei = Es[3 * m:3 * m + 3].copy()
+        for i in range(3):
+            for j in range(3):
+                if not math.isfinite(Ei[i, j]):
+                    return R0, angles, 0, 0, math.nan, math.nan, 0, 0, 1
+        R, ang, st = essential_rotation(Ei)
+        if st == 2:
+            return R0, angles, 0, 0, math.nan, math.nan, 0, 0, 3
+        angles[2 * m], angles[2 * m + 1] = ang[0], ang[1]
+        tr = R[0, 0] + R[1, 1] + R[2, 2]
+        if st == 0 and tr > best_tr:
+            best, best_tr = m, tr
+            R0[:, :] = R
+            E0[:, :] = Ei
+    if best < 0:
+        return R0, angles, 0, 0, math.nan, math.nan, 0, 0, 2
+    n_in = N
+    if mask.shape[0]:
+        n_in = 0
+        for i in range(N):
+            n_in += mask[i, 0] != 0
+    if not refine or n_in < 5:
+        return R0, angles, n_in, 0, math.nan, math.nan, 0, 0, 0
+    if n_in == N:
+        inl = np.zeros(0, dtype=np.bool_)
+    else:
+        inl = np.empty(N, dtype=np.bool_)
+        for i in range(N):
+            inl[i] = mask[i, 0] != 0
+    R, _t, out, it, cost0, cost, start, reselected, st = refine_pose(R0, E0, uv1, uv2, K, inl, thr, True,
+                                                                  max_iterations, tol, reselect_rounds)
+    if st:
+        return R0, angles, 0, 0, math.nan, math.nan, 0, 0, 3
+    n_in = 0
+    for i in range(N):
+        n_in += out[i]
+    return R, angles, n_in, it, cost0, cost, start, reselected, 0
+
+
+# --------------------------------------------------------------------------------------------------
+# MLESAC / MSAC around the scoring (:func:`.robust.robust_fundamental`)
+# --------------------------------------------------------------------------------------------------
+
+@nb.njit(cache=True, nogil=True)
+def _hartley(uv):
+    n = uv.shape[0]
+    cx = cy = 0.0
+    for i in range(n):
+        cx += uv[i, 0]
+        cy += uv[i, 1]
+    cx /= n
+    cy /= n
+    md = 0.0
+    for i in range(n):
+        md += math.hypot(uv[i, 0] - cx, uv[i, 1] - cy)
+    md /= n
+    s = math.sqrt(2.0) / md if md > 0 else 1.0
+    T = np.zeros((3, 3))
+    T[0, 0], T[0, 2], T[1, 1], T[1, 2], T[2, 2] = s, -s * cx, s, -s * cy, 1.0
+    p = np.empty((n, 2))
+    for i in range(n):
+        p[i, 0] = (uv[i, 0] - cx) * s
+        p[i, 1] = (uv[i, 1] - cy) * s
+    return T, p
+
+
+@nb.njit(cache=True, nogil=True)
+def hartley_pair(uv1, uv2):
+    """Hartley's isotropic normalisation of both images (:func:`.geometry.hartley_normalisation`: centroid
+    to the origin, mean distance sqrt(2)) and the diagonal of the bounding box of all the points.
+
+    Returns
+    -------
+    T1, T2 : (3, 3) ndarray
+    p, q : (N, 2) ndarray
+        Normalised coordinates.
+    diagonal : float
+        Pixels.
+    """
+    T1, p = _hartley(uv1)
+    T2, q = _hartley(uv2)
+    x0 = x1 = uv1[0, 0]
+    y0 = y1 = uv1[0, 1]
+    for i in range(uv1.shape[0]):
+        x0, x1 = min(x0, uv1[i, 0], uv2[i, 0]), max(x1, uv1[i, 0], uv2[i, 0])
+        y0, y1 = min(y0, uv1[i, 1], uv2[i, 1]), max(y1, uv1[i, 1], uv2[i, 1])
+    return T1, T2, p, q, math.hypot(x1 - x0, y1 - y0)
+
+
+@nb.njit(cache=True, nogil=True)
+def sample_hypotheses(p, q, keys, T1, T2):
+    """7-point samples from uniform keys and their fundamental matrices in pixels.
+
+    Each row of ``keys`` (M, N) gives the sample of its 7 smallest keys (the set ``np.argpartition(keys,
+    7, axis=1)[:, :7]`` picks, in ascending index order), solved by :func:`seven_point`, every valid
+    solution mapped to pixels (``T2^T F T1``).
+
+    Returns
+    -------
+    idx : (M, 7) int64 ndarray
+    F : (H, 3, 3) ndarray
+        The valid solutions of all samples, pixel coordinates.
+    row : (H,) int64 ndarray
+        Sample (row of ``idx``) of each solution.
+    """
+    M, n = keys.shape
+    idx = np.empty((M, 7), dtype=np.int64)
+    kv = np.empty(7)
+    for s in range(M):
+        # insertion into the 7 smallest so far (keys are distinct with probability 1)
+        for c in range(7):
+            kv[c] = np.inf
+        for i in range(n):
+            x = keys[s, i]
+            if x < kv[6]:
+                c = 6
+                while c > 0 and kv[c - 1] > x:
+                    kv[c] = kv[c - 1]
+                    idx[s, c] = idx[s, c - 1]
+                    c -= 1
+                kv[c] = x
+                idx[s, c] = i
+        idx[s].sort()
+    Fn, valid = seven_point(p, q, idx)
+    H = 0
+    for s in range(M):
+        for r in range(3):
+            H += valid[s, r]
+    F = np.empty((H, 3, 3))
+    row = np.empty(H, dtype=np.int64)
+    T = np.empty((3, 3))
+    h = 0
+    for s in range(M):
+        for r in range(3):
+            if not valid[s, r]:
+                continue
+            for i in range(3):
+                for j in range(3):
+                    T[i, j] = Fn[s, r, i, 0] * T1[0, j] + Fn[s, r, i, 1] * T1[1, j] + Fn[s, r, i, 2] * T1[2, j]
+            for i in range(3):
+                for j in range(3):
+                    F[h, i, j] = T2[0, i] * T[0, j] + T2[1, i] * T[1, j] + T2[2, i] * T[2, j]
+            row[h] = s
+            h += 1
+    return idx, F, row
+
+
+@nb.njit(cache=True, nogil=True)
+def _inliers_px(F, uv1, uv2, t2):
+    n = uv1.shape[0]
+    inl = np.empty(n, dtype=np.bool_)
+    cnt = 0
+    F3 = F.reshape((1, 3, 3))
+    for i in range(n):
+        b = _sampson_sq_px(F3, 0, uv1[i, 0], uv1[i, 1], uv2[i, 0], uv2[i, 1]) < t2
+        inl[i] = b
+        cnt += b
+    return inl, cnt
+
+
+@nb.njit(cache=True, nogil=True)
+def fit8_pixels(uv1, uv2, inl, m):
+    """Hartley-normalised 8-point F in pixels on the m points ``inl`` (:func:`.linear.fit_fundamental_8point`,
+    method 'qr': Householder R of the system, Jacobi SVD, rank 2), Frobenius norm 1, and its conditioning.
+    NaN and 0 with fewer than 9 points."""
+    if m < 9:
+        return np.full((3, 3), np.nan), 0.0
+    a = np.empty((m, 2))
+    b = np.empty((m, 2))
+    j = 0
+    for i in range(uv1.shape[0]):
+        if inl[i]:
+            a[j, 0], a[j, 1], b[j, 0], b[j, 1] = uv1[i, 0], uv1[i, 1], uv2[i, 0], uv2[i, 1]
+            j += 1
+    At, nm, _ = design8(a, b, True)
+    F, _R, _ang, _st, cond = eight_point_post(householder_r9(At), nm, np.eye(3))  # K = I: E is F in pixels
+    nrm = 0.0
+    for i in range(3):
+        for k in range(3):
+            nrm += F[i, k] * F[i, k]
+    nrm = math.sqrt(nrm)
+    if nrm > 0:
+        F /= nrm
+    return F, cond
+
+
+@nb.njit(cache=True, nogil=True)
+def robust_refit(F, uv1, uv2, t2, rounds):
+    """The linear end of :func:`.robust.robust_fundamental`: inliers (squared Sampson < t2, px^2) of the
+    best hypothesis, then ``rounds`` 8-point refits on the inliers with the inliers recomputed.
+
+    Returns
+    -------
+    F : (3, 3) ndarray
+    inliers : (N,) bool ndarray
+    conditioning : float
+        Of the last 8-point system on the inliers (0 when there was none).
+    """
+    inl, cnt = _inliers_px(F, uv1, uv2, t2)
+    cond = -1.0
+    for _ in range(rounds):
+        if cnt < 8:
+            break
+        F, cond = fit8_pixels(uv1, uv2, inl, cnt)
+        new, cn = _inliers_px(F, uv1, uv2, t2)
+        if cn < 8:
+            break
+        inl, cnt = new, cn
+    if cond < 0.0:
+        cond = fit8_pixels(uv1, uv2, inl, cnt)[1] if cnt >= 8 else 0.0
+    return F, inl, cond

@@ -26,6 +26,7 @@ __all__ = [
     "normalised_points",
     "refine_on_inliers",
     "refine_pose",
+    "refine_pose_reference",
     "refine_rotation_sampson",
     "refine_rotation_sampson_reference",
     "refine_two_starts",
@@ -198,6 +199,7 @@ def refine_rotation_sampson_reference(R0, t0, x1, x2, *, max_iterations=10, tol=
 
 
 _ALL = np.zeros(0, bool)  # "every point" for _kernels.reselect
+_TOL = 1e-3  # refine_rotation_sampson's default stopping rule
 _NO_NORMALISATION = np.array([1.0, 0.0, 0.0, 1.0, 0.0, 0.0])
 _I3 = np.eye(3)
 
@@ -266,6 +268,26 @@ def normalised_points(uv, Kinv):
 
 def refine_pose(R0, E0, uv1, uv2, K, inliers, threshold_px, *, eight_point_start=False, max_iterations=10,
                 reselect=2):
+    """Sampson refinement of a robust model on its inliers, with inlier re-selection (local optimisation).
+
+    One compiled call (:func:`._kernels.refine_pose`: the points are normalised, masked and refined
+    without a return to Python in between); :func:`refine_pose_reference` is the same algorithm composed
+    of the separate kernels (and the one that runs in the rare case of a full-rank 8-point start, which
+    needs the SVD fallback of :func:`.linear.rotation_from_essential`). Arguments and returns as there.
+    """
+    inl = _ALL if inliers is None else np.ascontiguousarray(inliers, dtype=bool)
+    R, _t, inl_out, it, cost0, cost, start, reselected, status = _kernels.refine_pose(
+        np.ascontiguousarray(R0, dtype=np.float64), np.ascontiguousarray(E0, dtype=np.float64), uv1, uv2, K, inl,
+        threshold_px / math.sqrt(K[0, 0] * K[1, 1]), bool(eight_point_start), int(max_iterations), _TOL, int(reselect))
+    if status:
+        return refine_pose_reference(R0, E0, uv1, uv2, K, inliers, threshold_px, eight_point_start=eight_point_start,
+                                     max_iterations=max_iterations, reselect=reselect)
+    return R, inl_out, {"iterations": it, "cost0": cost0, "cost": cost,
+                        "start": "eight_point" if start else "robust", "reselected": reselected}
+
+
+def refine_pose_reference(R0, E0, uv1, uv2, K, inliers, threshold_px, *, eight_point_start=False,
+                          max_iterations=10, reselect=2):
     """Sampson refinement of a robust model on its inliers, with inlier re-selection (local optimisation).
 
     Parameters

@@ -103,8 +103,9 @@ def validate_inputs(uv1, uv2, K):
             raise ValueError(f"{name}: shape {x.shape} is not allowed; expected (N, 2) pixels")
     if a.shape != b.shape:
         raise ValueError(f"uv2: shape {b.shape} does not match uv1 {a.shape}; expected the same (N, 2)")
-    # one reduction for both arrays instead of (N, 2) boolean arrays: a sum of finite pixels is finite
-    if not math.isfinite(float(np.add.reduce(a, None) + np.add.reduce(b, None))):
+    # one BLAS dot product for both arrays instead of (N, 2) boolean arrays: a NaN or an infinity in either
+    # makes it non-finite (inf * 0 is NaN); only then (or on overflow) are the arrays checked one by one
+    if not math.isfinite(float(np.dot(a.ravel(), b.ravel()))):
         for name, x in (("uv1", a), ("uv2", b)):
             if not np.isfinite(x).all():
                 raise ValueError(f"{name}: contains non-finite values; expected finite pixels")

@@ -33,6 +33,7 @@ __all__ = [
     "RobustOptions",
     "mixture_nll",
     "robust_fundamental",
+    "robust_fundamental_reference",
     "robust_rotation",
     "sampson_sq_px",
     "seven_point_batch",
@@ -248,7 +249,49 @@ def _generator(seed):
 
 
 def robust_fundamental(uv1, uv2, opts: RobustOptions) -> RobustFit | str:
-    """Sample, score, keep the best hypothesis, refine. Returns a RobustFit or a failure reason (str)."""
+    """Sample, score, keep the best hypothesis, refine. Returns a RobustFit or a failure reason (str).
+
+    Per batch two compiled calls (:func:`._kernels.sample_hypotheses`: the samples' indices from uniform
+    keys, the 7-point solutions in pixels; :func:`._kernels.robust_scores`), and one for the linear refits
+    at the end (:func:`._kernels.robust_refit`); :func:`robust_fundamental_reference` is the same algorithm
+    step by step (same random keys, so the same samples).
+    """
+    n = len(uv1)
+    rng = _generator(opts.seed)
+    T1, T2, p, q, diag_px = _kernels.hartley_pair(uv1, uv2)
+    v = float(max(diag_px, 10.0 * opts.sigma_px)) if opts.outlier_range_px is None else float(opts.outlier_range_px)
+    t2 = _CHI2_1DOF_95 * opts.sigma_px ** 2
+    mlesac = opts.scoring == "mlesac"
+    best_score, best_F, best_gamma, best_sample = math.inf, None, 0.0, None
+    needed, drawn, n_hyp = opts.max_samples, 0, 0
+    log_fail = math.log(1.0 - opts.confidence)
+    while drawn < min(needed, opts.max_samples):
+        m = min(opts.batch_size, opts.max_samples - drawn)
+        idx, Fh, row = _kernels.sample_hypotheses(p, q, rng.random((m, n)), T1, T2)
+        drawn += m
+        if len(Fh) == 0:
+            continue
+        n_hyp += len(Fh)
+        score, gamma = _kernels.robust_scores(Fh, uv1, uv2, opts.sigma_px, v, mlesac, opts.em_iterations,
+                                              opts.em_tol)
+        i = int(np.argmin(score))
+        if score[i] < best_score:
+            best_score, best_F, best_gamma, best_sample = float(score[i]), Fh[i], float(gamma[i]), idx[row[i]]
+            # Adaptive count (the standard bound): samples until an all-inlier 7-point sample has been
+            # drawn with probability `confidence`, from the inlier fraction of the best hypothesis so far.
+            w7 = min(max(best_gamma, 1e-9), 1.0) ** 7
+            needed = opts.min_samples if w7 >= 1.0 - 1e-15 else math.ceil(log_fail / math.log1p(-w7))
+            needed = max(needed, opts.min_samples)
+    if best_F is None:
+        return "no valid 7-point hypothesis (degenerate configuration)"
+    F, inl, cond = _kernels.robust_refit(np.ascontiguousarray(best_F), uv1, uv2, t2, opts.refine_iterations)
+    return RobustFit(F=F, inliers=inl, gamma=best_gamma, score=best_score, n_samples=drawn, n_hypotheses=n_hyp,
+                     best_sample=best_sample, conditioning=float(cond))
+
+
+def robust_fundamental_reference(uv1, uv2, opts: RobustOptions) -> RobustFit | str:
+    """:func:`robust_fundamental` composed of NumPy steps and the per-step kernels (the reference the
+    fused path is tested against; the same samples, hypotheses and refits)."""
     n = len(uv1)
     rng = _generator(opts.seed)
     T1, p = hartley_normalisation(uv1)
@@ -266,8 +309,10 @@ def robust_fundamental(uv1, uv2, opts: RobustOptions) -> RobustFit | str:
     log_fail = math.log(1.0 - opts.confidence)
     while drawn < min(needed, opts.max_samples):
         m = min(opts.batch_size, opts.max_samples - drawn)
-        # Seven distinct indices per sample: argpartition of uniform keys (vectorised, seeded).
-        idx = np.argpartition(rng.random((m, n)), 7, axis=1)[:, :7]
+        # Seven distinct indices per sample: the 7 smallest of uniform keys (vectorised, seeded), in
+        # ascending order as the fused path takes them (the order changes the 7-point null-space basis, and
+        # with it, in near-degenerate samples, which roots of the cubic pass as real)
+        idx = np.sort(np.argpartition(rng.random((m, n)), 7, axis=1)[:, :7], axis=1)
         drawn += m
         Fn, valid = _kernels.seven_point(p, q, idx)  # compiled seven_point_batch(p[idx], q[idx])
         Fh = T2.T @ Fn[valid] @ T1  # pixel-coordinate F, (H, 3, 3)

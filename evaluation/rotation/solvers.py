@@ -303,6 +303,9 @@ class FivePointOptions:
             raise ValueError(f"refine_iterations: {self.refine_iterations!r} is not allowed; expected >= 1")
 
 
+_NO_MASK = np.zeros((0, 1), np.uint8)
+_REFINE_TOL = 1e-3  # .refine.refine_rotation_sampson's default
+_RESELECT = 2  # .refine.refine_pose's default
 _CV_METHODS = {"ransac": cv2.RANSAC, "lmeds": cv2.LMEDS, "usac_accurate": cv2.USAC_ACCURATE,
                "usac_magsac": cv2.USAC_MAGSAC}
 _FIVE_POINT_DEFAULT = FivePointOptions()
@@ -343,8 +346,23 @@ def five_point_rotation(uv1, uv2, K, options: FivePointOptions | None = None) ->
         cv2.setRNGSeed(int(opts.seed))
         E, mask = cv2.findEssentialMat(uv1, uv2, K, method=_CV_METHODS[opts.method], prob=opts.confidence,
                                        threshold=opts.threshold_px, maxIters=int(opts.max_iterations))
-        if E is None or E.shape[0] < 3 or E.shape[0] % 3 or not np.all(np.isfinite(E)):
+        if E is None or E.ndim != 2 or E.shape[1] != 3 or E.shape[0] < 3 or E.shape[0] % 3:
             return failure(name, "findEssentialMat found no essential matrix", backend="opencv")
+        # the hot path: model choice and refinement in one compiled call (status 3: the Python path
+        # below, which has the SVD fallback for a full-rank E)
+        R, ang, n_in, it, c0, c1, start, resel, status = _kernels.five_point_post(
+            E, _NO_MASK if mask is None else mask, uv1, uv2, K, opts.threshold_px / math.sqrt(K[0, 0] * K[1, 1]),
+            opts.refine, int(opts.refine_iterations), _REFINE_TOL, _RESELECT)
+        if status == 1:
+            return failure(name, "findEssentialMat found no essential matrix", backend="opencv")
+        if status == 2:
+            return failure(name, "degenerate configuration: essential matrix of rank < 2", backend="opencv")
+        if status == 0:
+            diag = {"backend": "opencv", "candidate_angles_deg": tuple(ang.tolist()), "n_models": E.shape[0] // 3}
+            if not math.isnan(c0):  # refined (NaN when not: refine off or fewer than 5 inliers)
+                diag.update(refine_iterations=it, refine_cost0=c0, refine_cost=c1,
+                            refine_start="eight_point" if start else "robust", refine_reselected=resel)
+            return success_owned(name, R, n_in, diag)
         Es = E.reshape(-1, 3, 3)
         inl = mask.ravel().astype(bool) if mask is not None else None
     else:

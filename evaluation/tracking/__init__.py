@@ -8,6 +8,9 @@ ekf
     wingspan state, optional iterated update.
 track
     :func:`run_tracker`: the filter + risk loop over a sequence.
+rounding
+    Frame-to-frame correlation of the two wingtips' pixel-rounding errors (exact sawtooth correlation with the
+    intruder's attitude jitter) and the measurement-variance factor it implies (issue 14).
 risk
     Time to CPA, miss distance, p(NMAC) within a horizon (seeded Monte Carlo), alert flag.
 monocular

@@ -107,6 +107,12 @@ def register(subparsers, parents):
                         "(default: the built-in 1)")
     p.add_argument("--no-extend", action="store_true",
                    help="ground-truth sources use the scenario's frames only (default: extended to CPA - 1 s)")
+    p.add_argument("--wingspan-m", type=float, default=11.0,
+                   help="the trackers' prior wingspan (default 11.0, the published Cessna 172 figure; 11.27 = the "
+                        "c172p mesh's, to see what the prior's bias costs)")
+    p.add_argument("--rounding-model", choices=["tips", "centroid"], default="tips",
+                   help="frame-to-frame correlation of the pixel rounding: 'tips' (default; the two tips' sawtooth "
+                        "correlation) or 'centroid' (the earlier model, the centroid's own motion)")
     p.add_argument("--workers", type=int, default=1, help="encounters in N local processes (Dask LocalCluster)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run the encounters on a Dask scheduler")
     p.set_defaults(func=run_track_benchmark)
@@ -303,7 +309,8 @@ def run_track_benchmark(args) -> int:
     from .encounters import EncounterEvalOptions
 
     kw = {"runs": 2 if args.quick else args.runs, "risk_samples": 100 if args.quick else args.risk_samples,
-          "extend_to_cpa": not args.no_extend, "seed": 0 if args.seed is None else int(args.seed)}
+          "extend_to_cpa": not args.no_extend, "seed": 0 if args.seed is None else int(args.seed),
+          "wingspan_m": args.wingspan_m, "rounding_model": args.rounding_model}
     if args.sources:
         kw["sources"] = tuple(args.sources)
     opts = EncounterEvalOptions(**kw)
@@ -318,6 +325,10 @@ def run_track_benchmark(args) -> int:
         cmd += f" --risk-samples {args.risk_samples}"
     if args.sources:
         cmd += " --sources " + " ".join(args.sources)
+    if args.wingspan_m != 11.0:
+        cmd += f" --wingspan-m {args.wingspan_m:g}"
+    if args.rounding_model != "tips":
+        cmd += f" --rounding-model {args.rounding_model}"
     from vsaa.fanout import FanoutOptions
     fan = FanoutOptions(workers=args.workers, scheduler=args.scheduler, progress=False)
     files, conf = _run(args.suite, out, opts, bench_dir=args.bench_dir, only=args.only,

@@ -52,6 +52,7 @@ from vsaa.scenario import Scenario, load_scenario, plan_frames
 from .alpha_noise import AlphaNoiseOptions, alpha_with_sigma
 from .ekf import TrackerOptions
 from .risk import FT_M, RiskOptions, closest_approach, nmac_within_horizon
+from .rounding import RoundingOptions
 from .track import run_tracker
 
 log = logging.getLogger("vsaa.track")
@@ -63,6 +64,7 @@ __all__ = [
     "EncounterTruth",
     "SuiteEntry",
     "alerts_from_p",
+    "broadside_span_ratio",
     "encounter_truth",
     "evaluate_encounter",
     "load_suite",
@@ -152,6 +154,15 @@ class EncounterEvalOptions:
         measurement's rounding variance is multiplied by that correlation length in frames, at most this
         long and at most the track's age (:func:`~.track.run_tracker` ``decorrelation_max``). Default 10 s;
         0 = white rounding noise.
+    rounding_model : {'tips', 'centroid'}
+        How that correlation length is found. 'tips' (default): the exact sawtooth correlation of the two
+        tips' rounding errors, each tip moving with the re-predicted track and jittering with the intruder's
+        attitude (:mod:`~.rounding`); 'centroid': the first model, ``1 / d`` frames with ``d`` the centroid's
+        (or the size's) own predicted per-frame motion, which counts a still centroid as frozen even while
+        its tips move (conservative on the straight head-on / overtaking / oblique encounters).
+    attitude_tau_s : float
+        Correlation time of the intruder's attitude jitter assumed by the 'tips' model (default 0.5 s, the
+        scenario model's ``jitter_tau_s``).
     sources : tuple of str
         Which sources to run (subset of :data:`SOURCES`; ``auto_*`` only where data exist).
     seed : int
@@ -183,6 +194,8 @@ class EncounterEvalOptions:
     size_rounding_factor: float = float(np.sqrt(2.0))
     random_lattice_phase: bool = True
     decorrelation_max_s: float = 10.0
+    rounding_model: str = "tips"
+    attitude_tau_s: float = 0.5
     sources: tuple = SOURCES
     seed: int = 0
 
@@ -192,6 +205,9 @@ class EncounterEvalOptions:
         bad = [s for s in self.sources if s not in SOURCES]
         if bad:
             raise ValueError(f"sources: {bad} are not known; allowed: {', '.join(SOURCES)}")
+        if self.rounding_model not in ("tips", "centroid"):
+            raise ValueError(f"rounding_model: {self.rounding_model!r} is not allowed; expected 'tips' or "
+                             "'centroid'")
         if self.plain_size_model not in ("broadside", "range"):
             raise ValueError(f"plain_size_model: {self.plain_size_model!r} is not allowed; expected 'broadside' or "
                              "'range'")
@@ -201,7 +217,7 @@ class EncounterEvalOptions:
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"{name}: {v!r} is not allowed; expected a finite number >= 0")
         for name in ("horizon_s", "alert_lead_s", "mono_window_s", "wingspan_m", "noise_scale",
-                     "size_rounding_factor"):
+                     "size_rounding_factor", "attitude_tau_s"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: {v!r} is not allowed; expected a finite number > 0")
@@ -376,6 +392,29 @@ def encounter_truth(scenario: Scenario, *, seed: int | None = None, extend_to_cp
                                         "attitude_jitter_deg": sc.intruder.attitude_jitter_deg})
 
 
+def broadside_span_ratio(truth: EncounterTruth) -> np.ndarray:
+    """True image span over the ``broadside`` model's span at the true position, per frame, (K,) (NaN where a
+    tip is not visible).
+
+    1 where the plain (broadside) size model is exact; below 1 by the foreshortening that the wing model
+    (heading from the track) exists to correct: the most the wing model can gain over the plain one (issue 14,
+    "better where the wing is seen obliquely"). The wingspan is the truth's own (``info["true_wingspan_m"]``).
+    """
+    from .ekf import broadside_direction_world, measurement_function
+
+    b = float(truth.info.get("true_wingspan_m", 11.0))
+    out = np.full(len(truth.t_s), np.nan)
+    for i in np.flatnonzero(np.isfinite(truth.span_px)):
+        p = truth.x_true[i, :3]
+        w = broadside_direction_world(p)
+        if w is None:
+            continue
+        s_b = measurement_function(np.r_[p, 0.0, 0.0, 0.0], truth.R_cam_from_world[i], truth.camera, b,
+                                   wing_dir_world=w)[2]
+        out[i] = truth.span_px[i] / s_b
+    return out
+
+
 def tips_measurements(tips_uv, lattice_offset_px=None):
     """Rounded tips -> ``z = [u, v, size]`` (centroid = midpoint of the rounded tips) and the rounded tips.
 
@@ -466,7 +505,8 @@ def _run_ekf(truth, z, tips, o: EncounterEvalOptions, *, size_model: str, risk: 
                       alpha_rad=alpha, alpha_sigma_rad=alpha_sig, sigma_size_px=sig_s, size_model=size_model,
                       alpha_min_interval_s=o.alpha_min_interval_s, reinit_after_gated=o.reinit_after_gated,
                       wing_base=o.plain_size_model, decorrelation_max=_decorrelation_factor(truth.t_s, o), options=topt,
-                      risk_options=risk)
+                      rounding=(RoundingOptions(attitude_sigma_deg=o.attitude_sigma_deg, attitude_tau_s=o.attitude_tau_s)
+                                if o.rounding_model == "tips" else None), risk_options=risk)
     return out, alpha_sig
 
 

@@ -11,8 +11,15 @@ import numpy as np
 
 from vsaa.camera import Camera
 
-from .ekf import IntruderEKF, TrackerOptions, wing_direction_from_alpha
+from .ekf import (
+    IntruderEKF,
+    TrackerOptions,
+    heading_sigma_rad,
+    wing_direction_from_alpha,
+    wing_direction_from_state,
+)
 from .risk import RiskAssessor, RiskOptions, closest_approach
+from .rounding import RoundingOptions, rounding_inflation, tip_jitter_sd_px, tips_history_px
 
 __all__ = ["TrackOutput", "own_acceleration_inputs", "run_tracker"]
 
@@ -104,11 +111,40 @@ def _check_inputs(t, z, R):
 SIZE_MODELS = ("range", "broadside", "wing", "wing_alpha")
 
 
+def _tip_rounding_factors(ekf, k, hist, t, R, v_own, own_disp, camera, ropt: RoundingOptions,
+                          decorrelation_max: float) -> np.ndarray:
+    """Rounding variance factors of ``[u, v, size]`` at step ``k`` from the tips' sawtooth correlation.
+
+    The track's last measured frames (``hist``) are re-predicted from the current (prior) state: constant
+    intruder velocity, the own displacement from its integrated velocity, so that ``p_j = p_k - v_i (t_k -
+    t_j) + (o_k - o_j)``; the tips are projected with each frame's own attitude (own manoeuvres move the
+    image) with a wings-level wing along the state's heading when that is known to 10 deg, else broadside.
+    """
+    w_max = int(min(decorrelation_max, ropt.window_frames))
+    idx = np.array([*hist[-(w_max - 1):], k] if w_max > 1 else [k])
+    x = ekf.x
+    v_i = x[3:6] + v_own[k]
+    p = x[:3] - np.outer(t[k] - t[idx], v_i) + (own_disp[k] - own_disp[idx])
+    b = ekf.wingspan_m
+    w = None
+    if heading_sigma_rad(x, ekf.P, v_own[k]) < np.radians(10.0):
+        w = wing_direction_from_state(x, v_own[k])
+    tips = tips_history_px(p, R[idx], camera, b, w)
+    w_k = w
+    if w_k is None:
+        h = np.hypot(x[0], x[1])
+        w_k = np.array([-x[1] / h, x[0] / h, 0.0]) if h > 1e-9 else np.array([0.0, 1.0, 0.0])
+    sd = tip_jitter_sd_px(x[:3], R[k], camera, b, w_k, np.radians(ropt.attitude_sigma_deg))
+    h_s = ekf.HJacobian(x, R[k])[2]
+    return rounding_inflation(tips, t[idx], sd, ropt, span_sd_px=float(np.sqrt(max(h_s @ ekf.P @ h_s, 0.0))))
+
+
 def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=None, own_acc_ned_mps2=None,
                 alpha_rad=None, alpha_sigma_rad=None, sigma_size_px=None, use_alpha_init: bool = False,
                 use_alpha_update: bool = False,
                 size_model: str = "range", alpha_min_interval_s: float = 0.0, reinit_after_gated: int = 0,
                 alpha_evidence: int = 0, wing_base: str = "range", decorrelation_max: float = 1.0,
+                rounding: RoundingOptions | None = None,
                 options: TrackerOptions | None = None, risk_options: RiskOptions | None = None,
                 compute_risk: bool = True) -> TrackOutput:
     """Filter a whole sequence.
@@ -167,6 +203,17 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
         (u, v, size) from the previous posterior, and by at most the track's age in frames (a coordinate
         frozen for the whole track carries one frame's worth of information). Default 1: off (white
         rounding noise).
+    rounding : RoundingOptions or None
+        With ``decorrelation_max > 1``: None keeps the model above (the centroid's and the size's own
+        predicted motion). Given: the exact correlation of the two tips' rounding errors
+        (:mod:`~evaluation.tracking.rounding`): the track's last measured frames (at most
+        ``decorrelation_max`` and ``rounding.window_frames``) are re-predicted from the current state (constant
+        intruder velocity, the own velocity integrated), their tips projected with each frame's attitude,
+        each tip's sawtooth correlation taken with the intruder's roll / yaw jitter, and the rounding share of
+        each variance multiplied by the factor that covers the correlated errors of a straight-line fit over those
+        frames (:func:`~evaluation.tracking.rounding.rounding_inflation`).
+        A still centroid whose tips move apart or jitter is then no longer counted as one frozen
+        coordinate.
     reinit_after_gated : int
         > 0: after this many consecutive gated measurements the track is dropped and re-initialised from
         the next measurement (reason ``"reinit"``); 0 (default) never.
@@ -236,6 +283,10 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
     ever_init = False
     n_alpha_ok = 0
     k_init = 0
+    hist: list[int] = []  # measured frames of the current track (tip-rounding correlation)
+    own_disp = np.zeros((n, 3))  # own displacement since the first frame (trapezoid of the velocity)
+    if n > 1:
+        own_disp[1:] = np.cumsum(0.5 * (v_own[1:] + v_own[:-1]) * np.diff(t)[:, None], axis=0)
     for k in range(n):
         if reinit_after_gated > 0 and n_gated >= reinit_after_gated:
             ekf = IntruderEKF(camera, options)
@@ -267,12 +318,17 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
                 n_alpha_ok = 1
             reason[k] = "reinit" if ever_init else "init"
             k_init = k
+            hist = [k]
             ever_init = True
             updated[k] = True
             alpha_status[k] = "init" if a0 is not None else "none"
         else:
             ekf.predict(t[k] - t[k - 1], u_in[k - 1])
-            if z_prev is not None and (R[k] @ ekf.x[:3])[2] > 1e-6:
+            if rounding is not None and decorrelation_max > 1 and hist and (R[k] @ ekf.x[:3])[2] > 1e-6:
+                f = _tip_rounding_factors(ekf, k, hist, t, R, v_own, own_disp, camera, rounding,
+                                          decorrelation_max)
+                ekf.R = np.diag(np.diag(ekf.R) + np.diag(R0) * (f - 1.0))
+            elif z_prev is not None and (R[k] @ ekf.x[:3])[2] > 1e-6:
                 step_px = np.abs(ekf.hx(ekf.x, R[k]) - z_prev)
                 # a coordinate frozen for the whole track carries one frame's worth of information in all:
                 # the correlation length is at most the track's age
@@ -292,6 +348,8 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
                 res = ekf.update(z[k], R[k], wing)
             reason[k] = res.reason
             updated[k] = res.ok
+            if res.ok:
+                hist.append(k)
             nis[k] = res.nis if res.reason in ("ok", "gated") else np.nan
             n_gated = n_gated + 1 if res.reason == "gated" else (0 if res.ok else n_gated)
             if use_alpha_update and np.isfinite(alpha[k]) and t[k] - last_alpha_t >= alpha_min_interval_s - 1e-9:
