@@ -17,7 +17,7 @@ DATASET     ?=
 ANNOTATOR   ?= $(USER)
 OUT         ?=
 
-.PHONY: help venv assets test test-fast demo dataset fixtures check label label-export label-report bench bench-label notebooks reproduce clean lint chromium track track-study track-benchmark bench-eval direction-study bench-rotation rotation-study reproduce check-sweep-1km bench-render bench-sampling bench-startup bench-scale bench-fg bench-realism bench-detect detect-benchmark
+.PHONY: help venv assets test test-fast demo dataset fixtures check label label-export label-report bench bench-label notebooks reproduce clean lint chromium track track-study track-benchmark bench-eval direction-study bench-rotation rotation-study reproduce check-sweep-1km bench-render bench-sampling bench-startup bench-scale bench-fg bench-realism bench-detect detect-benchmark detect-terrain
 
 help: ## Show this help
 	@echo "Visual sense-and-avoid workbench. Targets:"
@@ -95,7 +95,8 @@ track-study: reports/tracking/tracking_summary.csv ## Tracking EKF Monte Carlo s
 TRACK_BENCH_DIR ?= $(firstword $(wildcard reports/suite-fg reports/suite))
 TRACK_WORKERS ?= 4
 reports/tracking-suite/tracking.md: $(STAMP) $(wildcard datasets/suite/*.toml)
-	OPENBLAS_NUM_THREADS=1 $(VSAA) track-benchmark datasets/suite --runs 6 --noise-scales 1 1.25 \
+	OPENBLAS_NUM_THREADS=1 $(VSAA) track-benchmark datasets/suite --runs 6 --noise-scales 1 \
+	  --wingspan-models consider state --size-noise-models attitude \
 	  $(if $(TRACK_BENCH_DIR),--bench-dir $(TRACK_BENCH_DIR)) --workers $(TRACK_WORKERS) --out reports/tracking-suite
 
 track-benchmark: reports/tracking-suite/tracking.md ## Encounter-level tracking + alerts on the suite (issue 14) -> reports/tracking-suite
@@ -176,7 +177,11 @@ bench-detect: $(STAMP) ## Detection per 752x480 frame on one core: every detecto
 	$(PY) bench/bench_detect.py --frames 12 --repeat 3 --out reports/bench/bench_detect.json
 
 reports/suite-fg/table.md: $(STAMP) datasets/suite/suite.toml $(wildcard datasets/suite/*.toml) ## Detection benchmark on the FlightGear encounter suite (renders what is missing, ~50 min)
-	$(VSAA) benchmark datasets/suite --out reports/suite-fg --methods baseline,sztaki,cmo_hmm,cmo_viterbi,stabilised,sztaki_confirmed,stabilised_confirmed --workers 1
+	$(VSAA) benchmark datasets/suite --out reports/suite-fg --methods baseline,sztaki,cmo_hmm,cmo_viterbi,stabilised,sztaki_confirmed,stabilised_confirmed,terrain_change --workers 1
+
+detect-terrain: $(STAMP) ## Terrain detection (issue 13): baseline, stabilised, terrain_change on the suite's rendered datasets, never renders -> reports/suite-terrain
+	mkdir -p reports/suite-terrain && ln -sfn ../suite-fg/datasets reports/suite-terrain/datasets
+	$(VSAA) benchmark datasets/suite --out reports/suite-terrain --no-render --skip-missing --no-chain --methods baseline,stabilised,terrain_change --workers 1
 
 detect-benchmark: reports/suite-fg/table.md ## Alias: the encounter-suite detection benchmark -> reports/suite-fg (table in evaluation/detection/README.md)
 

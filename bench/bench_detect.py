@@ -104,7 +104,7 @@ def main(argv=None) -> int:
                     help="wvga_70 dataset folder (repeatable; default: the suite's straight head-on and sinusoid "
                          "crossing, if rendered)")
     ap.add_argument("--methods", default="baseline,sztaki,cmo_hmm,cmo_viterbi,stabilised,sztaki_confirmed,"
-                    "stabilised_confirmed")
+                    "stabilised_confirmed,terrain_change")
     ap.add_argument("--out", default=None, help="JSON results file")
     a = ap.parse_args(argv)
     if a.frames < 2 or a.repeat < 1:

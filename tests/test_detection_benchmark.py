@@ -108,7 +108,9 @@ def test_detect_wingtips_and_track_from_detections(bench, tmp_path):
     p = vsaa("detect", ds, "--method", "sztaki", "--out", out, "--no-progress")
     assert "declared" in p.stdout
     df = pd.read_csv(out)
-    assert list(df.columns) == ["frame", "candidate_id", "u", "v", "size_px", "score", "above_horizon", "detected"]
+    assert list(df.columns) == ["frame", "candidate_id", "u", "v", "size_px", "score", "above_horizon", "detected",
+                                "span_px"]
+    assert df["span_px"].isna().all()          # plain SZTAKI does not estimate the span
     side = json.loads(out.with_suffix(".json").read_text())
     assert side["method"] == "sztaki" and len(side["status"]) == 3 and side["attitude"] == "groundtruth"
     # wingtips with the region of interest from the detections; frames without one say so

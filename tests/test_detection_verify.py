@@ -135,8 +135,10 @@ def test_confirmation_follows_a_turning_camera():
     """The target stays fixed in the world; the camera yaws 1 deg a frame, so the target moves ~5 px a frame
     in the image: derotated, the gate still holds it."""
     rng = np.random.default_rng(5)
+    # the stationary gate only: a constant image motion would also be followed by the constant-velocity
+    # hypotheses, which is not what this test is about
     det = ConfirmedDetector(ConfirmOptions(ring_mad_max=None, gate_px=2.0, gate_px_per_frame=0.5,
-                                           gate_size_factor=0.0))
+                                           gate_size_factor=0.0, acquire_span_factor=None))
     X = np.array([1000.0, 50.0, -20.0])  # NED
     script, Rs = [], []
     for k in range(5):

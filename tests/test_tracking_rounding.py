@@ -10,6 +10,7 @@ from evaluation.tracking.rounding import (
     RoundingOptions,
     rounding_inflation,
     sawtooth_correlation,
+    span_jitter_sd_px,
     tip_jitter_sd_px,
     tips_history_px,
     trend_inflation,
@@ -140,6 +141,54 @@ def test_tip_geometry_and_jitter():
                 {"attitude_sigma_deg": np.nan}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             RoundingOptions(**bad)
+
+
+def _span_px(p, R, b, w):
+    tips = [R @ (p + s * 0.5 * b * w) for s in (-1.0, 1.0)]
+    uv = [np.array([CAM.fx_px * X / Z, CAM.fy * Y / Z]) for X, Y, Z in tips]
+    return float(np.linalg.norm(uv[1] - uv[0]))
+
+
+@pytest.mark.parametrize("heading_deg, p", [(0.0, (300.0, 40.0, -60.0)), (30.0, (250.0, -80.0, 30.0)),
+                                            (60.0, (400.0, 100.0, 50.0)), (0.0, (600.0, 0.0, 0.0))])
+def test_span_jitter_matches_the_monte_carlo_of_roll_and_yaw(heading_deg, p):
+    """The size's attitude-jitter sigma (first order) against the spans of Monte Carlo-rotated wings."""
+    p = np.asarray(p)
+    psi = np.radians(heading_deg)
+    w = np.array([-np.sin(psi), np.cos(psi), 0.0])
+    down = np.array([0.0, 0.0, 1.0])
+    fwd = np.cross(w, down)
+    sig = np.radians(1.0)
+    rng = np.random.default_rng(3)
+    s0 = _span_px(p, R_LEVEL, 11.0, w)
+    spans = []
+    for phi, yaw in rng.normal(0.0, sig, (4000, 2)):
+        # small rotation of the wing about the body's forward axis (roll) and its down axis (yaw)
+        wr = w + phi * down - yaw * fwd
+        spans.append(_span_px(p, R_LEVEL, 11.0, wr / np.linalg.norm(wr)))
+    sd_mc = float(np.std(spans))
+    sd = span_jitter_sd_px(p, R_LEVEL, CAM, 11.0, w, sig)
+    # the first-order sigma is the Monte Carlo's where it is not tiny; a square-on wing's span barely moves
+    assert sd == pytest.approx(sd_mc, rel=0.1, abs=2e-3 * s0), (sd, sd_mc, s0)
+    if p[1] == p[2] == 0.0:  # dead ahead, wing across the line of sight: seen square-on
+        assert sd < 1e-3 * s0
+
+
+def test_span_jitter_enters_the_size_variance_only_when_asked():
+    p = np.array([300.0, 40.0, -60.0])
+    t = np.arange(0.0, 6.0, 0.25)
+    v = np.array([-20.0, 5.0, 0.0])
+    X = np.array([np.r_[p + v * tt, v] for tt in t])
+    w = np.array([0.0, 1.0, 0.0])
+    z = np.array([measurement_function(x, R_LEVEL, CAM, 11.0, wing_dir_world=w) for x in X])
+    outs = {}
+    for jitter in (False, True):
+        outs[jitter] = run_tracker(t, z, np.repeat(R_LEVEL[None], len(t), 0), CAM, size_model="broadside",
+                                   decorrelation_max=40.0, options=TrackerOptions(sigma_size_px=0.3),
+                                   rounding=RoundingOptions(size_jitter=jitter), compute_risk=False)
+    # more size noise: the range is known less well at the end, never better
+    assert outs[True].range_sigma_m[-1] >= outs[False].range_sigma_m[-1]
+    assert RoundingOptions().size_jitter is False
 
 
 def test_tracker_counts_a_still_centroid_with_moving_tips_between_white_and_frozen():

@@ -40,6 +40,9 @@ class Candidate:
         1 above, -1 below, 0 on/near the horizon line or unknown attitude.
     detected : bool
         Declared at the detector's operating point.
+    span_px : float
+        Estimated wingtip span (extent of the candidate's blob along its major axis), px; NaN where the
+        detector does not estimate it (``size_px`` is the filter's core, often far smaller).
     """
 
     u: float
@@ -48,6 +51,7 @@ class Candidate:
     score: float
     above_horizon: int = 0
     detected: bool = False
+    span_px: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -249,7 +253,7 @@ class Detector(abc.ABC):
             line = horizon_line(ctx.K, ctx.R_cam_from_world)
             uv = np.array([[c.u, c.v] for c in cands])
             side = horizon_side(uv, line, np.array([0.5 * c.size_px + 1.0 for c in cands]))
-            cands = [Candidate(c.u, c.v, c.size_px, c.score, int(s), c.detected) for c, s in zip(cands, side)]
+            cands = [Candidate(c.u, c.v, c.size_px, c.score, int(s), c.detected, c.span_px) for c, s in zip(cands, side)]
         ok = reason in ("ok", "warming_up")
         return FrameDetections(ctx.frame, ok, reason, tuple(cands), time.perf_counter() - t0)
 

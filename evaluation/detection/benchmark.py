@@ -415,7 +415,7 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
         truths[it.name] = truth_table(dsets[it.name])
         truths[it.name].to_csv(p, index=False)
     rows, enc_all, fa_all, frames_tuned, soc, thresholds, span_tabs, range_tabs = [], [], [], {}, {}, {}, [], []
-    chain_rows = []
+    chain_rows, span_est_tabs = [], []
     for m in opts.methods:
         dets = {it.name: classify_candidates(truths[it.name], read_detections(it.detections[m]), opts.metrics)
                 for it in items}
@@ -448,6 +448,18 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
                         tab.insert(0, "role", role)
                         tab.insert(0, "method", m)
                         acc.append(tab)
+        for role in ("tune", "judge"):  # the span estimate against the truth, declared at the tuned point
+            from .metrics import span_estimate_table
+            enc_items = [it for it in items if it.role == role and it.kind == "encounter"]
+            if enc_items:  # frames keyed per dataset
+                tt = pd.concat([truths[it.name].assign(frame=truths[it.name]["frame"].astype(str) + "@" + it.name)
+                                for it in enc_items])
+                dd = pd.concat([dets[it.name].assign(frame=dets[it.name]["frame"].astype(str) + "@" + it.name)
+                                for it in enc_items])
+                st = span_estimate_table(tt, dd, thr)
+                st.insert(0, "role", role)
+                st.insert(0, "method", m)
+                span_est_tabs.append(st)
         soc[m] = _soc(items, truths, dets, opts, "judge", thr)
         soc[m].insert(0, "method", m) if len(soc[m]) else None
         # 4. chain at the tuned threshold
@@ -473,6 +485,8 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
         pd.concat(span_tabs, ignore_index=True).to_csv(out / "pd_by_span.csv", index=False)
     if range_tabs:
         pd.concat(range_tabs, ignore_index=True).to_csv(out / "pd_by_range.csv", index=False)
+    if span_est_tabs:
+        pd.concat(span_est_tabs, ignore_index=True).to_csv(out / "span_estimate.csv", index=False)
     socs = [s for s in soc.values() if len(s)]
     if socs:
         pd.concat(socs, ignore_index=True).to_csv(out / "soc.csv", index=False)
@@ -501,6 +515,12 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
         cc = chain.groupby(["method", "role", "source"])[ccols].median().reset_index()
         md += ["## Chain: detection -> wingtips -> alpha -> EKF vs ground-truth tips (median over encounters)", "",
                _md_table(cc, list(cc.columns)), ""]
+    if span_est_tabs:
+        se = pd.concat(span_est_tabs, ignore_index=True)
+        se = se[se["n_with_span"] > 0]
+        if len(se):
+            md += ["## Span estimate of the declared matches (tuned point) / ground-truth span", "",
+                   _md_table(se, list(se.columns)), ""]
     atomic_write_text(out / "table.md", "\n".join(md))
     summary = {"suite": str(suite.path), "suite_name": suite.name, "options": {
         "methods": list(opts.methods), "attitude": opts.attitude, "target_fppi": opts.target_fppi,

@@ -29,7 +29,8 @@ def register(subparsers, parents):
         "detect", parents=parents, help="detect the intruder in every frame of a dataset (issue 13)",
         description="Run a detector over the frames of a dataset in order and write one row per candidate: "
                     "frame, candidate_id, u, v, size_px, score, above_horizon (1/0/-1, from the camera "
-                    "attitude), detected (1 = declared at the detector's operating point). A JSON sidecar "
+                    "attitude), detected (1 = declared at the detector's operating point), span_px (the "
+                    "wingtip-span estimate of the confirmation stage; empty for other detectors). A JSON sidecar "
                     "beside --out records the method, options, attitude source and per-frame status/time.")
     p.add_argument("dataset", metavar="DIR", help="dataset folder (SPEC §5)")
     p.add_argument("--method", required=True, choices=sorted(METHODS),

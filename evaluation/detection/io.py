@@ -1,8 +1,9 @@
 """The detections file (``vsaa detect --out detections.csv``) and running a detector over a dataset.
 
-One row per candidate: ``frame, candidate_id, u, v, size_px, score, above_horizon, detected``
+One row per candidate: ``frame, candidate_id, u, v, size_px, score, above_horizon, detected, span_px``
 (``candidate_id`` 0.. per frame in decreasing score; ``detected`` 1 for the candidates declared at the
-detector's operating point; a frame without candidates has no row). A JSON sidecar beside the CSV
+detector's operating point; ``span_px`` the detector's wingtip-span estimate, NaN where it has none, and
+optional on reading; a frame without candidates has no row). A JSON sidecar beside the CSV
 records the method, its options, the code version (:func:`code_version`), the attitude source, and per frame the status and processing time.
 """
 
@@ -24,6 +25,8 @@ log = logging.getLogger("vsaa.detect")
 __all__ = ["DETECTION_COLUMNS", "best_detections", "code_version", "detect_dataset", "read_detections", "write_detections"]
 
 DETECTION_COLUMNS = ["frame", "candidate_id", "u", "v", "size_px", "score", "above_horizon", "detected"]
+# written when the detector estimates it (the confirmation stage), NaN otherwise; optional on reading
+OPTIONAL_COLUMNS = ["span_px"]
 
 
 # scoring, reporting and the command line: their changes do not change a detection
@@ -96,14 +99,14 @@ def detect_dataset(ds, method: str, *, options: dict | None = None, attitude: st
         status.append(res.reason)
         secs.append(res.seconds)
         for i, c in enumerate(res.candidates):
-            rows.append((int(f), i, c.u, c.v, c.size_px, c.score, c.above_horizon, int(c.detected)))
-    table = pd.DataFrame(rows, columns=DETECTION_COLUMNS)
+            rows.append((int(f), i, c.u, c.v, c.size_px, c.score, c.above_horizon, int(c.detected), c.span_px))
+    table = pd.DataFrame(rows, columns=DETECTION_COLUMNS + OPTIONAL_COLUMNS)
     info = {"method": method, "options": dataclasses.asdict(det.options), "code_version": code_version(),
             "attitude": attitude,
             "attitude_note": note, "dataset": str(ds.root), "dataset_id": ds.dataset_id,
             "frames": [int(f) for f in frames], "status": status, "seconds": secs,
             "median_ms_per_frame": 1000 * float(np.median(secs)) if secs else None,
-            "columns": DETECTION_COLUMNS}
+            "columns": DETECTION_COLUMNS + OPTIONAL_COLUMNS}
     return table, info
 
 
@@ -136,6 +139,9 @@ def read_detections(path, ds=None) -> pd.DataFrame:
     if missing:
         raise ValueError(f"{path}: missing columns {missing}; a detections file has {DETECTION_COLUMNS}")
     df["detected"] = df["detected"].astype(int).astype(bool)
+    for col in OPTIONAL_COLUMNS:
+        if col not in df.columns:
+            df[col] = np.nan
     if ds is not None:
         bad = sorted(set(df["frame"].astype(int)) - {int(f) for f in ds.frames})
         if bad:

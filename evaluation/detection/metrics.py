@@ -39,6 +39,7 @@ __all__ = [
     "fa_upper_bound",
     "false_alarm_summary",
     "match_frames",
+    "span_estimate_table",
     "truth_table",
 ]
 
@@ -318,3 +319,49 @@ def pd_table(frames: pd.DataFrame, by: str = "span_px", bins=SPAN_BINS) -> pd.Da
     allbg = v.groupby("bin", observed=True)["matched"].agg(n="size", pd="mean").reset_index()
     allbg.insert(0, "background", "all")
     return pd.concat([out, allbg], ignore_index=True)
+
+
+def span_estimate_table(truth: pd.DataFrame, classified: pd.DataFrame, threshold=None, bins=SPAN_BINS) -> pd.DataFrame:
+    """How close the declared candidates' span estimates are to the ground-truth wingtip span, per span bin.
+
+    Per frame the best-scoring declared candidate that matches the truth counts once. ``span_px`` (the
+    detector's span estimate, NaN where it has none) and ``size_px`` (its blob core) are each divided by
+    the truth's ``span_px``.
+
+    Parameters
+    ----------
+    truth : DataFrame from :func:`truth_table`
+    classified : DataFrame from :func:`classify_candidates` (``span_px`` optional)
+    threshold : as in :func:`match_frames`
+    bins : span bins, px
+
+    Returns
+    -------
+    DataFrame: ``bin, n_matched, n_with_span, median_span_ratio, q25_span_ratio, q75_span_ratio,
+    within_20pct, median_size_ratio`` (one row per bin, then ``all``).
+    """
+    c = classified[select(classified, threshold) & (classified["cls"] == "match")]
+    cols = ["bin", "n_matched", "n_with_span", "median_span_ratio", "q25_span_ratio", "q75_span_ratio",
+            "within_20pct", "median_size_ratio"]
+    if c.empty:
+        return pd.DataFrame(columns=cols)
+    c = c.sort_values(["frame", "score"], ascending=[True, False]).drop_duplicates("frame")
+    true_span = truth.set_index("frame")["span_px"]
+    est = c["span_px"].to_numpy(float) if "span_px" in c.columns else np.full(len(c), np.nan)
+    t = true_span.loc[c["frame"].to_numpy()].to_numpy(float)
+    df = pd.DataFrame({"true": t, "ratio": est / t, "size_ratio": c["size_px"].to_numpy(float) / t})
+    df["bin"] = pd.cut(df["true"], list(bins), right=False).astype(str)
+
+    def agg(g):
+        r = g["ratio"].dropna()
+        return {"n_matched": len(g), "n_with_span": len(r),
+                "median_span_ratio": float(r.median()) if len(r) else np.nan,
+                "q25_span_ratio": float(r.quantile(0.25)) if len(r) else np.nan,
+                "q75_span_ratio": float(r.quantile(0.75)) if len(r) else np.nan,
+                "within_20pct": float((np.abs(r - 1) <= 0.2).mean()) if len(r) else np.nan,
+                "median_size_ratio": float(g["size_ratio"].median())}
+
+    rows = [{"bin": b, **agg(g)} for b, g in df.groupby("bin", sort=False)]
+    rows.sort(key=lambda r: float(r["bin"].strip("[)").split(",")[0]))
+    rows.append({"bin": "all", **agg(df)})
+    return pd.DataFrame(rows, columns=cols)

@@ -9,6 +9,7 @@ from .cmo_hmm import CmoHmmDetector, CmoHmmOptions
 from .confirm import ConfirmedDetector, ConfirmOptions
 from .stabilised import StabilisedDetector, StabilisedOptions
 from .sztaki import SztakiDetector, SztakiOptions
+from .terrain_change import TerrainChangeDetector, TerrainChangeOptions
 
 __all__ = ["METHODS", "make_detector", "options_class"]
 
@@ -18,6 +19,8 @@ METHODS = {
     "cmo_hmm": (CmoHmmDetector, CmoHmmOptions),
     "cmo_viterbi": (CmoHmmDetector, CmoHmmOptions),
     "stabilised": (StabilisedDetector, StabilisedOptions),
+    # below the horizon: whitened change against a multi-frame ground-stabilised background
+    "terrain_change": (TerrainChangeDetector, TerrainChangeOptions),
     # M-of-N persistence over the base's candidates (evaluation/detection/confirm.py)
     "sztaki_confirmed": (ConfirmedDetector, ConfirmOptions),
     "stabilised_confirmed": (ConfirmedDetector, ConfirmOptions),

@@ -29,6 +29,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import cv2
+import numba as nb
 import numpy as np
 
 from .base import (
@@ -88,7 +89,19 @@ class SztakiOptions:
     candidate_score : float
         Candidates (reported, not declared) from this score up.
     max_candidates : int
-        Per region (sky, structured).
+        Per region (sky, structured, skyline band).
+    skyline_px : int
+        Skyline band: structured pixels within this distance (px, Chebyshev) of the sky region, and above the
+        horizon line when the attitude is known, are scored by the sky blob filter too (the maximum of it
+        and the inter-frame score), with their own candidate list. The region split is coarse (a 15 px
+        density box at a quarter of the resolution, closed over 15 px), so it widens the skyline by up
+        to ~15 px and an aircraft just above a ridge falls inside it, where the inter-frame score of an
+        intruder on a collision course (no motion after derotation) is weak. The band's sky score is not
+        the centre-surround filter (a skyline's step edge answers it as strongly as an aircraft) but
+        the sign-consistent minimum of the core's contrast to the four strips around it
+        (:func:`directional_contrast`): a blob differs from every side, an edge from one. Ridge peaks
+        still pass; the verification stage tells an isolated blob from a ridge (:mod:`.confirm`).
+        0: off (the reconstruction as described).
     """
 
     edge_k: float = 4.0
@@ -107,12 +120,15 @@ class SztakiOptions:
     declare_score_terrain: float = 8.0
     candidate_score: float = 4.0
     max_candidates: int = 15
+    skyline_px: int = 0
 
     def __post_init__(self):
         for name in ("density_px", "close_px", "min_region_px", "surround_pad", "max_candidates"):
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"{name}: {v!r} is not allowed; expected a positive integer")
+        if not isinstance(self.skyline_px, (int, np.integer)) or not 0 <= self.skyline_px <= 64:
+            raise ValueError(f"skyline_px: {self.skyline_px!r} is not allowed; expected an integer in [0, 64]")
         if not self.cores or any(len(c) != 2 or int(c[0]) < 1 or int(c[1]) < 1 for c in self.cores):
             raise ValueError(f"cores: {self.cores!r} is not allowed; expected (height, width) pairs of positive px")
         if not 0 < self.density_threshold < 1:
@@ -145,6 +161,93 @@ def blob_filter(gray: np.ndarray, core_h: int, core_w: int, pad: int) -> np.ndar
     outer = cv2.boxFilter(gray, cv2.CV_32F, (sw, sh), normalize=False, borderType=cv2.BORDER_REFLECT)
     n_core, n_ring = core_h * core_w, sh * sw - core_h * core_w
     return core / n_core - (outer - core) / n_ring
+
+
+def directional_contrast(gray: np.ndarray, vs, us, cores, pad: int) -> np.ndarray:
+    """Core mean minus the mean of each of the four strips around it (above, below, left, right), per core.
+
+    A blob differs from its background on every side with the same sign; a step edge (a skyline, a coast)
+    differs from one side only. The core of (h, w) covers rows ``v - (h-1)//2 .. v + h//2`` and columns
+    ``u - (w-1)//2 .. u + w//2``; the strips are ``pad`` px wide (above/below as wide as the core plus the pad
+    on both sides).
+
+    Parameters
+    ----------
+    gray : (H, W) ndarray
+    vs, us : (N,) int ndarrays
+    cores : sequence of (h, w)
+    pad : int
+
+    Returns
+    -------
+    (len(cores), 4, N) float64 ndarray
+    """
+    hmax = max(int(c[0]) for c in cores)
+    wmax = max(int(c[1]) for c in cores)
+    P = max(hmax, wmax) + pad + 1
+    I = cv2.integral(np.pad(np.asarray(gray, np.float64), P, mode="reflect"))
+    vs = np.asarray(vs, np.intp) + P
+    us = np.asarray(us, np.intp) + P
+
+    # per core the inclusive (r0, r1, c0, c1) offsets of the core and of the strips above, below, left, right;
+    # the box means in one compiled pass over the points (the same float64 operations, in the same order, as
+    # :func:`_directional_contrast_reference`: bit for bit)
+    boxes = np.empty((len(cores), 5, 4), np.intp)
+    for k, (h, w) in enumerate(cores):
+        t, b, l, r = -((int(h) - 1) // 2), int(h) // 2, -((int(w) - 1) // 2), int(w) // 2
+        boxes[k] = [(t, b, l, r), (t - pad, t - 1, l - pad, r + pad), (b + 1, b + pad, l - pad, r + pad),
+                    (t, b, l - pad, l - 1), (t, b, r + 1, r + pad)]
+    out = np.empty((len(cores), 4, len(vs)))
+    _directional_contrast_kernel(I, np.ascontiguousarray(vs), np.ascontiguousarray(us), boxes, out)
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def _directional_contrast_kernel(I, vs, us, boxes, out):
+    for k in range(boxes.shape[0]):
+        for i in range(len(vs)):
+            v, u = vs[i], us[i]
+            core = 0.0
+            for s in range(5):
+                r0, r1, c0, c1 = boxes[k, s, 0], boxes[k, s, 1], boxes[k, s, 2], boxes[k, s, 3]
+                a = I[v + r1 + 1, u + c1 + 1] - I[v + r0, u + c1 + 1] - I[v + r1 + 1, u + c0] + I[v + r0, u + c0]
+                m = a / float((r1 - r0 + 1) * (c1 - c0 + 1))
+                if s == 0:
+                    core = m
+                else:
+                    out[k, s - 1, i] = core - m
+
+
+def _directional_contrast_reference(gray: np.ndarray, vs, us, cores, pad: int) -> np.ndarray:
+    """The NumPy reference of :func:`directional_contrast` (before the compiled pass; the tests compare them)."""
+    hmax = max(int(c[0]) for c in cores)
+    wmax = max(int(c[1]) for c in cores)
+    P = max(hmax, wmax) + pad + 1
+    I = cv2.integral(np.pad(np.asarray(gray, np.float64), P, mode="reflect"))
+    vs = np.asarray(vs, np.intp) + P
+    us = np.asarray(us, np.intp) + P
+
+    def mean(r0, r1, c0, c1):  # inclusive offsets
+        a = I[vs + r1 + 1, us + c1 + 1] - I[vs + r0, us + c1 + 1] - I[vs + r1 + 1, us + c0] + I[vs + r0, us + c0]
+        return a / float((r1 - r0 + 1) * (c1 - c0 + 1))
+
+    out = np.empty((len(cores), 4, len(vs)))
+    for k, (h, w) in enumerate(cores):
+        t, b, l, r = -((int(h) - 1) // 2), int(h) // 2, -((int(w) - 1) // 2), int(w) // 2
+        core = mean(t, b, l, r)
+        out[k, 0] = core - mean(t - pad, t - 1, l - pad, r + pad)
+        out[k, 1] = core - mean(b + 1, b + pad, l - pad, r + pad)
+        out[k, 2] = core - mean(t, b, l - pad, l - 1)
+        out[k, 3] = core - mean(t, b, r + 1, r + pad)
+    return out
+
+
+def _sign_consistent_min(d: np.ndarray) -> np.ndarray:
+    """(..., 4, N) -> (..., N): the smallest |difference| where all four share a sign, else 0."""
+    pos = (d > 0).all(axis=-2)
+    neg = (d < 0).all(axis=-2)
+    m = np.abs(d).min(axis=-2)
+    return np.where(pos | neg, m, 0.0)
 
 
 class SztakiDetector(Detector):
@@ -197,16 +300,16 @@ class SztakiDetector(Detector):
         n_ring = [(int(ch) + 2 * p) * (int(cw) + 2 * p) - int(ch) * int(cw) for ch, cw in o.cores]
         return n_core, n_ring
 
-    def _blob_score(self, img, region):
+    def _blob_score(self, img, region, noise_region=None):
         """Sky score: per core ``|blob_filter|`` over its robust noise in ``region``, maximum over the cores,
-        0 outside ``region``: every box sum from one integral image (exact integers for a uint8 frame, so
+        0 outside ``region`` (the noise from ``noise_region``, default ``region``): every box sum from one integral image (exact integers for a uint8 frame, so
         the same values as ``cv2.boxFilter`` on the float grey), then one fused pass
         (:func:`.kernels.ring_response`)."""
         o = self.options
         padding, geo = ring_geometry(o.cores, o.surround_pad)
         I = integral_padded(img, padding)
         n_core, n_ring = self._counts()
-        sub_m = region[::5, ::5]
+        sub_m = (region if noise_region is None else noise_region)[::5, ::5]
         d = []
         for k in range(len(o.cores)):
             # the noise from the 1/25 sample, computed at the sample's pixels only
@@ -216,10 +319,38 @@ class SztakiDetector(Detector):
             d.append(float(np.median(sel)) / 0.6745 + 1e-3)
         return ring_response(I, geo, n_core, n_ring, img.shape, d=d, mask=region)
 
+    def _band_score(self, gray, sky, band):
+        """Skyline band score (H, W) float32: per core the sign-consistent minimum of the four directional
+        contrasts (:func:`directional_contrast`) over its robust noise on a sample of the sky, the maximum
+        over the cores; 0 outside ``band``. The skyline's step edge, which the centre-surround filter
+        answers strongly, differs from one side only and scores ~0; an aircraft above it differs from all."""
+        o = self.options
+        out = np.zeros(gray.shape, np.float32)
+        bv, bu = np.nonzero(band)
+        sv, su = np.nonzero(sky[::10, ::10])     # the noise from a 1/100 sample of the sky
+        sv, su = sv * 10, su * 10
+        d_band = directional_contrast(gray, bv, bu, o.cores, o.surround_pad)
+        if len(sv) >= 50:
+            d_sky = directional_contrast(gray, sv, su, o.cores, o.surround_pad)
+            # per core: the noise of one directional contrast in the sky (median |d| = 0.6745 sigma)
+            sig = np.median(np.abs(d_sky), axis=(1, 2)) / 0.6745 + 1e-3
+        else:
+            sig = np.full(len(o.cores), 1.0)
+        sc = _sign_consistent_min(d_band) / sig[:, None]
+        out[bv, bu] = sc.max(axis=0)
+        return out
+
     def _detect(self, gray, ctx: FrameContext):
         o = self.options
         H, W = gray.shape
         struct = self.structured_mask(gray)
+        band = None
+        if o.skyline_px > 0 and struct.any() and not struct.all():
+            # the structured pixels next to the sky (before the horizon line is added: the band ends there)
+            k = 2 * int(o.skyline_px) + 1
+            # a square (Chebyshev) neighbourhood: OpenCV's rectangular dilation is separable and fast
+            near_sky = cv2.dilate((~struct).view(np.uint8), np.ones((k, k), np.uint8))
+            band = struct & near_sky.view(bool)
         if o.use_horizon and ctx.K is not None and ctx.R_cam_from_world is not None:
             # with an attitude, smooth fields below the horizon are not sky [reconstructed]
             line = horizon_line(ctx.K, ctx.R_cam_from_world)
@@ -227,10 +358,21 @@ class SztakiDetector(Detector):
                 uu = np.arange(W, dtype=np.float32) * np.float32(line[0])
                 vv = np.arange(H, dtype=np.float32) * np.float32(line[1]) + np.float32(line[2])
                 or_below_line(struct, uu, vv)          # struct |= uu[None, :] + vv[:, None] <= 0
+                if band is not None:
+                    below = np.zeros_like(struct)
+                    or_below_line(below, uu, vv)
+                    band &= ~below
         sky = ~struct
+        if band is not None and not band.any():
+            band = None
         g8 = getattr(self, "_gray_u8", None)
         img = g8 if g8 is not None and g8.shape == gray.shape else gray
-        score = self._blob_score(img, sky) if sky.any() else np.zeros_like(gray)
+        if band is None:
+            score = self._blob_score(img, sky) if sky.any() else np.zeros_like(gray)
+            blob = None
+        else:
+            score = self._blob_score(img, sky) if sky.any() else np.zeros_like(gray)
+            blob = self._band_score(gray, sky, band)
         reason = "ok"
         if struct.any() and o.terrain:
             if self._prev is None or self._prev.shape != gray.shape:
@@ -260,13 +402,16 @@ class SztakiDetector(Detector):
                 # whole area (the near terrain), a change is no evidence; a lone compact change is
                 busy = cv2.blur(np.abs(best), (o.clutter_px, o.clutter_px))
                 score = terrain_score(best, busy, valid, struct, score, noise, o.clutter_k)
+        if blob is not None:
+            score = np.where(band, np.maximum(score, blob), score).astype(np.float32)
         self._prev = gray
         self._prev_R = None if ctx.R_cam_from_world is None else np.asarray(ctx.R_cam_from_world, float)
         b = max(int(c[1]) for c in o.cores) // 2 + o.surround_pad + 1  # filter borders are not evidence
         score[:b], score[-b:], score[:, :b], score[:, -b:] = 0, 0, 0, 0
         # candidates per region: the terrain's many changes must not crowd the sky's few out of the list
         vs, us = [], []
-        for a, b_ in sparse_local_maxima(score, (sky, struct), o.candidate_score, radius_px=4,
+        regions = (sky, struct) if band is None else (sky, struct & ~band, band)
+        for a, b_ in sparse_local_maxima(score, regions, o.candidate_score, radius_px=4,
                                          max_count=o.max_candidates):
             vs.append(a)
             us.append(b_)
@@ -275,6 +420,7 @@ class SztakiDetector(Detector):
         cands = []
         for v, u, sz in zip(vs, us, sizes):
             sc = float(score[v, u])
-            thr = o.declare_score_terrain if struct[v, u] else o.declare_score
+            # the band is scored on the sky's scale
+            thr = o.declare_score_terrain if struct[v, u] and not (band is not None and band[v, u]) else o.declare_score
             cands.append(Candidate(float(u), float(v), float(sz), sc, detected=sc >= thr))
         return reason, cands

@@ -216,6 +216,8 @@ def _goals(enc: pd.DataFrame, steps: pd.DataFrame, conf: pd.DataFrame, runs: pd.
             re_ = float(np.nanmedian(np.abs(big.range_err_pct))) if len(big) else np.nan
             te = float(np.nanmedian(np.abs(late.ttc_err_s))) if len(late) else np.nan
             inside = e.anees_inside95.dropna()
+            rnd = (e.anees_random_prior_inside95.dropna().astype(bool) if "anees_random_prior_inside95" in e
+                   else pd.Series(dtype=bool))
             ru = runs[(runs.source == src) & ((runs.role == role) | (role == "all"))]
             nm = ru[ru.nmac_truth]
             near = ru[ru.tags.fillna("").str.contains("near-miss") & ~ru.nmac_truth]
@@ -228,7 +230,9 @@ def _goals(enc: pd.DataFrame, steps: pd.DataFrame, conf: pd.DataFrame, runs: pd.
                          "median_range_err_pct_span_ge8": re_, "range_goal_met": bool(re_ <= 5.0),
                          "median_ttc_err_s_last20s": te, "ttc_goal_met": bool(te <= 1.0),
                          "encounters_anees_inside95": f"{int(inside.sum())}/{len(inside)}",
-                         "anees_goal_met": bool(len(inside) and inside.all())})
+                         "anees_goal_met": bool(len(inside) and inside.all()),
+                         "encounters_anees_inside95_random_prior": f"{int(rnd.sum())}/{len(rnd)}" if len(rnd) else "",
+                         "anees_goal_met_random_prior": bool(len(rnd) and rnd.all())})
     return pd.DataFrame(rows)
 
 
@@ -268,9 +272,18 @@ def write_report(out: Path, enc, bins, conf, goals, wing, tuning, notes, opts, s
              "Chosen alert rules per source (tuning grid in `tuning.csv`):", "",
              _md_table(tuning[tuning.chosen][["source", "alert_probability", "alert_persistence_s", "score",
                                               "median_lead_s"]]) if len(tuning) else "(no tune encounters)\n", "",
-             "Measurement-noise scale (the rounding sigmas' factor) chosen on the tune encounters: "
-             f"{opts.noise_scale:g}" + (" (candidates and ANEES in `tuning_noise_scale.csv`)." if noise_tuned else
-                                        " (fixed; rerun with `--noise-scales` to choose it)."), "",
+             "Filter settings chosen on the tune encounters: measurement-noise scale (the rounding sigmas' factor) "
+             f"{opts.noise_scale:g}, wingspan model '{opts.wingspan_model}', size noise model "
+             f"'{opts.size_noise_model}'"
+             + (" (candidates and their ANEES in `tuning_noise_scale.csv`)." if noise_tuned else
+                " (fixed; rerun with `--noise-scales` / `--wingspan-models` / `--size-noise-models` to choose "
+                "them)."), "",
+             ("ANEES is over the 6 position and velocity states (the marginal covariance, which carries the "
+              "wingspan's share of the range uncertainty), against the two-sided 95 % chi-square band of 6 x runs "
+              "dof per step, averaged over steps. `anees` runs every seed from the deployed prior (wingspan "
+              f"{opts.wingspan_m:g} m, intruder velocity 0 +- {opts.intruder_speed_sigma_mps:g} m/s per axis), whose "
+              "mean errors are the same in every run of an encounter; `anees_random_prior` is the textbook Monte "
+              "Carlo test (Bar-Shalom et al. 2001, sec. 5.4), each run's prior drawn around the truth."), "",
              "## Wing size model against the plain one", "",
              _md_table(wing) if len(wing) else "(no wing runs)\n", "",
              "## Per encounter", "",
@@ -278,7 +291,8 @@ def write_report(out: Path, enc, bins, conf, goals, wing, tuning, notes, opts, s
                              "true_miss_vertical_m", "ttc_first_frame_s", "ttc_last_frame_s", "span_px_range",
                              "median_abs_range_err_pct", "median_abs_range_err_pct_span_ge8",
                              "median_abs_ttc_err_s_last20s", "median_abs_miss_err_m_last20s", "anees", "anees_lo95",
-                             "anees_hi95", "n_true_alert", "n_late_alert", "n_missed_alert", "n_false_alert",
+                             "anees_hi95"] + (["anees_random_prior"] if "anees_random_prior" in enc else [])
+                            + ["n_true_alert", "n_late_alert", "n_missed_alert", "n_false_alert",
                              "median_ttc_at_first_alert_s", "status"]), "",
              "## Consistency by state component", "",
              ("Mean square of each error over its own predicted sigma in the true line-of-sight frame (1 = honest; "
@@ -302,36 +316,98 @@ def _evaluate_task(task):
     return evaluate_encounter(entry, o, dataset_dir=ds_dir, detections=det)
 
 
-def tune_noise_scale(entries, opts: EncounterEvalOptions, scales, fanout=None) -> pd.DataFrame:
-    """ANEES of the ground-truth tips sources on the tune encounters for each candidate noise scale.
+def _consistency_rows(tasks, results) -> list[dict]:
+    rows = []
+    for (e, o, _, _), (st, ru, _) in zip(tasks, results):
+        for r in encounter_table(st, ru, o).itertuples():
+            rows.append({"noise_scale": float(o.noise_scale), "wingspan_model": o.wingspan_model,
+                         "size_noise_model": o.size_noise_model, "prior_draw": o.prior_draw, "encounter": e.name, "role": e.role, "source": r.source,
+                         "anees": r.anees, "anees_lo95": r.anees_lo95, "anees_hi95": r.anees_hi95,
+                         "anees_inside95": r.anees_inside95, "anis": r.anis})
+    return rows
 
-    The pick is the scale whose ANEES is closest to the 6 of a consistent filter in the mean of
-    ``|log(ANEES / 6)|`` over the tune encounters and the two ground-truth EKF sources.
+
+def tune_noise_scale(entries, opts: EncounterEvalOptions, scales, fanout=None, *, wingspan_models=None,
+                     size_noise_models=None, prior_draw: str | None = None) -> pd.DataFrame:
+    """ANEES of the ground-truth tips sources on the tune encounters for each candidate filter setting.
+
+    Parameters
+    ----------
+    entries : list of SuiteEntry
+        Only the ``role == "tune"`` ones are run.
+    opts : EncounterEvalOptions
+    scales : sequence of float
+        Candidate ``noise_scale`` values.
+    fanout : vsaa.fanout.FanoutOptions or None
+    wingspan_models : sequence of str or None
+        Candidate ``wingspan_model`` values (None: ``opts.wingspan_model`` only).
+    size_noise_models : sequence of str or None
+        Candidate ``size_noise_model`` values (None: ``opts.size_noise_model`` only).
+    prior_draw : {'fixed', 'random'} or None
+        The consistency test the candidates are scored by (None: ``opts.prior_draw``); the benchmark uses
+        'random', the textbook Monte Carlo test (see ``EncounterEvalOptions.prior_draw``).
+
+    Returns
+    -------
+    DataFrame
+        One row per (candidate, encounter, source) with ``score_mean_abs_log_anees_over_6`` (per candidate)
+        and ``chosen``: the candidate whose ANEES is closest to the 6 of a consistent filter in the mean of
+        ``|log(ANEES / 6)|`` over the tune encounters and the two ground-truth EKF sources.
     """
     from vsaa.fanout import FanoutOptions, run_tasks
 
     tune = [e for e in entries if e.role == "tune"]
-    rows = []
+    models = list(wingspan_models or [opts.wingspan_model])
+    size_models = list(size_noise_models or [opts.size_noise_model])
+    draw = prior_draw or opts.prior_draw
+    srcs = tuple(s for s in ("gt_tips", "gt_tips_wing") if s in opts.sources) or ("gt_tips",)
     # ANEES only: a few risk samples (p(NMAC) is not scored here)
-    tasks = [(e, replace(opts, noise_scale=float(sc), sources=("gt_tips", "gt_tips_wing"), risk_samples=10),
-              None, None) for sc in scales for e in tune]
-    results = run_tasks(_evaluate_task, tasks, fanout or FanoutOptions(progress=False), desc="noise scales",
+    tasks = [(e, replace(opts, noise_scale=float(sc), wingspan_model=m, size_noise_model=sm, prior_draw=draw,
+                         sources=srcs, risk_samples=10), None, None)
+             for sc in scales for m in models for sm in size_models for e in tune]
+    results = run_tasks(_evaluate_task, tasks, fanout or FanoutOptions(progress=False), desc="filter settings",
                         unit="encounter")
-    for (e, o, _, _), (st, ru, _) in zip(tasks, results):
-        for r in encounter_table(st, ru, o).itertuples():
-            rows.append({"noise_scale": float(o.noise_scale), "encounter": e.name, "source": r.source,
-                         "anees": r.anees, "anees_lo95": r.anees_lo95, "anees_hi95": r.anees_hi95, "anis": r.anis})
-    df = pd.DataFrame(rows)
+    df = pd.DataFrame(_consistency_rows(tasks, results))
     if len(df):
-        score = df.assign(d=np.abs(np.log(df.anees / 6.0))).groupby("noise_scale")["d"].mean()
-        df["score_mean_abs_log_anees_over_6"] = df.noise_scale.map(score)
-        df["chosen"] = df.noise_scale == float(score.idxmin())
+        key = ["noise_scale", "wingspan_model", "size_noise_model"]
+        score = df.assign(d=np.abs(np.log(df.anees / 6.0))).groupby(key)["d"].mean()
+        df["score_mean_abs_log_anees_over_6"] = [score[k] for k in zip(*(df[c] for c in key))]
+        best = score.idxmin()
+        df["chosen"] = np.all([df[c] == b for c, b in zip(key, best)], axis=0)
     return df
+
+
+def random_prior_consistency(entries, opts: EncounterEvalOptions, fanout=None, reuse=None) -> pd.DataFrame:
+    """ANEES of the ground-truth tips sources with each run's prior drawn around the truth (``prior_draw =
+    'random'``, the textbook Monte Carlo consistency test) for every encounter, at ``opts``' filter settings.
+
+    ``reuse``: rows of :func:`tune_noise_scale` already run with these settings and that draw (the tune
+    encounters), not run again. Returns one row per (encounter, source); see :func:`tune_noise_scale`.
+    """
+    from vsaa.fanout import FanoutOptions, run_tasks
+
+    srcs = tuple(s for s in ("gt_tips", "gt_tips_wing") if s in opts.sources)
+    if not srcs:
+        return pd.DataFrame()
+    old = pd.DataFrame() if reuse is None or not len(reuse) else reuse[
+        (reuse.noise_scale == opts.noise_scale) & (reuse.wingspan_model == opts.wingspan_model)
+        & (reuse.size_noise_model == opts.size_noise_model) & (reuse.prior_draw == "random") & reuse.source.isin(srcs)]
+    done = set(old.encounter) if len(old) else set()
+    tasks = [(e, replace(opts, prior_draw="random", sources=srcs, risk_samples=10), None, None)
+             for e in entries if e.name not in done]
+    results = run_tasks(_evaluate_task, tasks, fanout or FanoutOptions(progress=False), desc="random-prior ANEES",
+                        unit="encounter") if tasks else []
+    new = pd.DataFrame(_consistency_rows(tasks, results))
+    keep = ["noise_scale", "wingspan_model", "size_noise_model", "prior_draw", "encounter", "role", "source", "anees", "anees_lo95",
+            "anees_hi95", "anees_inside95", "anis"]
+    parts = [d[keep] for d in (old, new) if len(d)]
+    return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
 
 
 def run_track_benchmark(suite, out, opts: EncounterEvalOptions | None = None, *, bench_dir=None,
                         only=None, noise_scales=None, command: str = "vsaa track-benchmark",
-                        fanout=None) -> tuple[list[Path], pd.DataFrame]:
+                        fanout=None, wingspan_models=None, size_noise_models=None,
+                        random_prior: bool = True) -> tuple[list[Path], pd.DataFrame]:
     """Evaluate every encounter of ``suite`` and write the report into ``out``.
 
     Parameters
@@ -350,6 +426,15 @@ def run_track_benchmark(suite, out, opts: EncounterEvalOptions | None = None, *,
         None keeps ``opts.noise_scale``.
     fanout : vsaa.fanout.FanoutOptions or None
         Spread the encounters over local processes or a Dask cluster (default: serial).
+    wingspan_models : list of str or None
+        Candidate ``wingspan_model`` values ('consider', 'state'), chosen with the noise scale on the tune
+        encounters; None keeps ``opts.wingspan_model``.
+    size_noise_models : list of str or None
+        Candidate ``size_noise_model`` values ('relative', 'attitude'), chosen likewise.
+    random_prior : bool
+        Also run the textbook Monte Carlo consistency test (each run's prior drawn around the truth,
+        :func:`random_prior_consistency`; default True): its ANEES is reported beside the deployed prior's
+        (``anees_random_prior`` in ``encounters.csv``), and the filter settings are chosen by it.
 
     Returns
     -------
@@ -367,10 +452,14 @@ def run_track_benchmark(suite, out, opts: EncounterEvalOptions | None = None, *,
             raise ValueError(f"--only: {unknown} are not encounters of the suite; known: {[e.name for e in entries]}")
         entries = [e for e in entries if e.name in only]
     noise_tab = pd.DataFrame()
-    if noise_scales:
-        noise_tab = tune_noise_scale(entries, opts, noise_scales, fanout)
+    if noise_scales or wingspan_models or size_noise_models:
+        noise_tab = tune_noise_scale(entries, opts, noise_scales or [opts.noise_scale], fanout,
+                                     wingspan_models=wingspan_models, size_noise_models=size_noise_models,
+                                     prior_draw="random" if random_prior else opts.prior_draw)
         if len(noise_tab):
-            opts = replace(opts, noise_scale=float(noise_tab.loc[noise_tab.chosen, "noise_scale"].iloc[0]))
+            pick = noise_tab[noise_tab.chosen].iloc[0]
+            opts = replace(opts, noise_scale=float(pick.noise_scale), wingspan_model=str(pick.wingspan_model),
+                           size_noise_model=str(pick.size_noise_model))
         atomic_write_text(out / "tuning_noise_scale.csv", noise_tab.to_csv(index=False))
     from vsaa.fanout import FanoutOptions, run_tasks
 
@@ -404,6 +493,13 @@ def run_track_benchmark(suite, out, opts: EncounterEvalOptions | None = None, *,
                      .assign(alert_probability=p, alert_persistence_s=ps))
     runs = pd.concat(parts).sort_index()
     enc = encounter_table(steps, runs, opts)
+    rand = pd.DataFrame()
+    if random_prior and opts.prior_draw == "fixed":
+        rand = random_prior_consistency(entries, opts, fanout, reuse=noise_tab)
+    if len(rand):
+        enc = enc.merge(rand[["encounter", "source", "anees", "anees_inside95"]].rename(
+            columns={"anees": "anees_random_prior", "anees_inside95": "anees_random_prior_inside95"}),
+            on=["encounter", "source"], how="left")
     bins = range_bin_table(steps)
     conf = confusion_table(runs)
     conf_all = confusion_table(runs.assign(role="all"))

@@ -113,6 +113,18 @@ def register(subparsers, parents):
     p.add_argument("--rounding-model", choices=["tips", "centroid"], default="tips",
                    help="frame-to-frame correlation of the pixel rounding: 'tips' (default; the two tips' sawtooth "
                         "correlation) or 'centroid' (the earlier model, the centroid's own motion)")
+    p.add_argument("--wingspan-models", nargs="+", choices=["consider", "state"], default=None, metavar="M",
+                   help="candidate wingspan models, chosen with the noise scale on the tune encounters: 'consider' "
+                        "(a Schmidt consider parameter, never updated) and/or 'state' (estimated; its sigma shrinks "
+                        "where own manoeuvres make the range observable). Default: consider only")
+    p.add_argument("--size-noise-models", nargs="+", choices=["relative", "attitude"], default=None, metavar="M",
+                   help="candidate size-noise models, chosen likewise: 'relative' (a flat 2 %% of the span) and/or "
+                        "'attitude' (the span's first-order change under the intruder's roll / yaw jitter at the "
+                        "tracked geometry). Default: relative only")
+    p.add_argument("--no-random-prior", action="store_true",
+                   help="skip the textbook Monte Carlo consistency test (each run's prior wingspan and intruder "
+                        "velocity drawn around the truth); default: run it, report its ANEES beside the deployed "
+                        "prior's and choose the filter settings by it")
     p.add_argument("--workers", type=int, default=1, help="encounters in N local processes (Dask LocalCluster)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run the encounters on a Dask scheduler")
     p.set_defaults(func=run_track_benchmark)
@@ -329,10 +341,18 @@ def run_track_benchmark(args) -> int:
         cmd += f" --wingspan-m {args.wingspan_m:g}"
     if args.rounding_model != "tips":
         cmd += f" --rounding-model {args.rounding_model}"
+    if args.wingspan_models:
+        cmd += " --wingspan-models " + " ".join(args.wingspan_models)
+    if args.size_noise_models:
+        cmd += " --size-noise-models " + " ".join(args.size_noise_models)
+    if args.no_random_prior:
+        cmd += " --no-random-prior"
     from vsaa.fanout import FanoutOptions
     fan = FanoutOptions(workers=args.workers, scheduler=args.scheduler, progress=False)
     files, conf = _run(args.suite, out, opts, bench_dir=args.bench_dir, only=args.only,
-                       noise_scales=args.noise_scales, command=cmd, fanout=fan)
+                       noise_scales=args.noise_scales, command=cmd, fanout=fan,
+                       wingspan_models=args.wingspan_models, size_noise_models=args.size_noise_models,
+                       random_prior=not args.no_random_prior)
     if not getattr(args, "quiet", False):
         for f in files:
             print(f)

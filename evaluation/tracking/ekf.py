@@ -86,8 +86,11 @@ class TrackerOptions:
     sigma_alpha_deg : float
         Standard deviation of an alpha measurement, > 0. Default 3 deg.
     intruder_speed_sigma_mps : float
-        Initial prior of the intruder's horizontal ground velocity: zero mean, this standard deviation
-        per axis (when no alpha is used at initialisation). Default 40 m/s.
+        Initial prior of the intruder's horizontal ground velocity: mean ``intruder_velocity_prior_ned_mps``
+        (zero), this standard deviation per axis (when no alpha is used at initialisation). Default 40 m/s: a
+        Cessna-class intruder flies at 25-70 m/s over ground in an unknown direction; that class's second
+        moment, ``E|v_h|^2`` = 2425 m^2/s^2 for a speed uniform on 25-70 m/s, is matched by 34.8 m/s per axis,
+        and 40 leaves room for ~15 m/s of wind.
     intruder_vertical_sigma_mps : float
         Prior standard deviation of the intruder's vertical speed. Default 3 m/s.
     intruder_speed_prior_mps, intruder_speed_prior_sigma_mps : float
@@ -113,6 +116,15 @@ class TrackerOptions:
         the weight ``exp(-sigma_psi^2 / (2 s^2))`` with ``sigma_psi`` the heading's standard deviation in
         ``P`` and ``s`` this value (default 12 deg): a heading that is not known yet (a fresh track, no
         informative alpha) gives the plain model ``fx b / range``, a known one the foreshortened wing.
+    iterated_wingspan : bool
+        With the wingspan a state (``wingspan_sigma_m > 0``, ``wingspan_consider=False``): False (default) uses
+        the plain EKF update; True the damped iterated update as for 6 states. On the suite's straight head-on
+        (issue 14, fourth pass) the iterations moved the track along the unobservable scale direction
+        (p, v, b) -> c (p, v, b): median range error 5.3 % against 2.2 % with the plain update.
+    intruder_velocity_prior_ned_mps : (3,) tuple of float
+        Mean of the intruder's ground-velocity prior at an initialisation without alpha (NED, m/s; default
+        zero: the heading is unknown). The Monte Carlo consistency test draws it per run from the prior around
+        the truth (``EncounterEvalOptions.prior_draw``).
     """
 
     wingspan_m: float = 11.0
@@ -131,6 +143,8 @@ class TrackerOptions:
     alpha_gate_nis: float = 9.0
     alpha_init_max_sigma_deg: float = 20.0
     heading_blend_sigma_deg: float = 12.0
+    iterated_wingspan: bool = False
+    intruder_velocity_prior_ned_mps: tuple = (0.0, 0.0, 0.0)
 
     def __post_init__(self):
         if not (isinstance(self.iterations, int) and 1 <= self.iterations <= 50):
@@ -143,6 +157,10 @@ class TrackerOptions:
             val = getattr(self, name)
             if not (isinstance(val, (int, float)) and val > 0):
                 raise ValueError(f"{name}: {val!r} is not allowed; expected a number > 0")
+        v = self.intruder_velocity_prior_ned_mps
+        if not (isinstance(v, (tuple, list)) and len(v) == 3 and all(isinstance(c, (int, float)) and np.isfinite(c)
+                                                                    for c in v)):
+            raise ValueError(f"intruder_velocity_prior_ned_mps: {v!r} is not allowed; expected 3 finite numbers (m/s)")
         for name in ("wingspan_sigma_m", "intruder_speed_prior_mps"):
             val = getattr(self, name)
             if not (isinstance(val, (int, float)) and np.isfinite(val) and val >= 0):
@@ -592,7 +610,7 @@ class IntruderEKF:
         Ppp = G @ cov_in @ G.T
         # Velocity prior
         if alpha_rad is None:
-            vi = np.zeros(3)
+            vi = np.asarray(o.intruder_velocity_prior_ned_mps, dtype=np.float64)
             Pvv = np.diag([o.intruder_speed_sigma_mps**2] * 2 + [o.intruder_vertical_sigma_mps**2])
         else:
             if not np.isfinite(alpha_rad):
@@ -744,7 +762,8 @@ class IntruderEKF:
         self.y, self.S, self.H = y, S, H
         if nis > self.options.gate_nis:
             return UpdateResult(False, "gated", nis, 3)
-        if self.options.iterations == 1 or (self.dim_x == 7 and not self._consider):
+        if self.options.iterations == 1 or (self.dim_x == 7 and not self._consider
+                                            and not self.options.iterated_wingspan):
             self._commit(y, H, Rm, S, Sinv)
         else:
             x0, xi = self.x.copy(), self.x.copy()

@@ -76,6 +76,7 @@ NMAC_V_M = 100 * FT_M
 RANGE_BINS_M = (0.0, 250.0, 500.0, 1000.0, 2000.0, np.inf)
 SOURCES = ("gt_tips", "gt_tips_wing", "bauer", "auto_tips", "auto_det")
 _RATE_HZ_MAX = 1000.0
+_VERTICAL_SIGMA_MPS = 3.0  # TrackerOptions.intruder_vertical_sigma_mps's default, which the benchmark keeps
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -102,8 +103,14 @@ class EncounterEvalOptions:
     alpha_inflation : float
         :class:`~.alpha_noise.AlphaNoiseOptions` inflation (default 1.5).
     size_sigma_rel : float
-        Relative size noise added to the rounding noise (default 0.02: the 1 deg attitude jitter changes
-        the projected span by up to ~2 % of the span).
+        Relative size noise added to the rounding noise with ``size_noise_model = 'relative'`` (default 0.02:
+        the 1 deg attitude jitter changes the projected span by up to ~2 % of the span).
+    size_noise_model : {'relative', 'attitude'}
+        The size's attitude-jitter noise: 'relative' (default) ``size_sigma_rel`` of the span, white;
+        'attitude' the first-order change of the projected span under ``attitude_sigma_deg`` of roll and yaw
+        at the state's geometry, with the jitter's correlation time (``RoundingOptions.size_jitter``; needs
+        ``rounding_model = 'tips'``). On the suite's jitter-only encounters the span's frame-to-frame jitter
+        is 0.02-0.7 % of the span (two seeds' spans compared), far under the flat 2 %.
     noise_scale : float
         Factor on the rounding sigmas of centroid and size (``vsaa track-benchmark --noise-scales`` picks it
         on the tune encounters). Default 1: the rounding itself, now that its frame-to-frame correlation is
@@ -127,6 +134,26 @@ class EncounterEvalOptions:
         > 0: the wingspan is a *consider* parameter of the filter with this sigma (default 0.35 m: a user
         knows the type, not the exact span; see ``TrackerOptions.wingspan_consider``); 0: a known
         parameter (then a 2.5 % span error is an unmodelled bias).
+    wingspan_model : {'consider', 'state'}
+        With ``wingspan_sigma_m > 0``: 'consider' (default) keeps the span a Schmidt consider parameter (never
+        updated, its sigma always in the range covariance); 'state' estimates it (the 7-state filter,
+        ``TrackerOptions.wingspan_consider=False``), so its sigma can shrink where own manoeuvres make the
+        range observable from the bearings. NEES is over position and velocity in either case (6 dof, the
+        marginal ``P[:6, :6]``, which carries the span's share of the range uncertainty).
+    iterated_wingspan : bool
+        'state' with the damped iterated update (``TrackerOptions.iterated_wingspan``; default False: the
+        plain EKF update).
+    intruder_speed_sigma_mps : float
+        Per-axis sigma of the zero-mean prior of the intruder's horizontal ground velocity (default 40 m/s;
+        ``TrackerOptions.intruder_speed_sigma_mps`` says why).
+    prior_draw : {'fixed', 'random'}
+        'fixed' (default): every Monte Carlo run starts from the deployed prior (wingspan ``wingspan_m``,
+        intruder velocity zero): the errors of that prior's *mean*, the same in every run of an encounter, do
+        not average over the runs, so the per-encounter ANEES band (independent runs) tests the filter
+        conditionally on this one encounter's truth. 'random': the textbook Monte Carlo consistency test
+        (Bar-Shalom, Li & Kirubarajan 2001, sec. 5.4: each run's initial estimate drawn from the filter's own
+        prior around the truth): each run's prior wingspan is ``b_true + wingspan_sigma_m * N(0, 1)`` and its
+        prior intruder velocity ``v_true + N(0, diag(s^2, s^2, 3^2))``, ``s = intruder_speed_sigma_mps``.
     alpha_max_sigma_deg : float
         Alpha with a larger sigma is treated as uninformative (default 15 deg: beyond it the rounding
         lattice and the jitter make alpha's errors far from Gaussian, and many of them, correlated, were
@@ -177,6 +204,7 @@ class EncounterEvalOptions:
     attitude_sigma_deg: float = 1.0
     alpha_inflation: float = 1.5
     size_sigma_rel: float = 0.02
+    size_noise_model: str = "relative"
     noise_scale: float = 1.0
     alert_probability: float = 0.3
     alert_persistence_s: float = 1.0
@@ -187,6 +215,10 @@ class EncounterEvalOptions:
     mono_window_s: float = 3.0
     wingspan_m: float = 11.0
     wingspan_sigma_m: float = 0.35
+    wingspan_model: str = "consider"
+    iterated_wingspan: bool = False
+    intruder_speed_sigma_mps: float = 40.0
+    prior_draw: str = "fixed"
     alpha_max_sigma_deg: float = 15.0
     alpha_min_interval_s: float = 0.5
     reinit_after_gated: int = 5
@@ -208,6 +240,19 @@ class EncounterEvalOptions:
         if self.rounding_model not in ("tips", "centroid"):
             raise ValueError(f"rounding_model: {self.rounding_model!r} is not allowed; expected 'tips' or "
                              "'centroid'")
+        if self.wingspan_model not in ("consider", "state"):
+            raise ValueError(f"wingspan_model: {self.wingspan_model!r} is not allowed; expected 'consider' or 'state'")
+        if self.size_noise_model not in ("relative", "attitude"):
+            raise ValueError(f"size_noise_model: {self.size_noise_model!r} is not allowed; expected 'relative' or "
+                             "'attitude'")
+        if self.size_noise_model == "attitude" and self.rounding_model != "tips":
+            raise ValueError("size_noise_model: 'attitude' needs rounding_model = 'tips' (it uses the tips' geometry)")
+        if self.prior_draw not in ("fixed", "random"):
+            raise ValueError(f"prior_draw: {self.prior_draw!r} is not allowed; expected 'fixed' or 'random'")
+        if not (isinstance(self.intruder_speed_sigma_mps, (int, float)) and np.isfinite(self.intruder_speed_sigma_mps)
+                and self.intruder_speed_sigma_mps > 0):
+            raise ValueError(f"intruder_speed_sigma_mps: {self.intruder_speed_sigma_mps!r} is not allowed; expected a "
+                             "finite number > 0 (m/s)")
         if self.plain_size_model not in ("broadside", "range"):
             raise ValueError(f"plain_size_model: {self.plain_size_model!r} is not allowed; expected 'broadside' or "
                              "'range'")
@@ -468,6 +513,14 @@ def outcome(nmac: bool, tracked: bool, ttc_first_alert_s: float, lead_s: float) 
 # ------------------------------------------------------------------------------------------------------
 # sources
 def _tracker_options(o: EncounterEvalOptions, truth: EncounterTruth, z) -> tuple[TrackerOptions, np.ndarray]:
+    b_prior, v_prior = o.wingspan_m, (0.0, 0.0, 0.0)
+    if o.prior_draw == "random":  # textbook MC: the prior's mean drawn around the truth, per run (one draw per seed)
+        rng = np.random.default_rng([int(truth.info.get("seed", 0)), 15])
+        k0 = int(np.argmax(np.isfinite(np.asarray(z)[:, 0])))
+        v_true = truth.x_true[k0, 3:6] + truth.own_vel_ned_mps[k0]
+        b_prior = float(truth.info.get("true_wingspan_m", o.wingspan_m)) + o.wingspan_sigma_m * rng.standard_normal()
+        v_prior = tuple(float(c) for c in v_true + rng.standard_normal(3) * np.array([o.intruder_speed_sigma_mps] * 2
+                                                                                    + [_VERTICAL_SIGMA_MPS]))
     q = o.accel_psd_m2ps3
     if q is None:
         q = max(truth.info.get("accel_noise_mps2", 0.0) ** 2 / 100.0, o.accel_psd_floor)
@@ -478,11 +531,15 @@ def _tracker_options(o: EncounterEvalOptions, truth: EncounterTruth, z) -> tuple
     # span's error is twice one tip's and the centroid's is zero). ``size_rounding_factor`` 2 = opposed.
     sig_uv = rounding / np.sqrt(2.0)
     sig_sr = rounding * o.size_rounding_factor
-    topt = TrackerOptions(alpha_init_max_sigma_deg=min(10.0, o.alpha_max_sigma_deg), wingspan_m=o.wingspan_m,
-                          wingspan_sigma_m=o.wingspan_sigma_m, wingspan_consider=True, accel_psd_m2ps3=q,
+    topt = TrackerOptions(alpha_init_max_sigma_deg=min(10.0, o.alpha_max_sigma_deg), wingspan_m=b_prior,
+                          intruder_velocity_prior_ned_mps=v_prior,
+                          wingspan_sigma_m=o.wingspan_sigma_m, wingspan_consider=o.wingspan_model == "consider",
+                          iterated_wingspan=o.iterated_wingspan, intruder_speed_sigma_mps=o.intruder_speed_sigma_mps,
+                          accel_psd_m2ps3=q,
                           sigma_uv_px=sig_uv, sigma_size_px=sig_sr)
     size = np.asarray(z)[:, 2]
-    sig_s = np.sqrt(sig_sr**2 + (o.size_sigma_rel * np.nan_to_num(size)) ** 2)
+    rel = o.size_sigma_rel if o.size_noise_model == "relative" else 0.0
+    sig_s = np.sqrt(sig_sr**2 + (rel * np.nan_to_num(size)) ** 2)
     return topt, sig_s
 
 
@@ -505,7 +562,8 @@ def _run_ekf(truth, z, tips, o: EncounterEvalOptions, *, size_model: str, risk: 
                       alpha_rad=alpha, alpha_sigma_rad=alpha_sig, sigma_size_px=sig_s, size_model=size_model,
                       alpha_min_interval_s=o.alpha_min_interval_s, reinit_after_gated=o.reinit_after_gated,
                       wing_base=o.plain_size_model, decorrelation_max=_decorrelation_factor(truth.t_s, o), options=topt,
-                      rounding=(RoundingOptions(attitude_sigma_deg=o.attitude_sigma_deg, attitude_tau_s=o.attitude_tau_s)
+                      rounding=(RoundingOptions(attitude_sigma_deg=o.attitude_sigma_deg, attitude_tau_s=o.attitude_tau_s,
+                                                size_jitter=o.size_noise_model == "attitude")
                                 if o.rounding_model == "tips" else None), risk_options=risk)
     return out, alpha_sig
 
@@ -575,6 +633,9 @@ def evaluate_run(truth: EncounterTruth, source: str, run: int, o: EncounterEvalO
              "alpha_sigma_deg": np.degrees(alpha_sig) if alpha_sig is not None else np.nan,
              "alpha_status": out.alpha_status, "alpha_nis": out.alpha_nis, "heading_weight": out.heading_weight,
              **los_normalised_errors(truth.x_true, out.x[:, :6], out.P[:, :6, :6])}
+    if out.x.shape[1] == 7:  # the wingspan (state or consider parameter): estimate and sigma per step
+        extra["wingspan_m"] = out.x[:, 6]
+        extra["wingspan_sigma_m"] = np.sqrt(np.clip(out.P[:, 6, 6], 0.0, None))
     return _steps_frame(truth, z, label, run, out.range_m, out.range_sigma_m, out.tcpa_s, out.miss_m, out.p_nmac,
                         nees, out.nis, extra)
 

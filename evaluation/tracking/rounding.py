@@ -32,7 +32,7 @@ import numpy as np
 
 from vsaa.camera import Camera
 
-__all__ = ["RoundingOptions", "rounding_inflation", "sawtooth_correlation",
+__all__ = ["RoundingOptions", "rounding_inflation", "sawtooth_correlation", "span_jitter_sd_px",
            "tip_jitter_sd_px", "tips_history_px"]
 
 
@@ -51,12 +51,19 @@ class RoundingOptions:
         tracker also caps it by ``decorrelation_max``).
     n_harmonics : int
         Harmonics of the damped series (>= 8; default 8; see :func:`sawtooth_correlation`).
+    size_jitter : bool
+        Also add the size's own share of that attitude jitter to the size variance (the first-order change of
+        the projected span under roll and yaw, :func:`span_jitter_sd_px`, times the first-order process's
+        long-run variance factor ``(1 + rho) / (1 - rho)``, ``rho = exp(-dt / tau)``), for a caller that does
+        not model it otherwise (default False: the caller's ``sigma_size_px`` covers it; the encounter
+        benchmark's ``size_noise_model = 'attitude'`` sets it).
     """
 
     attitude_sigma_deg: float = 1.0
     attitude_tau_s: float = 0.5
     window_frames: int = 150
     n_harmonics: int = 8
+    size_jitter: bool = False
 
     def __post_init__(self):
         if not (np.isfinite(self.attitude_sigma_deg) and self.attitude_sigma_deg >= 0):
@@ -224,6 +231,39 @@ def tip_jitter_sd_px(p_ned_m, R_cam_from_world, camera: Camera, wingspan_m: floa
         g = 0.5 * wingspan_m * attitude_sigma_rad * np.stack([A @ R @ down, A @ R @ fwd], 1)  # (2 axes, 2 angles)
         out[i] = np.sqrt(np.sum(g**2, axis=1))
     return out
+
+
+def span_jitter_sd_px(p_ned_m, R_cam_from_world, camera: Camera, wingspan_m: float, wing_dir_world,
+                      attitude_sigma_rad: float) -> float:
+    """Standard deviation of the image span (px) under the intruder's roll and yaw jitter, first order.
+
+    A roll ``phi`` moves the tips by ``+-(b/2) phi`` along the body's down axis and a yaw by ``-+(b/2) psi`` along
+    its forward axis (:func:`tip_jitter_sd_px`); the span changes by the difference of the two tips' pixel
+    motions along the image direction ``s_hat`` from the left to the right tip:
+    ``d span = (b/2) angle s_hat . (A_r + A_l) R d`` with ``A`` the pinhole Jacobian at each tip and ``d`` the
+    body axis. It vanishes for a wing seen square-on (roll moves the tips across the span, yaw in depth) and
+    grows with the foreshortening; 0 where a tip is behind the camera.
+    """
+    p = np.asarray(p_ned_m, dtype=np.float64)
+    R = np.asarray(R_cam_from_world, dtype=np.float64)
+    w = np.asarray(wing_dir_world, dtype=np.float64)
+    down = np.array([0.0, 0.0, 1.0])
+    fwd = np.cross(w, down)
+    uv, A = [], []
+    for sgn in (-1.0, 1.0):
+        X, Y, Z = R @ (p + sgn * 0.5 * wingspan_m * w)
+        if Z <= 1e-6:
+            return 0.0
+        uv.append(np.array([camera.fx_px * X / Z, camera.fy * Y / Z]))
+        A.append(np.array([[camera.fx_px / Z, 0.0, -camera.fx_px * X / Z**2],
+                           [0.0, camera.fy / Z, -camera.fy * Y / Z**2]]))
+    d = uv[1] - uv[0]
+    n = np.linalg.norm(d)
+    if not n > 0:
+        return 0.0
+    s_hat = d / n
+    g = [0.5 * wingspan_m * attitude_sigma_rad * s_hat @ (A[0] + A[1]) @ R @ ax for ax in (down, fwd)]
+    return float(np.hypot(*g))
 
 
 def rounding_inflation(tips_px, t_s, jitter_sd_px, options: RoundingOptions | None = None, *,

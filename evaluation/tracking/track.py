@@ -19,7 +19,13 @@ from .ekf import (
     wing_direction_from_state,
 )
 from .risk import RiskAssessor, RiskOptions, closest_approach
-from .rounding import RoundingOptions, rounding_inflation, tip_jitter_sd_px, tips_history_px
+from .rounding import (
+    RoundingOptions,
+    rounding_inflation,
+    span_jitter_sd_px,
+    tip_jitter_sd_px,
+    tips_history_px,
+)
 
 __all__ = ["TrackOutput", "own_acceleration_inputs", "run_tracker"]
 
@@ -119,6 +125,8 @@ def _tip_rounding_factors(ekf, k, hist, t, R, v_own, own_disp, camera, ropt: Rou
     intruder velocity, the own displacement from its integrated velocity, so that ``p_j = p_k - v_i (t_k -
     t_j) + (o_k - o_j)``; the tips are projected with each frame's own attitude (own manoeuvres move the
     image) with a wings-level wing along the state's heading when that is known to 10 deg, else broadside.
+    Returns the factors, (3,) ndarray, and the size's attitude-jitter variance (px^2; 0 unless
+    ``ropt.size_jitter``).
     """
     w_max = int(min(decorrelation_max, ropt.window_frames))
     idx = np.array([*hist[-(w_max - 1):], k] if w_max > 1 else [k])
@@ -136,7 +144,13 @@ def _tip_rounding_factors(ekf, k, hist, t, R, v_own, own_disp, camera, ropt: Rou
         w_k = np.array([-x[1] / h, x[0] / h, 0.0]) if h > 1e-9 else np.array([0.0, 1.0, 0.0])
     sd = tip_jitter_sd_px(x[:3], R[k], camera, b, w_k, np.radians(ropt.attitude_sigma_deg))
     h_s = ekf.HJacobian(x, R[k])[2]
-    return rounding_inflation(tips, t[idx], sd, ropt, span_sd_px=float(np.sqrt(max(h_s @ ekf.P @ h_s, 0.0))))
+    f = rounding_inflation(tips, t[idx], sd, ropt, span_sd_px=float(np.sqrt(max(h_s @ ekf.P @ h_s, 0.0))))
+    var_jitter = 0.0
+    if ropt.size_jitter and k > 0:
+        sj = span_jitter_sd_px(x[:3], R[k], camera, b, w_k, np.radians(ropt.attitude_sigma_deg))
+        rho = float(np.exp(-(t[k] - t[k - 1]) / ropt.attitude_tau_s))
+        var_jitter = sj**2 * (1.0 + rho) / (1.0 - rho)  # a first-order process's long-run variance factor
+    return f, var_jitter
 
 
 def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=None, own_acc_ned_mps2=None,
@@ -325,9 +339,9 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
         else:
             ekf.predict(t[k] - t[k - 1], u_in[k - 1])
             if rounding is not None and decorrelation_max > 1 and hist and (R[k] @ ekf.x[:3])[2] > 1e-6:
-                f = _tip_rounding_factors(ekf, k, hist, t, R, v_own, own_disp, camera, rounding,
-                                          decorrelation_max)
-                ekf.R = np.diag(np.diag(ekf.R) + np.diag(R0) * (f - 1.0))
+                f, var_jitter = _tip_rounding_factors(ekf, k, hist, t, R, v_own, own_disp, camera, rounding,
+                                                      decorrelation_max)
+                ekf.R = np.diag(np.diag(ekf.R) + np.diag(R0) * (f - 1.0) + np.array([0.0, 0.0, var_jitter]))
             elif z_prev is not None and (R[k] @ ekf.x[:3])[2] > 1e-6:
                 step_px = np.abs(ekf.hx(ekf.x, R[k]) - z_prev)
                 # a coordinate frozen for the whole track carries one frame's worth of information in all:

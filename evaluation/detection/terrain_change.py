@@ -1,0 +1,356 @@
+"""Against terrain: change against a multi-frame ground-stabilised background, noise-whitened (issue 13).
+
+Below the horizon the intruder is a small bright object moving against the ground only by its parallax,
+in front of city texture that the renders' 2-sample Monte Carlo noise turns into a carpet of bright and
+dark pixels (per-pixel noise sigma 14-30 grey levels there, measured on the tune encounter). What
+limits a single-frame inter-frame change (:mod:`.stabilised`) is that noise, not the registration
+(the ground-plane homography registers the city to < 0.5 px, measured by phase correlation), so this
+measurement is built to whiten it:
+
+1. **Background.** The frames ``lags`` back are each warped onto the current frame by the ground-plane
+   homography (:func:`.stabilised.ground_homography`; rotation AND translation from the pose, terrain
+   the level plane ``ground_down_m``) and their per-pixel **median** is the background: the noise of
+   one old frame is gone (a median of 5 keeps ~0.56 of it), and where the intruder was in one or two of
+   them the median holds terrain.
+2. **Misregistration tolerance.** The background is dilated by ``tolerance_px`` (the change is
+   ``I - max over |d| <= r of B(x + d)``, bright side): texture misregistered by less than ``r`` px by
+   relief or buildings off the plane is no change; a white aircraft brighter than everything around its
+   place in the background is.
+3. **Noise units.** The change is divided by its local standard deviation (``noise_px`` window, the
+   valid pixels only), raised where the warped old frames disagree with each other (their per-pixel
+   spread times ``spread_k``, box-smoothed over ``spread_px``: where the plane model fails the old frames
+   disagree, and such a place gets no credit), then clipped at ``clip_sigma`` per pixel (a single
+   firefly cannot make a blob) and box-filtered by the ``cores`` (horizontally elongated, 1-3 px tall, up
+   to 15 px wide: the intruder's wing line at 8-22 px of span), each less ``flank_k`` times the larger
+   positive response of the same box beside it, left or right (a compact change, not a line: thin
+   runway markings aliased at 2 samples per pixel flicker along their whole length), each scaled to
+   unit noise: ``z = (box(D) - mean(D)) / (sd / sqrt(n_core))``, the maximum over the cores.
+4. **Candidates** below the horizon line (``horizon_margin_px`` below it and more) are the local maxima
+   of ``z`` from ``candidate_z`` up, score ``z``, declared from ``declare_z`` up. Above the horizon the
+   detector is :class:`.cmo_hmm.CmoHmmDetector` unchanged (its candidates, its posterior scores); the
+   benchmark chooses one threshold per side of the horizon line, so the two score scales never mix.
+
+Measured on the tune encounter's 22 terrain frames at >= 8 px of span (evaluation/detection/README.md,
+section "Terrain, 2026-12-15 14:00"): without the compactness test the intruder's ``z`` is 1.2-4.4 up to
+~15 px of span and 5.7-8.7 beyond, against a maximum of 6.0-6.2 elsewhere on that encounter and the
+tune flyover, but up to ~12 on the other tune encounters (aliased runway markings); with it, the
+largest false ``z`` on all 383 tune frames is 6.97 (the benchmark's tuned threshold), and the tuned
+terrain Pd at >= 8 px is 0.05 (tune and judge), all of it from ~16 px of span up. A velocity-matched
+sum over 3-6 derotated frames (track-before-detect) raised the intruder to 4-7 but the backgrounds'
+shared old frames make the residual of one noisy old frame persist at the same pixel (clutter 9-10),
+so it is not used.
+
+Without the camera translation (estimated attitude) the warp is the rotation alone (the derotated
+difference: the terrain streams and this measurement has little to say); without any attitude there is
+no horizon and no ground warp, and the detector returns the CMO bank's candidates only.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import cv2
+import numba as nb
+import numpy as np
+
+from .base import Candidate, FrameContext, horizon_line, horizon_side, local_maxima, residual_sizes
+from .cmo_hmm import CmoHmmDetector, CmoHmmOptions
+from .kernels import or_below_line
+from .stabilised import ground_homography
+
+__all__ = ["TerrainChangeDetector", "TerrainChangeOptions", "median_var", "terrain_change_z"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class TerrainChangeOptions(CmoHmmOptions):
+    """Options of :class:`TerrainChangeDetector`: those of :class:`.cmo_hmm.CmoHmmOptions` (used above
+    the horizon) and the terrain change below it.
+
+    Parameters
+    ----------
+    lags : tuple of int
+        The background is the median of the frames this many frames back (distinct, >= 1).
+    min_lags : int
+        Fewest of those frames (the first frames of a sequence) with which a background is formed.
+    ground_down_m : float
+        NED down coordinate of the ground plane, m.
+    tolerance_px : int
+        Misregistration tolerance: the background is dilated by a (2r+1)^2 square (0: none).
+    noise_px : int
+        Side of the window of the local mean and standard deviation of the change, px (odd).
+    spread_k : float
+        The local noise is at least ``spread_k`` times the (smoothed) spread of the warped old frames (0: off).
+    spread_px : int
+        Side of the box smoothing the spread's variance, px.
+    clip_sigma : float
+        Per-pixel clip of the change at this many local sigmas before the box filters (0: none).
+    cores : tuple of (int, int)
+        (height, width) px of the box filters.
+    flank_k, flank_gap_px : float, int
+        Compactness: each box's response less ``flank_k`` times the larger positive response of the same
+        box ``width + flank_gap_px`` px to its left or right (0: off).
+    border_px : int
+        Pixels this close to the border of the region the old frames cover (or to the horizon margin) are
+        not scored (the windows would reach outside).
+    horizon_margin_px : float
+        The change is scored only this far below the horizon line and more (the plane is undefined above).
+    candidate_z, declare_z : float
+        Below-horizon candidates from ``candidate_z`` up, declared from ``declare_z`` up (noise units).
+    max_terrain_candidates : int
+    """
+
+    lags: tuple = (2, 3, 4, 5, 6)
+    min_lags: int = 3
+    ground_down_m: float = 0.0
+    tolerance_px: int = 1
+    noise_px: int = 31
+    spread_k: float = 1.5
+    spread_px: int = 5
+    clip_sigma: float = 2.5
+    cores: tuple = ((1, 5), (2, 7), (2, 11), (3, 15))
+    flank_k: float = 1.0
+    flank_gap_px: int = 2
+    border_px: int = 12
+    horizon_margin_px: float = 8.0
+    candidate_z: float = 4.0
+    declare_z: float = 6.5
+    max_terrain_candidates: int = 30
+
+    def __post_init__(self):
+        super().__post_init__()
+        lags = tuple(self.lags)
+        if (not lags or any(not isinstance(k, (int, np.integer)) or k < 1 for k in lags)
+                or len(set(lags)) != len(lags)):
+            raise ValueError(f"lags: {self.lags!r} is not allowed; expected distinct positive integers")
+        if not isinstance(self.min_lags, (int, np.integer)) or not 1 <= self.min_lags <= len(lags):
+            raise ValueError(f"min_lags: {self.min_lags!r} is not allowed; expected an integer in [1, {len(lags)}]")
+        for name, lo, hi in (("tolerance_px", 0, 5), ("border_px", 0, 100), ("max_terrain_candidates", 1, 1000)):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or not lo <= v <= hi:
+                raise ValueError(f"{name}: {v!r} is not allowed; expected an integer in [{lo}, {hi}]")
+        for name in ("noise_px", "spread_px"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or v < 3 or v % 2 == 0:
+                raise ValueError(f"{name}: {v!r} is not allowed; expected an odd integer >= 3")
+        if not self.cores or any(len(c) != 2 or int(c[0]) < 1 or int(c[1]) < 1 for c in self.cores):
+            raise ValueError(f"cores: {self.cores!r} is not allowed; expected (height, width) pairs of positive px")
+        if not isinstance(self.flank_gap_px, (int, np.integer)) or not 0 <= self.flank_gap_px <= 50:
+            raise ValueError(f"flank_gap_px: {self.flank_gap_px!r} is not allowed; expected an integer in [0, 50]")
+        for name in ("spread_k", "clip_sigma", "flank_k"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v < 0:
+                raise ValueError(f"{name}: {v!r} is not allowed; expected a finite number >= 0")
+        for name in ("ground_down_m", "horizon_margin_px", "candidate_z", "declare_z"):
+            if not np.isfinite(getattr(self, name)):
+                raise ValueError(f"{name}: {getattr(self, name)!r} is not allowed; expected a finite number")
+        if self.candidate_z > self.declare_z:
+            raise ValueError(f"candidate_z: {self.candidate_z!r} must not exceed declare_z ({self.declare_z!r})")
+
+
+@nb.njit(cache=True, nogil=True)
+def _median_var(old, med, var):
+    N, H, W = old.shape
+    buf = np.empty(N, np.float32)
+    for v in range(H):
+        for u in range(W):
+            s = 0.0
+            for k in range(N):
+                x = old[k, v, u]
+                s += x
+                j = k  # insertion sort of the N values (N <= ~10)
+                while j > 0 and buf[j - 1] > x:
+                    buf[j] = buf[j - 1]
+                    j -= 1
+                buf[j] = x
+            h = N // 2
+            med[v, u] = buf[h] if N % 2 == 1 else np.float32(0.5) * (buf[h - 1] + buf[h])
+            m = s / N
+            s2 = 0.0
+            for k in range(N):   # two-pass: no cancellation
+                d = buf[k] - m
+                s2 += d * d
+            var[v, u] = s2 / N
+
+
+def median_var(old):
+    """Per-pixel median and (population) variance of a stack, one compiled pass.
+
+    Parameters
+    ----------
+    old : (N, H, W) float32 ndarray
+
+    Returns
+    -------
+    med, var : (H, W) float32 ndarrays (``np.median(old, 0)``, ``old.var(0)`` to float32 rounding)
+    """
+    old = np.ascontiguousarray(old, np.float32)
+    if old.ndim != 3 or len(old) < 1:
+        raise ValueError(f"old: shape {old.shape} is not allowed; expected (N, H, W) with N >= 1")
+    med = np.empty(old.shape[1:], np.float32)
+    var = np.empty(old.shape[1:], np.float32)
+    _median_var(old, med, var)
+    return med, var
+
+
+def terrain_change_z(gray, old_warped, valid, options: TerrainChangeOptions):
+    """The noise-whitened bright-side change of a frame against its warped old frames.
+
+    Parameters
+    ----------
+    gray : (H, W) float32 ndarray
+        The current frame, grey 0-255.
+    old_warped : (N, H, W) float32 ndarray
+        The old frames, already warped onto the current one (ground-stabilised), N >= 1.
+    valid : (H, W) bool ndarray
+        Where to score (below the horizon, covered by every old frame, away from borders).
+    options : TerrainChangeOptions
+
+    Returns
+    -------
+    (H, W) float32 ndarray
+        ``z`` in noise units (0 outside ``valid``).
+    """
+    o = options
+    gray = np.asarray(gray, np.float32)
+    old = np.asarray(old_warped, np.float32)
+    if old.ndim != 3 or old.shape[1:] != gray.shape:
+        raise ValueError(f"old_warped: shape {old.shape} does not match the frame {gray.shape}; expected (N, H, W)")
+    valid = np.asarray(valid, bool)
+    z = np.zeros(gray.shape, np.float32)
+    if not valid.any():
+        return z
+    B, old_var = median_var(old)
+    if o.tolerance_px > 0:
+        r = int(o.tolerance_px)
+        B = cv2.dilate(B, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
+    D = gray - B
+    # local mean and sd of the change over the valid pixels only (normalised convolution): next to the
+    # horizon margin and the warp's border the invalid pixels would bias them
+    n = (int(o.noise_px), int(o.noise_px))
+    m = valid.astype(np.float32)
+    cnt = np.maximum(cv2.blur(m, n), np.float32(1e-3))
+    Dm = D * m
+    mu = cv2.blur(Dm, n) / cnt
+    var = cv2.blur(Dm * D, n) / cnt - mu * mu
+    sd = np.sqrt(np.maximum(var, np.float32(1.0)))
+    if o.spread_k > 0 and len(old) > 1:
+        spread = cv2.blur(old_var, (int(o.spread_px), int(o.spread_px)))
+        np.maximum(sd, np.float32(o.spread_k) * np.sqrt(spread), out=sd)
+    if o.clip_sigma > 0:
+        c = np.float32(o.clip_sigma) * sd
+        D = np.clip(D - mu, -c, c) + mu
+    best = None
+    for h, w in o.cores:
+        core = cv2.boxFilter(D, -1, (int(w), int(h)))
+        if o.flank_k > 0:
+            # a compact change, not a line: the same box beside it (left or right, past a gap) must not
+            # have changed as well; flickering thin lines (runway markings aliased at 2 samples per
+            # pixel) and misregistered long edges change along their whole length
+            g = int(w) + int(o.flank_gap_px)
+            flank = np.empty_like(core)
+            flank[:, g:] = core[:, :-g]
+            flank[:, :g] = core[:, :1]
+            np.maximum(flank[:, :-g], core[:, g:], out=flank[:, :-g])
+            np.maximum(flank[:, -g:], core[:, -1:], out=flank[:, -g:])
+            core = core - np.float32(o.flank_k) * np.maximum(flank - mu, np.float32(0.0))
+        zk = (core - mu) * (np.float32(np.sqrt(int(h) * int(w))) / sd)
+        best = zk if best is None else np.maximum(best, zk)
+    z[valid] = best[valid]
+    return z
+
+
+class TerrainChangeDetector(CmoHmmDetector):
+    """CMO + HMM bank above the horizon; below it the whitened change against a multi-frame
+    ground-stabilised median background (:func:`terrain_change_z`), candidates its local maxima."""
+
+    name = "terrain_change"
+
+    def __init__(self, options: TerrainChangeOptions | None = None):
+        opts = options or TerrainChangeOptions()
+        if not isinstance(opts, TerrainChangeOptions):
+            raise TypeError(f"options: expected TerrainChangeOptions, got {type(opts).__name__}")
+        super().__init__(opts)
+
+    def reset(self):
+        super().reset()
+        o = getattr(self, "options", None)
+        self._history = deque(maxlen=max(o.lags) if isinstance(o, TerrainChangeOptions) else 1)
+        self.last_z = None
+
+    def _below_valid(self, shape, ctx: FrameContext):
+        o = self.options
+        H, W = shape
+        below = np.zeros((H, W), bool)
+        line = horizon_line(ctx.K, ctx.R_cam_from_world)
+        if not np.all(np.isfinite(line)):
+            return below, line
+        uu = np.arange(W, dtype=np.float32) * np.float32(line[0])
+        vv = np.arange(H, dtype=np.float32) * np.float32(line[1]) + np.float32(line[2] + o.horizon_margin_px)
+        or_below_line(below, uu, vv)   # below |= a u + b v + c + margin <= 0
+        return below, line
+
+    def change_z(self, gray, ctx: FrameContext):
+        """(H, W) float32 ``z`` below the horizon (0 elsewhere), or None (no attitude, too little history,
+        nothing below the horizon)."""
+        o = self.options
+        if ctx.K is None or ctx.R_cam_from_world is None:
+            return None
+        H, W = gray.shape
+        hist = [h for h in self._history if h[0].shape == gray.shape]
+        n_back = len(hist)
+        olds = []
+        valid, _ = self._below_valid(gray.shape, ctx)
+        if not valid.any():
+            return None
+        R2 = np.asarray(ctx.R_cam_from_world, float)
+        for k in o.lags:
+            if k > n_back:
+                continue
+            prev, R1, t1 = hist[n_back - k]
+            Hm = None
+            if ctx.t_cam_from_world is not None and t1 is not None:
+                Hm = ground_homography(ctx.K, R1, t1, R2, ctx.t_cam_from_world, o.ground_down_m)
+            if Hm is None:
+                Hm = ctx.K @ (R2 @ R1.T) @ np.linalg.inv(ctx.K)
+            olds.append(cv2.warpPerspective(prev, Hm, (W, H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE))
+            cover = cv2.warpPerspective(np.ones((H, W), np.uint8), Hm, (W, H), flags=cv2.INTER_NEAREST,
+                                        borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            valid &= cover.view(bool)
+        if len(olds) < o.min_lags:
+            return None
+        if o.border_px > 0:
+            b = int(o.border_px)
+            valid = cv2.erode(valid.view(np.uint8), np.ones((2 * b + 1, 2 * b + 1), np.uint8),
+                              borderType=cv2.BORDER_CONSTANT, borderValue=0).view(bool)
+        if not valid.any():
+            return None
+        return terrain_change_z(gray, np.stack(olds), valid, o)
+
+    def _detect(self, gray, ctx: FrameContext):
+        o = self.options
+        reason, cands = super()._detect(gray, ctx)
+        z = self.change_z(gray, ctx) if ctx.K is not None and ctx.R_cam_from_world is not None else None
+        self._history.append((np.asarray(gray, np.float32),
+                              None if ctx.R_cam_from_world is None else np.asarray(ctx.R_cam_from_world, float),
+                              None if ctx.t_cam_from_world is None else np.asarray(ctx.t_cam_from_world, float)))
+        self.last_z = z
+        if ctx.K is None or ctx.R_cam_from_world is None:
+            return reason, cands
+        line = horizon_line(ctx.K, ctx.R_cam_from_world)
+        if cands:
+            # the CMO bank's candidates only where the benchmark counts them as above the horizon (the
+            # same rule as Detector.detect); below it the terrain change speaks
+            uv = np.array([[c.u, c.v] for c in cands])
+            side = horizon_side(uv, line, np.array([0.5 * c.size_px + 1.0 for c in cands]))
+            cands = [c for c, s in zip(cands, side) if s == 1]
+        if z is None:
+            n_back = len(self._history) - 1   # old frames there were for this one
+            warming = sum(k <= n_back for k in o.lags) < o.min_lags
+            return ("warming_up" if reason == "ok" and warming else reason), cands
+        vs, us = local_maxima(z, float(o.candidate_z), radius_px=4, max_count=int(o.max_terrain_candidates))
+        if len(vs):
+            sizes = residual_sizes(gray, vs, us)
+            cands = cands + [Candidate(u=float(u), v=float(v), size_px=float(sz), score=float(z[v, u]),
+                                       detected=bool(z[v, u] >= o.declare_z)) for v, u, sz in zip(vs, us, sizes)]
+        return reason, cands

@@ -1,0 +1,162 @@
+"""terrain_change: the whitened change against a multi-frame ground-stabilised background (issue 13)."""
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from evaluation.detection.base import FrameContext, horizon_line
+from evaluation.detection.registry import make_detector
+from evaluation.detection.stabilised import ground_homography
+from evaluation.detection.terrain_change import (TerrainChangeDetector, TerrainChangeOptions, median_var,
+                                                 terrain_change_z)
+
+FIXTURES = Path(__file__).parent / "fixtures"
+
+
+def _camera(pitch_down_deg, north_m, down_m=-300.0):
+    """R, t of a camera looking north, pitched down, at (north_m, 0, down_m) NED."""
+    th = np.radians(pitch_down_deg)
+    z = np.array([np.cos(th), 0.0, np.sin(th)])
+    x = np.array([0.0, 1.0, 0.0])
+    y = np.cross(z, x)
+    R = np.stack([x, y, z])
+    return R, -R @ np.array([north_m, 0.0, down_m])
+
+
+def _sequence(n=10, target=True, seed=3, noise=12.0, W=320, H=240):
+    """A textured level ground seen from 300 m while flying north at 40 m/s (4 Hz): each frame is the
+    first frame's ground warped by the ground-plane homography, with its own render-like noise; a
+    bright 9x2 px bar (the intruder, +50 grey) moves 2 px down a frame against the ground."""
+    rng = np.random.default_rng(seed)
+    K = np.array([[300.0, 0, W / 2 - 0.5], [0, 300.0, H / 2 - 0.5], [0, 0, 1]])
+    tex = cv2.GaussianBlur(rng.normal(0, 1, (H * 2, W * 2)).astype(np.float32), (0, 0), 1.2)
+    tex = cv2.resize(tex, (W, H), interpolation=cv2.INTER_AREA)
+    tex = (120 + 35 * tex / tex.std()).astype(np.float32)
+    R0, t0 = _camera(12.0, 0.0)
+    frames, ctxs, truth = [], [], []
+    for k in range(n):
+        R, t = _camera(12.0, 10.0 * k)
+        Hm = ground_homography(K, R0, t0, R, t, 0.0)
+        g = cv2.warpPerspective(tex, Hm, (W, H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+        line = horizon_line(K, R)
+        vv, uu = np.mgrid[0:H, 0:W]
+        g[(line[0] * uu + line[1] * vv + line[2]) > -2] = 190.0          # sky above the horizon
+        g = g + rng.normal(0, noise, g.shape).astype(np.float32)
+        uv = (180.0, 120.0 + 2.0 * k)
+        if target:
+            u0, v0 = int(uv[0]) - 4, int(uv[1])
+            g[v0:v0 + 2, u0:u0 + 9] += 50.0
+        frames.append(np.clip(g, 0, 255).astype(np.uint8))
+        ctxs.append(FrameContext(frame=k, t_s=0.25 * k, K=K, R_cam_from_world=R, t_cam_from_world=t))
+        truth.append(uv)
+    return frames, ctxs, truth
+
+
+def test_median_var_is_numpys_median_and_variance():
+    a = (np.random.default_rng(0).random((5, 37, 53)) * 255).astype(np.float32)
+    for n in (1, 4, 5):
+        med, var = median_var(a[:n])
+        np.testing.assert_array_equal(med, np.median(a[:n], axis=0).astype(np.float32))
+        np.testing.assert_allclose(var, a[:n].var(axis=0), rtol=1e-4, atol=1e-3)
+    with pytest.raises(ValueError, match="old"):
+        median_var(a[0])
+
+
+def test_finds_the_target_against_moving_textured_ground_and_nothing_else():
+    frames, ctxs, truth = _sequence(target=True)
+    det = make_detector("terrain_change")
+    assert isinstance(det, TerrainChangeDetector)
+    res = det.detect_sequence(frames, ctxs)
+    assert [r.reason for r in res[:3]] == ["warming_up"] * 3
+    hits = 0
+    for r, (u, v) in zip(res[6:], truth[6:]):   # lags 2-6: all five old frames from frame 6 on
+        below = [c for c in r.declared if c.above_horizon != 1]
+        assert all(np.hypot(c.u - u, c.v - v) < 6 for c in below), (r.frame, below)
+        hits += any(np.hypot(c.u - u, c.v - v) < 6 for c in below)
+    assert hits == len(res) - 6
+    # the ground-plane warp is what makes it work: the same frames derotated only (no translation, the
+    # ground streams towards the camera) give no declared target
+    det.reset()
+    res_rot = det.detect_sequence(frames, [FrameContext(c.frame, c.t_s, c.K, c.R_cam_from_world, None) for c in ctxs])
+    assert sum(any(np.hypot(c.u - u, c.v - v) < 6 for c in r.declared) for r, (u, v) in zip(res_rot[6:], truth[6:])) \
+        < hits
+
+
+def test_no_declared_candidate_without_a_target():
+    frames, ctxs, _ = _sequence(target=False, seed=5)
+    res = make_detector("terrain_change").detect_sequence(frames, ctxs)
+    assert all(r.ok for r in res)
+    assert not [c for r in res for c in r.declared if c.above_horizon != 1]
+
+
+def test_misregistration_tolerance_suppresses_shifted_features_not_a_new_one():
+    rng = np.random.default_rng(1)
+    H, W = 120, 160
+    scene = np.full((H, W), 120.0, np.float32)
+    for v, u in [(30, 30), (30, 80), (60, 50), (90, 110), (60, 110)]:   # bright roofs, 4x15 px
+        scene[v:v + 4, u:u + 15] += 60.0
+    cur = scene.copy()
+    cur[80:82, 40:49] += 60.0                                         # a new bright object (the intruder)
+    cur += rng.normal(0, 4, scene.shape).astype(np.float32)
+    # old frames: the roofs misregistered by two pixels (what relief off the plane does), own noise each
+    olds = np.stack([np.roll(scene, 2, axis=0) + rng.normal(0, 4, scene.shape).astype(np.float32) for _ in range(5)])
+    valid = np.zeros((H, W), bool)
+    valid[15:-15, 15:-15] = True
+    z_tol = terrain_change_z(cur, olds, valid, TerrainChangeOptions(tolerance_px=2))
+    z_none = terrain_change_z(cur, olds, valid, TerrainChangeOptions(tolerance_px=0))
+    roofs = np.zeros((H, W), bool)
+    for v, u in [(30, 30), (30, 80), (60, 50), (90, 110), (60, 110)]:
+        roofs[v - 3:v + 7, u - 3:u + 18] = True
+    declare = TerrainChangeOptions().declare_z
+    assert z_none[roofs].max() > declare          # the two-pixel misregistration passes as a change ...
+    assert z_tol[roofs].max() < declare           # ... but not within the tolerance
+    assert z_tol[78:84, 38:51].max() > declare    # while the new object stays
+    assert not z_tol[~valid].any()
+
+
+def test_compactness_rejects_a_changed_line_keeps_a_compact_change():
+    rng = np.random.default_rng(2)
+    H, W = 120, 200
+    scene = np.full((H, W), 120.0, np.float32)
+    olds = np.stack([scene + rng.normal(0, 4, scene.shape).astype(np.float32) for _ in range(5)])
+    cur = scene + rng.normal(0, 4, scene.shape).astype(np.float32)
+    cur[40:42, 30:170] += 60.0        # a thin line lit up along its whole length (an aliased runway marking)
+    cur[85:87, 96:105] += 60.0        # a compact new object, 9x2 px
+    valid = np.zeros((H, W), bool)
+    valid[15:-15, 15:-15] = True
+    declare = TerrainChangeOptions().declare_z
+    z = terrain_change_z(cur, olds, valid, TerrainChangeOptions())
+    z_off = terrain_change_z(cur, olds, valid, TerrainChangeOptions(flank_k=0.0))
+    assert z_off[36:46, 20:180].max() > declare          # without the flank test the line is a change
+    assert z[36:46, 20:180].max() < declare
+    assert z[82:90, 90:110].max() > declare
+
+
+def test_options_are_validated_and_no_attitude_is_a_value():
+    for bad in ({"lags": (2, 2)}, {"lags": ()}, {"min_lags": 9}, {"tolerance_px": -1}, {"noise_px": 30},
+                {"cores": ((0, 3),)}, {"clip_sigma": -1.0}, {"flank_k": -1.0}, {"flank_gap_px": -2}, {"candidate_z": 9.0, "declare_z": 5.0}):
+        with pytest.raises(ValueError, match=next(iter(bad)) if "candidate_z" not in bad else "candidate_z"):
+            TerrainChangeOptions(**bad)
+    with pytest.raises(ValueError, match="unknown keys"):
+        make_detector("terrain_change", lag_frames=2)
+    with pytest.raises(TypeError):
+        TerrainChangeDetector(object())
+    frames, _, _ = _sequence(n=4)
+    res = make_detector("terrain_change").detect_sequence(frames)   # no attitude: the CMO bank alone
+    assert all(r.ok for r in res)
+
+
+@pytest.mark.skipif(not (FIXTURES / "flyover" / "metadata.json").is_file(), reason="flyover fixture missing")
+def test_real_flightgear_flyover_gives_no_declared_terrain_candidate():
+    from evaluation.detection.io import detect_dataset
+    from vsaa.dataset import Dataset
+
+    ds = Dataset.open(FIXTURES / "flyover")
+    # four frames 0.5 s apart: the background is the median of the three before the last frame
+    table, info = detect_dataset(ds, "terrain_change", options={"lags": (1, 2, 3)}, progress=False)
+    assert info["status"][-1] == "ok" and info["status"][0] == "warming_up"
+    below = table[(table["above_horizon"] != 1) & (table["frame"] == ds.frames[-1])]
+    assert len(below) > 0                         # the change is scored there (candidates from 4 sigma)
+    assert not below["detected"].any()

@@ -1,0 +1,136 @@
+"""Issue 14, fourth pass: the wingspan as a state on the suite's encounters, the intruder-velocity prior's mean,
+and the textbook Monte Carlo consistency test (each run's prior drawn around the truth)."""
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from evaluation.tracking.ekf import IntruderEKF, TrackerOptions, measurement_function
+from evaluation.tracking.encounters import (
+    EncounterEvalOptions,
+    SuiteEntry,
+    _tracker_options,
+    encounter_truth,
+    evaluate_run,
+    tips_measurements,
+)
+from vsaa.camera import preset
+from vsaa.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+SUITE = ROOT / "datasets" / "suite"
+CAM = preset("hd1080_50")
+
+
+def _entry(name, role="judge"):
+    return SuiteEntry(name, role, (), SUITE / f"{name}.toml", load_scenario(SUITE / f"{name}.toml"))
+
+
+def _run(name, **kw):
+    o = EncounterEvalOptions(runs=1, risk_samples=10, sources=("gt_tips",), **kw)
+    e = _entry(name)
+    truth = encounter_truth(e.scenario, seed=e.scenario.seed)
+    z, tips = tips_measurements(truth.tips_uv, np.array([0.13, -0.21]))
+    return evaluate_run(truth, "gt_tips", 0, o, z=z, tips=tips), truth
+
+
+def test_wingspan_state_shrinks_its_sigma_under_own_manoeuvres_and_consider_does_not():
+    """converging-below-sinusoid: the own sinusoid makes the range observable from the bearings, so an estimated
+    span's sigma falls below its 0.35 m prior, and the range sigma with it; the consider parameter keeps 11.0 +-
+    0.35 m (the old benchmark's only behaviour)."""
+    st_c, _ = _run("converging-below-sinusoid-wvga", wingspan_model="consider")
+    st_s, _ = _run("converging-below-sinusoid-wvga", wingspan_model="state")
+    assert np.allclose(st_c.wingspan_m.dropna(), 11.0) and np.allclose(st_c.wingspan_sigma_m.dropna(), 0.35)
+    end = st_s.dropna(subset=["wingspan_sigma_m"]).iloc[-10:]
+    assert (end.wingspan_sigma_m < 0.8 * 0.35).all(), end.wingspan_sigma_m.tolist()
+    # the estimate stays within its own 3 sigma of the span the broadside model effectively sees (the true
+    # 11.27 m times the suite's ~2 % foreshortening)
+    assert (np.abs(end.wingspan_m - 11.27 * 0.98) < 3 * end.wingspan_sigma_m).all(), end.wingspan_m.tolist()
+    rel_c = (st_c.range_sigma_m / st_c.true_range_m).iloc[-10:].median()
+    rel_s = (st_s.range_sigma_m / st_s.true_range_m).iloc[-10:].median()
+    # the Schmidt filter already lets the bearings inform the range (through the span's correlation with it),
+    # so the range's sigma gains less than the span's: a few per cent here
+    assert rel_s < 0.97 * rel_c, (rel_s, rel_c)
+    assert np.isfinite(st_s.nees).sum() > 0.9 * len(st_s)  # NEES over the 6 position/velocity states
+
+
+def test_wingspan_state_stays_near_its_prior_without_an_own_manoeuvre():
+    """nmac-headon-straight (own straight): the scale is not observable, the span's sigma stays near its prior."""
+    st, _ = _run("nmac-headon-straight-wvga", wingspan_model="state")
+    end = st.dropna(subset=["wingspan_sigma_m"]).iloc[-5:]
+    assert (end.wingspan_sigma_m > 0.9 * 0.35).all(), end.wingspan_sigma_m.tolist()
+
+
+def test_velocity_prior_mean_is_used_at_initialisation():
+    R = np.eye(3)[[1, 2, 0]]  # camera looking north (x east, y down, z north)
+    x = np.array([900.0, 20.0, -15.0, 0.0, 0.0, 0.0])
+    z = measurement_function(x, R, CAM)
+    v_own = np.array([30.0, 0.0, 0.0])
+    for mean in ((0.0, 0.0, 0.0), (-45.0, 10.0, 0.0)):
+        ekf = IntruderEKF(CAM, TrackerOptions(intruder_velocity_prior_ned_mps=mean))
+        assert ekf.initialise(z, R, own_vel_ned_mps=v_own).ok
+        assert np.allclose(ekf.x[3:6], np.array(mean) - v_own)
+        assert np.allclose(np.diag(ekf.P)[3:6], [40.0**2, 40.0**2, 3.0**2])
+    for bad in ((0.0, 0.0), (np.nan, 0.0, 0.0), "fast"):
+        with pytest.raises(ValueError, match="intruder_velocity_prior_ned_mps"):
+            TrackerOptions(intruder_velocity_prior_ned_mps=bad)
+
+
+def test_random_prior_draw_is_centred_on_the_truth_with_the_filters_own_sigma():
+    """prior_draw='random': the textbook Monte Carlo test draws each run's prior mean from the filter's own prior
+    around the truth (wingspan 11.27 m +- 0.35 m, intruder velocity +- 40 m/s per horizontal axis);
+    'fixed' keeps the deployed prior (11.0 m, zero velocity) in every run."""
+    e = _entry("headon-above-straight-wvga")
+    truth = encounter_truth(e.scenario, seed=e.scenario.seed)
+    z, _ = tips_measurements(truth.tips_uv)
+    k0 = int(np.argmax(np.isfinite(z[:, 0])))
+    v_true = truth.x_true[k0, 3:6] + truth.own_vel_ned_mps[k0]
+    fixed, _ = _tracker_options(EncounterEvalOptions(), truth, z)
+    assert fixed.wingspan_m == 11.0 and fixed.intruder_velocity_prior_ned_mps == (0.0, 0.0, 0.0)
+    b, v = [], []
+    o = EncounterEvalOptions(prior_draw="random")
+    for seed in range(400):
+        info = {**truth.info, "seed": seed}
+        t = type(truth)(**{**truth.__dict__, "info": info})
+        topt, _ = _tracker_options(o, t, z)
+        b.append(topt.wingspan_m)
+        v.append(topt.intruder_velocity_prior_ned_mps)
+    b, v = np.array(b), np.array(v) - v_true
+    assert abs(b.mean() - 11.27) < 3 * 0.35 / 20 and 0.3 < b.std() < 0.4
+    assert np.all(np.abs(v.mean(0)) < 3 * np.array([40.0, 40.0, 3.0]) / 20)
+    assert np.allclose(v.std(0), [40.0, 40.0, 3.0], rtol=0.15)
+    # the same seed gives the same draw (both ground-truth sources of a run share it)
+    again = _tracker_options(o, type(truth)(**{**truth.__dict__, "info": {**truth.info, "seed": 0}}), z)[0]
+    assert again.wingspan_m == b[0]
+
+
+@pytest.mark.parametrize("kw, name", [({"wingspan_model": "known"}, "wingspan_model"),
+                                      ({"prior_draw": "truth"}, "prior_draw"),
+                                      ({"intruder_speed_sigma_mps": 0.0}, "intruder_speed_sigma_mps")])
+def test_bad_options_name_the_field(kw, name):
+    with pytest.raises(ValueError, match=name):
+        EncounterEvalOptions(**kw)
+
+
+def test_track_benchmark_chooses_the_wingspan_model_on_tune_and_reports_the_random_prior_anees(tmp_path):
+    from vsaa.cli import main
+
+    out = tmp_path / "rep"
+    rc = main(["track-benchmark", str(SUITE), "--quick", "--only", "nmac-headon-straight-wvga",
+               "converging-below-sinusoid-wvga", "--sources", "gt_tips", "--wingspan-models", "consider", "state",
+               "--risk-samples", "20", "--out", str(out), "-q"])
+    assert rc == 0
+    tun = pd.read_csv(out / "tuning_noise_scale.csv")
+    assert set(tun.wingspan_model) == {"consider", "state"} and set(tun.prior_draw) == {"random"}
+    assert set(tun.encounter) == {"nmac-headon-straight-wvga"}  # the tune encounter only
+    assert tun.chosen.any()
+    enc = pd.read_csv(out / "encounters.csv")
+    assert enc.anees_random_prior.notna().all() and set(enc.encounter) == {"nmac-headon-straight-wvga",
+                                                                           "converging-below-sinusoid-wvga"}
+    goals = pd.read_csv(out / "goals.csv")
+    assert "encounters_anees_inside95_random_prior" in goals
+    md = (out / "tracking.md").read_text()
+    assert "anees_random_prior" in md and "wingspan model" in md
+    assert "--wingspan-models consider state" in (out / "tracking.json").read_text()
