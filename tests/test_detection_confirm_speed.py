@@ -69,7 +69,7 @@ def test_isolation_matches_reference_on_fixture_renders(name):
         uv = np.array(uv, float)
         line = horizon_line(ds.K, R)
         for ln in (line, None):
-            spread, iso, span = _assert_same(det, gray, uv, ln)
+            _spread, iso, _span = _assert_same(det, gray, uv, ln)
             n_iso += int(iso.sum())
             n_all += len(uv)
     assert n_all > 200 and n_iso > 0       # isolated blobs were compared, not only fall-backs
@@ -89,7 +89,7 @@ def test_isolation_matches_reference_at_borders_and_skyline():
              np.array([np.nan, 1.0, 0.0])]
     iso_any = False
     for line in lines:
-        _, iso, span = _assert_same(det, gray, uv, line)
+        _, iso, _span = _assert_same(det, gray, uv, line)
         iso_any |= bool(iso[0])
     assert iso_any          # the aircraft above the ridge is isolated under some line (the test compares it)
     # a larger window for the thin wing (isolation_px 48) and a small one only (isolation_px 16)
@@ -164,9 +164,8 @@ def test_ring_spread_matches_the_padded_frame(shape):
 def test_directional_contrast_matches_reference_bit_for_bit():
     """The compiled directional contrast of the SZTAKI skyline band against its NumPy reference, on a fixture
     render, at every border and on an empty point set."""
-    from vsaa.dataset import Dataset
-
     from evaluation.detection.sztaki import _directional_contrast_reference, directional_contrast
+    from vsaa.dataset import Dataset
 
     ds = Dataset.open(FIXTURES / "flyover")
     gray = as_gray(ds.read_frame(int(ds.frames[0])))

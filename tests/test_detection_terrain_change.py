@@ -9,8 +9,12 @@ import pytest
 from evaluation.detection.base import FrameContext, horizon_line
 from evaluation.detection.registry import make_detector
 from evaluation.detection.stabilised import ground_homography
-from evaluation.detection.terrain_change import (TerrainChangeDetector, TerrainChangeOptions, median_var,
-                                                 terrain_change_z)
+from evaluation.detection.terrain_change import (
+    TerrainChangeDetector,
+    TerrainChangeOptions,
+    median_var,
+    terrain_change_z,
+)
 
 FIXTURES = Path(__file__).parent / "fixtures"
 

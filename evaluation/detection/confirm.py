@@ -495,7 +495,7 @@ class ConfirmedDetector(Detector):
         spread, iso, span = np.empty(M), np.zeros(M, bool), np.full(M, np.nan)
         grow = np.ones((5, 5), np.uint8)
         for i, (u, v) in enumerate(uv):
-            ui, vi = min(max(int(round(u)), 0), W - 1), min(max(int(round(v)), 0), H - 1)  # np.clip's values
+            ui, vi = min(max(int(round(u)), 0), W - 1), min(max(int(round(v)), 0), H - 1)  # noqa: RUF046 (np.clip's values)
             for Rw in radii:
                 off, side = geo[Rw]
                 if Rw <= vi < H - Rw and Rw <= ui < W - Rw:       # inside the frame: a view
@@ -527,7 +527,7 @@ class ConfirmedDetector(Detector):
                 if len(pts) == 1:
                     span[i] = 1.0
                 else:
-                    evals, evecs = np.linalg.eigh(np.cov(pts.T))
+                    _evals, evecs = np.linalg.eigh(np.cov(pts.T))
                     proj = pts @ evecs[:, -1]
                     span[i] = float(proj.max() - proj.min()) + 1.0
         return spread, iso, span
@@ -602,7 +602,7 @@ class ConfirmedDetector(Detector):
                 if len(pts) == 1:
                     span[i] = 1.0
                 else:
-                    evals, evecs = np.linalg.eigh(np.cov(pts.T))
+                    _evals, evecs = np.linalg.eigh(np.cov(pts.T))
                     proj = pts @ evecs[:, -1]
                     span[i] = float(proj.max() - proj.min()) + 1.0
         return spread, iso, span
