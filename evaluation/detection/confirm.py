@@ -534,25 +534,7 @@ class ConfirmedDetector(Detector):
 
     def isolation_reference(self, gray: np.ndarray, uv: np.ndarray, line=None):
         """The NumPy reference of :meth:`isolation` (the implementation before the compiled fit and the
-        unpadded windows; the tests compare the two). The sky-side background model and the isolation test (module docstring) of each candidate.
-
-        Parameters
-        ----------
-        gray : (H, W) float ndarray
-        uv : (M, 2) ndarray
-        line : (3,) ndarray or None
-            Horizon line (:func:`.base.horizon_line`): its normal gives the sky side; None: image up.
-
-        Returns
-        -------
-        spread_sky : (M,) ndarray
-            Spread ``(q90 - q10) / 2.5631`` of the sky side of the annulus after removing a fitted plane.
-        isolated : (M,) bool ndarray
-            The candidate's foreground blob stays inside the window (False where there is none at it:
-            then the whole annulus decides, as without the test).
-        span_px : (M,) ndarray
-            Extent of that blob along its major axis, px (NaN: no blob at the candidate, or not isolated).
-        """
+        unpadded windows; same parameters and returns; the tests compare the two)."""
         import cv2
 
         o = self.options

@@ -182,12 +182,7 @@ def directional_contrast(gray: np.ndarray, vs, us, cores, pad: int) -> np.ndarra
     -------
     (len(cores), 4, N) float64 ndarray
     """
-    hmax = max(int(c[0]) for c in cores)
-    wmax = max(int(c[1]) for c in cores)
-    P = max(hmax, wmax) + pad + 1
-    I = cv2.integral(np.pad(np.asarray(gray, np.float64), P, mode="reflect"))
-    vs = np.asarray(vs, np.intp) + P
-    us = np.asarray(us, np.intp) + P
+    I, vs, us = _padded_integral(gray, vs, us, cores, pad)
 
     # per core the inclusive (r0, r1, c0, c1) offsets of the core and of the strips above, below, left, right;
     # the box means in one compiled pass over the points (the same float64 operations, in the same order, as
@@ -200,6 +195,13 @@ def directional_contrast(gray: np.ndarray, vs, us, cores, pad: int) -> np.ndarra
     out = np.empty((len(cores), 4, len(vs)))
     _directional_contrast_kernel(I, np.ascontiguousarray(vs), np.ascontiguousarray(us), boxes, out)
     return out
+
+
+def _padded_integral(gray, vs, us, cores, pad):
+    """Integral image of the reflect-padded frame and the points shifted into it (boxes never leave it)."""
+    P = max(max(int(c[0]) for c in cores), max(int(c[1]) for c in cores)) + pad + 1
+    I = cv2.integral(np.pad(np.asarray(gray, np.float64), P, mode="reflect"))
+    return I, np.asarray(vs, np.intp) + P, np.asarray(us, np.intp) + P
 
 
 @nb.njit(cache=True, nogil=True)
@@ -220,12 +222,7 @@ def _directional_contrast_kernel(I, vs, us, boxes, out):
 
 def _directional_contrast_reference(gray: np.ndarray, vs, us, cores, pad: int) -> np.ndarray:
     """The NumPy reference of :func:`directional_contrast` (before the compiled pass; the tests compare them)."""
-    hmax = max(int(c[0]) for c in cores)
-    wmax = max(int(c[1]) for c in cores)
-    P = max(hmax, wmax) + pad + 1
-    I = cv2.integral(np.pad(np.asarray(gray, np.float64), P, mode="reflect"))
-    vs = np.asarray(vs, np.intp) + P
-    us = np.asarray(us, np.intp) + P
+    I, vs, us = _padded_integral(gray, vs, us, cores, pad)
 
     def mean(r0, r1, c0, c1):  # inclusive offsets
         a = I[vs + r1 + 1, us + c1 + 1] - I[vs + r0, us + c1 + 1] - I[vs + r1 + 1, us + c0] + I[vs + r0, us + c0]
