@@ -17,7 +17,7 @@ DATASET     ?=
 ANNOTATOR   ?= $(USER)
 OUT         ?=
 
-.PHONY: help venv assets test test-fast demo dataset fixtures check label label-export label-report bench bench-label notebooks reproduce clean lint chromium track track-study track-benchmark bench-eval direction-study bench-rotation rotation-study reproduce check-sweep-1km bench-render bench-sampling bench-startup bench-scale bench-fg bench-realism bench-detect detect-benchmark detect-terrain
+.PHONY: help venv assets test test-fast demo dataset fixtures check label label-export label-report bench bench-label notebooks reproduce clean lint chromium track track-study track-benchmark bench-eval direction-study bench-rotation rotation-study reproduce check-sweep-1km bench-render bench-sampling bench-startup bench-scale bench-fg bench-realism bench-detect detect-benchmark detect-terrain detect-background detect-chain
 
 help: ## Show this help
 	@echo "Visual sense-and-avoid workbench. Targets:"
@@ -174,7 +174,7 @@ bench-scale: $(STAMP) ## Frames per hour with 1 and 2 local workers and a Dask c
 	$(PY) bench/bench_scale.py
 
 bench-detect: $(STAMP) ## Detection per 752x480 frame on one core: every detector vs the baseline (goal < 10 ms)
-	$(PY) bench/bench_detect.py --frames 12 --repeat 3 --out reports/bench/bench_detect.json
+	$(PY) bench/bench_detect.py --frames 12 --repeat 3 --reference --out reports/bench/bench_detect.json
 
 reports/suite-fg/table.md: $(STAMP) datasets/suite/suite.toml $(wildcard datasets/suite/*.toml) ## Detection benchmark on the FlightGear encounter suite (renders what is missing, ~50 min)
 	$(VSAA) benchmark datasets/suite --out reports/suite-fg --methods baseline,sztaki,cmo_hmm,cmo_viterbi,stabilised,sztaki_confirmed,stabilised_confirmed,terrain_change --workers 1
@@ -182,6 +182,15 @@ reports/suite-fg/table.md: $(STAMP) datasets/suite/suite.toml $(wildcard dataset
 detect-terrain: $(STAMP) ## Terrain detection (issue 13): baseline, stabilised, terrain_change on the suite's rendered datasets, never renders -> reports/suite-terrain
 	mkdir -p reports/suite-terrain && ln -sfn ../suite-fg/datasets reports/suite-terrain/datasets
 	$(VSAA) benchmark datasets/suite --out reports/suite-terrain --no-render --skip-missing --no-chain --methods baseline,stabilised,terrain_change --workers 1
+
+detect-background: $(STAMP) ## Pd by the real background (lines of sight vs the rendered terrain) and duplicates merged (issue 13): baseline, sztaki_confirmed, terrain_change, never renders -> reports/suite-background
+	mkdir -p reports/suite-background && ln -sfn ../suite-fg/datasets reports/suite-background/datasets
+	$(VSAA) benchmark datasets/suite --out reports/suite-background --no-render --skip-missing --no-chain --methods baseline,sztaki_confirmed,terrain_change --workers 1
+
+detect-chain: $(STAMP) ## The automatic chain (issue 13 item 5): sztaki_confirmed -> window tips -> alpha -> EKF with the tune-measured noise, never renders -> reports/suite-chain (chain.csv, chain_errors.csv)
+	mkdir -p reports/suite-chain && ln -sfn ../suite-fg/datasets reports/suite-chain/datasets
+	$(VSAA) benchmark datasets/suite --out reports/suite-chain --no-render --skip-missing --methods sztaki_confirmed --workers 1
+	$(PY) -m evaluation.detection.chain calibrate reports/suite-chain --method sztaki_confirmed
 
 detect-benchmark: reports/suite-fg/table.md ## Alias: the encounter-suite detection benchmark -> reports/suite-fg (table in evaluation/detection/README.md)
 

@@ -13,9 +13,15 @@ and the 10 ms goal (100 Hz real time, as the thesis' FPGA aimed for): met, or mi
 Sequential detectors (inter-frame, track-before-detect) are fed the frames in order, their state reset
 each round.
 
+``--reference`` adds ``sztaki_confirmed_reference``: the confirmed SZTAKI detector with the SZTAKI stage
+frozen as it was on 2026-12-15 15:50 UTC (tests/sztaki_reference.py: sztaki.py and the blob sizes), timed
+in the same rounds (the tests prove both give the same output). The compiled kernels and the confirmation
+stage are today's in both, so its ratio to ``sztaki_confirmed`` understates the whole speed-up.
+
 Usage::
 
-    .venv/bin/python bench/bench_detect.py [--frames 12] [--repeat 3] [--dataset DIR ...] [--out FILE.json]
+    .venv/bin/python bench/bench_detect.py [--frames 12] [--repeat 3] [--dataset DIR ...] [--methods a,b]
+                                           [--reference] [--out FILE.json]
 """
 
 from __future__ import annotations
@@ -40,6 +46,19 @@ sys.path.insert(0, str(ROOT))
 DEFAULT_DATASETS = (ROOT / "reports" / "suite" / "datasets" / "headon-above-straight-wvga",
                     ROOT / "reports" / "suite" / "datasets" / "crossing-above-sinusoid-wvga")
 GOAL_MS = 10.0
+REFERENCE = "sztaki_confirmed_reference"
+
+
+def _reference_confirmed():
+    """``sztaki_confirmed`` with the frozen SZTAKI stage (tests/sztaki_reference.py; same output)."""
+    from evaluation.detection import make_detector
+
+    sys.path.insert(0, str(ROOT / "tests"))
+    from sztaki_reference import SztakiDetectorReference
+
+    det = make_detector("sztaki_confirmed")
+    det.base = SztakiDetectorReference(det.base.options)
+    return det
 
 
 def synthetic_frames(n, seed=0, H=480, W=752):
@@ -80,7 +99,7 @@ def time_methods(methods, imgs, Ks, Rs, repeat, ts=None):
     with them; None: rotation only)."""
     from evaluation.detection import FrameContext, make_detector
 
-    dets = {m: make_detector(m) for m in methods}
+    dets = {m: _reference_confirmed() if m == REFERENCE else make_detector(m) for m in methods}
     times = {m: [] for m in methods}
     for rnd in range(repeat + 1):
         for m in methods:  # interleaved: each round runs every method over the frames
@@ -105,6 +124,8 @@ def main(argv=None) -> int:
                          "crossing, if rendered)")
     ap.add_argument("--methods", default="baseline,sztaki,cmo_hmm,cmo_viterbi,stabilised,sztaki_confirmed,"
                     "stabilised_confirmed,terrain_change")
+    ap.add_argument("--reference", action="store_true",
+                    help=f"also time {REFERENCE} (the SZTAKI stage before the speed work, same output)")
     ap.add_argument("--out", default=None, help="JSON results file")
     a = ap.parse_args(argv)
     if a.frames < 2 or a.repeat < 1:
@@ -123,6 +144,8 @@ def main(argv=None) -> int:
     methods = [m.strip() for m in a.methods.split(",") if m.strip()]
     if "baseline" not in methods:
         methods.insert(0, "baseline")
+    if a.reference and REFERENCE not in methods:
+        methods.append(REFERENCE)
     res = {"repeat": a.repeat, "opencv_threads": cv2.getNumThreads(), "goal_ms": GOAL_MS, "datasets": []}
     for imgs, Ks, Rs, source, ts in sources:
         times = time_methods(methods, imgs, Ks, Rs, a.repeat, ts)

@@ -372,6 +372,44 @@ nbu.savefig(fig, "fig_suite_consistency")
 plt.show()
 
 # %% [markdown]
+# ### The textbook Monte Carlo test per encounter
+# The ANEES above starts every run from the deployed prior (wingspan 11.0 m, intruder velocity 0 ± 40 m/s), whose
+# mean error is the same in all runs of an encounter. The textbook test (Bar-Shalom, Li & Kirubarajan 2001,
+# sec. 5.4; `anees_random_prior` in `encounters.csv`) draws each run's prior around the truth with the filter's
+# own sigmas; the filter settings are chosen on the tune encounters by it. Each encounter's ANEES against its
+# two-sided 95 % band (chi-square over the runs); open markers: outside. The booklet gives no consistency figure.
+
+# %%
+er = tb_enc[tb_enc.source.isin(["gt_tips", "gt_tips_wing"])]
+if "anees_random_prior" in er and er.anees_random_prior.notna().any():
+    er = er[er.anees_random_prior.notna()]
+    er = er.assign(lo=er.get("anees_random_prior_lo95", er.anees_lo95),
+                   hi=er.get("anees_random_prior_hi95", er.anees_hi95))
+    names = list(dict.fromkeys(er.encounter))
+    fig, ax = plt.subplots(figsize=(12, 4.2))
+    for j, (src, g) in enumerate(er.groupby("source", sort=False)):
+        g = g.set_index("encounter").reindex(names)
+        xs = np.arange(len(names)) + (j - 0.5) * 0.3
+        inside = (g.anees_random_prior >= g.lo) & (g.anees_random_prior <= g.hi)
+        ax.vlines(xs, g.lo, g.hi, color="0.75", lw=5)
+        line, = ax.plot(xs[inside], g.anees_random_prior[inside], "o", label=f"{src}: inside")
+        ax.plot(xs[~inside], g.anees_random_prior[~inside], "o", mfc="none", mec=line.get_color(), mew=1.5,
+                label=f"{src}: outside")
+    ax.axhline(6, c="k", lw=0.6)
+    roles = er.drop_duplicates("encounter").set_index("encounter").role.reindex(names)
+    ax.set_xticks(range(len(names)), [f"{n} ({r})" for n, r in zip(names, roles)], rotation=35, ha="right",
+                  fontsize=7)
+    ax.set(yscale="log", ylabel="ANEES, prior drawn per run (6 dof)",
+           title="textbook Monte Carlo test per encounter (grey: 95 % band)")
+    ax.legend(fontsize=7, ncol=2)
+    nbu.savefig(fig, "fig_suite_textbook_anees")
+    plt.show()
+    inside_all = (er.anees_random_prior >= er.lo) & (er.anees_random_prior <= er.hi)
+    nbu.record(textbook_anees_inside={src: f"{int(v.sum())}/{len(v)}" for src, v in inside_all.groupby(er.source)})
+else:
+    nbu.note("This report has no textbook-test ANEES (`vsaa track-benchmark --no-random-prior`).")
+
+# %% [markdown]
 # ### Pixel rounding is correlated frame to frame, and the wing is barely foreshortened on the suite
 # The filter's measurement noise is the rounding of the two tips to pixels. It is not white: over a random
 # lattice phase the errors of one coordinate at two frames correlate as the sawtooth's own

@@ -126,6 +126,7 @@ def test_detect_wingtips_and_track_from_detections(bench, tmp_path):
     vsaa("track", ds, "--source", "frames", "--detections", out, "--out", trk, "-q")
     meta = json.loads(trk.with_suffix(".json").read_text())
     assert meta["measurement_source"] == "detections+wingtips" and "regions of interest" in meta["measurement_note"]
+    assert meta["measurement_noise"].startswith("evaluation.detection.chain.ChainNoise")
     # ego-motion from the images (thesis-2 five-point solver) instead of the ground-truth attitude
     est = tmp_path / "est.csv"
     vsaa("detect", ds, "--method", "cmo_hmm", "--attitude", "estimated", "--out", est, "--no-progress", "-q")

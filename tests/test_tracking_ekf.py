@@ -298,3 +298,83 @@ def test_wing_size_model_removes_the_foreshortening_bias():
     # the wing of a crossing intruder is seen obliquely (span 10-27 % short): range 'range' is biased
     assert bias["range"] > 0.08
     assert bias["wing"] < 0.03
+
+
+def test_wingspan_state_relinearises_after_a_long_gap():
+    # the 7-state filter (span estimated) keeps the plain EKF update, except where that step is far from
+    # linear: after 13.5 s without detections it iterates (TrackerOptions.relinearise_threshold)
+    worst = {}
+    for thr in (np.inf, 1.0):
+        peaks, n_iter = [], 0
+        for seed in range(6):
+            t, z, R, X, v_own = _head_on(seed, n=200, q=0.5)
+            z[15:150] = np.nan
+            opt = TrackerOptions(accel_psd_m2ps3=0.5, wingspan_sigma_m=0.35, relinearise_threshold=thr)
+            ekf = IntruderEKF(CAM, opt)
+            ekf.initialise(z[0], R[0], own_vel_ned_mps=v_own[0])
+            nees = []
+            for k in range(1, 160):
+                ekf.predict(t[k] - t[k - 1])
+                ekf.update(z[k], R[k])
+                n_iter += ekf.relinearised
+                if k >= 150:
+                    e = ekf.x[:6] - X[k]
+                    nees.append(e @ np.linalg.solve(ekf.P[:6, :6], e))
+            peaks.append(max(nees))
+        worst[thr] = (np.median(peaks), n_iter)
+    assert worst[np.inf][1] == 0
+    assert 1 <= worst[1.0][1] <= 6 * 5  # only around the re-acquisition
+    assert worst[1.0][0] < 25.0
+    assert worst[np.inf][0] > 10 * worst[1.0][0]
+
+
+def test_relinearise_threshold_is_validated():
+    with pytest.raises(ValueError, match="relinearise_threshold"):
+        TrackerOptions(relinearise_threshold=0.0)
+
+
+def test_aspect_centroid_noise_covers_an_oblique_wing_and_scales_as_the_perspective():
+    from evaluation.tracking.ekf import aspect_centroid_cov_px2, broadside_direction_world
+
+    cam = preset("wvga_70")
+    R = _R_cw(3.0, -2.0, 10.0)
+    rng = np.random.default_rng(3)
+    for depth in (75.0, 150.0):
+        p = R.T @ np.array([20.0, 0.3 * depth, depth])  # ~17 deg below the axis, off to the side
+        x = np.r_[p, 0.0, 0.0, 0.0, 11.27]
+        base = broadside_direction_world(p)
+        C = aspect_centroid_cov_px2(x, R, cam, base_dir_world=base)
+        c0 = measurement_function(x, R, cam, wing_dir_world=base)[:2]
+        # the grid's second moment is that of headings drawn uniformly (Monte Carlo)
+        psi = rng.uniform(0, np.pi, 4000)
+        off = np.array([measurement_function(x, R, cam, wing_dir_world=np.array([-np.sin(a), np.cos(a), 0.0]))[:2]
+                        - c0 for a in psi])
+        np.testing.assert_allclose(C, off.T @ off / len(psi), rtol=0.05, atol=0.03 * np.trace(C))
+        # an oblique wing (55 deg off broadside) sits within 2 sigma of the model's centroid, and off it by > 0.1 px
+        w = np.array([[np.cos(0.96), -np.sin(0.96), 0], [np.sin(0.96), np.cos(0.96), 0], [0, 0, 1]]) @ base
+        d = measurement_function(x, R, cam, wing_dir_world=w)[:2] - c0
+        assert 0.1 * (75.0 / depth) ** 2 < np.linalg.norm(d) < 2 * np.sqrt(np.trace(C))
+        if depth == 75.0:
+            near = np.trace(C)
+    assert near / np.trace(C) == pytest.approx(16.0, rel=0.15)  # a (b/2)^2 / Z^2 offset: variance ~ 1 / Z^4
+
+
+def test_aspect_frames_adds_the_aspect_noise_to_the_centroid():
+    from evaluation.tracking.ekf import aspect_centroid_cov_px2, broadside_direction_world
+
+    cam = preset("wvga_70")
+    R = _R_cw(0.0, 0.0, 0.0)
+    S = {}
+    for n in (0.0, 4.0):
+        ekf = IntruderEKF(cam, TrackerOptions(wingspan_m=11.0))
+        z = measurement_function(np.r_[R.T @ np.array([5.0, 20.0, 90.0]), 0, 0, 0], R, cam, 11.0,
+                                 wing_dir_world=broadside_direction_world(R.T @ np.array([5.0, 20.0, 90.0])))
+        ekf.initialise(z, R, broadside=True)
+        ekf.update(z, R, size_model="broadside", aspect_frames=n)
+        S[n] = ekf.S.copy()
+        x0 = ekf.x
+    C = aspect_centroid_cov_px2(x0, R, cam, 11.0, base_dir_world=broadside_direction_world(x0[:3]))
+    assert np.trace(C) > 0.01
+    np.testing.assert_allclose(S[4.0][:2, :2] - S[0.0][:2, :2], 4.0 * C, rtol=0.05, atol=1e-6)
+    with pytest.raises(ValueError, match="aspect_frames"):
+        ekf.update(z, R, size_model="broadside", aspect_frames=-1.0)

@@ -213,3 +213,25 @@ def test_automatic_sources_on_a_rendered_dataset_say_not_tracked_and_use_its_own
     (broken / "frames" / "000002.png").unlink()
     _, _, notes2 = evaluate_encounter(entry, o, dataset_dir=broken, detections=None)
     assert any("auto_tips" in n and "could not be read" in n for n in notes2), notes2
+
+
+def test_oblique_encounters_flown_with_an_own_manoeuvre():
+    """Fifth pass: the oblique encounters again, with an own zigzag (tune) / sinusoid (judge), so that the span
+    is observable: the wing is seen at alpha ~ 30-35 deg on average at >= 5 deg elevation, and the own aircraft
+    turns (its heading swings by several degrees)."""
+    _, entries = load_suite(SUITE / "suite.toml")
+    by = {e.name: e for e in entries}
+    roles = {}
+    for name, kind in (("oblique-below-crossing-zigzag-wvga", "zigzag"),
+                       ("oblique-above-converging-sinusoid-wvga", "sinusoidal")):
+        e = by[name]
+        roles[name] = e.role
+        assert e.scenario.own.kind == kind
+        tr = encounter_truth(e.scenario)
+        obl = np.isfinite(tr.span_px) & (np.abs(tr.elevation_deg) >= 5.0)
+        assert obl.sum() >= 80
+        assert 28.0 < np.mean(np.abs(tr.alpha_true_deg[obl])) < 36.0
+        hdg = np.degrees(np.arctan2(tr.own_vel_ned_mps[:, 1], tr.own_vel_ned_mps[:, 0]))
+        assert np.ptp(hdg) > 10.0
+        assert not tr.nmac
+    assert set(roles.values()) == {"tune", "judge"}

@@ -241,6 +241,7 @@ class Detector(abc.ABC):
         # the uint8 grey (when the frame is uint8) rides along for the frame: integer box sums and
         # morphology use it instead of converting the float grey back
         gray, self._gray_u8 = _gray_pair(image)
+        self._last_gray = gray          # a wrapping stage (.confirm) reuses it instead of converting again
         try:
             reason, cands = self._detect(gray, ctx)
         except np.linalg.LinAlgError as exc:  # degenerate attitude input: a value, not a crash
@@ -275,7 +276,8 @@ def blob_size(mask_roi: np.ndarray) -> float:
     return float(max(us.max() - us.min() + 1, vs.max() - vs.min() + 1))
 
 
-def residual_sizes(gray: np.ndarray, vs, us, *, background_px: int = 15, half: int = 16) -> np.ndarray:
+def residual_sizes(gray: np.ndarray, vs, us, *, background_px: int = 15, half: int = 16,
+                   integer_valued: bool = False) -> np.ndarray:
     """Apparent size of the blob at each peak from the grey residual against a local box background.
 
     In a window of ``2 half + 1`` px around each peak the residual ``|gray - box(gray)|`` is taken at half
@@ -286,11 +288,18 @@ def residual_sizes(gray: np.ndarray, vs, us, *, background_px: int = 15, half: i
     ----------
     gray : (H, W) float32 ndarray
     vs, us : (M,) int ndarrays
+    integer_valued : bool
+        ``gray`` holds integers (a uint8 frame's grey): one compiled pass gives the same sizes
+        (:func:`.kernels.residual_sizes_integer`).
 
     Returns
     -------
     (M,) ndarray
     """
+    if integer_valued:
+        from .kernels import residual_sizes_integer
+
+        return residual_sizes_integer(gray, vs, us, background_px=background_px, half=half)
     H, W = gray.shape
     out = np.zeros(len(vs))
     for i, (v, u) in enumerate(zip(vs, us)):

@@ -149,9 +149,17 @@ def _tuned_thresholds(classified: list[pd.DataFrame], n_frames: int, target_fppi
 
 
 def _tuned_threshold(classified: list[pd.DataFrame], n_frames: int, target_fppi: float) -> float:
-    """Lowest threshold with (false positives with score >= t) / n_frames <= target_fppi."""
-    fp = np.sort(np.concatenate([c.loc[c["cls"] == "fp", "score"].to_numpy(float) for c in classified]
-                                or [np.zeros(0)]))[::-1]
+    """Lowest threshold with (false positives with score >= t) / n_frames <= target_fppi.
+
+    A false positive merged into a better candidate of the same blob (``dup``, :func:`.metrics.merge_duplicates`)
+    is never declared at any threshold that declares it, so it does not count."""
+    def fps(c):
+        sel = c["cls"] == "fp"
+        if "dup" in c.columns:
+            sel &= ~c["dup"].astype(bool)
+        return c.loc[sel, "score"].to_numpy(float)
+
+    fp = np.sort(np.concatenate([fps(c) for c in classified] or [np.zeros(0)]))[::-1]
     allowed = int(np.floor(target_fppi * n_frames + 1e-9))
     if len(fp) <= allowed:
         scores = np.concatenate([c["score"].to_numpy(float) for c in classified] or [np.zeros(0)])
@@ -207,6 +215,8 @@ def _summary_row(method, role, point, thr, frames, enc, fa, ms):
            "n_terrain_span_ge8": int(((vis["background"] == "terrain") & (vis["span_px"] >= 8)).sum()),
            "pd_sky_extent_ge4": pd_of(vis[(vis["background"] == "sky") & (vis["extent_px"] >= 4)]),
            "pd_terrain_extent_ge8": pd_of(vis[(vis["background"] == "terrain") & (vis["extent_px"] >= 8)]),
+           # the real background (lines of sight cast against the rendered terrain, vsaa.background)
+           **_real_columns(vis),
            "encounters": len(e), "edr": float(e["detected"].mean()) if len(e) else np.nan,
            "mean_first_detection_range_m": float(e["first_detection_range_m"].mean()) if len(e) else np.nan,
            "mean_first_detection_tcpa_s": float(e["first_detection_tcpa_s"].mean()) if len(e) else np.nan,
@@ -220,8 +230,24 @@ def _summary_row(method, role, point, thr, frames, enc, fa, ms):
            "frames_all": len(fr), "fp_all": int(fr["n_fp"].sum()),
            "fppi_all": float(fr["n_fp"].sum()) / len(fr) if len(fr) else np.nan,
            "fppi_all_ub95": fa_upper_bound(int(fr["n_fp"].sum()), len(fr)) if len(fr) else np.nan,
+           # every selected candidate counted, duplicates on one aircraft included (before merging)
+           "fp_all_unmerged": int(fr["n_fp_unmerged"].sum()) if "n_fp_unmerged" in fr.columns else np.nan,
+           "fppi_all_unmerged": (float(fr["n_fp_unmerged"].sum()) / len(fr) if len(fr) and "n_fp_unmerged" in fr.columns
+                                 else np.nan),
            "median_ms_per_frame": ms}
     return row
+
+
+def _real_columns(vis: pd.DataFrame) -> dict:
+    """Pd by the real background: sky at spans >= 4 px, skyline, terrain at spans >= 8 px (with counts)."""
+    rb = vis["real_background"] if "real_background" in vis.columns else pd.Series("", index=vis.index)
+    out = {}
+    for lab, span in (("sky", 4), ("skyline", 4), ("terrain", 8)):
+        sel = (rb == lab) & (vis["span_px"] >= span)
+        out[f"pd_{lab}_real_span_ge{span}"] = float(vis.loc[sel, "matched"].mean()) if sel.any() else np.nan
+        out[f"n_{lab}_real_span_ge{span}"] = int(sel.sum())
+    out["n_real_unlabelled"] = int((~rb.isin(["sky", "skyline", "terrain"])).sum())
+    return out
 
 
 def _soc(items, truths, dets, opts, role, tuned=None):
@@ -268,10 +294,18 @@ def _plots(out: Path, frames_by_method: dict, soc: dict):
     files = []
     for by, bins, name, xlabel in (("range_m", RANGE_BINS, "pd_vs_range.png", "range (m)"),
                                    ("span_px", SPAN_BINS, "pd_vs_span.png", "wingtip span (px)")):
-        fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), sharey=True)
-        for ax, bg in zip(axes, ("sky", "horizon", "terrain")):
+        # top row: AOT's geometric split; bottom row: the real background (vsaa.background)
+        fig, grid = plt.subplots(2, 3, figsize=(13, 7.4), sharey=True)
+        panels = [(ax, "background", bg, f"against {bg} (geometric)") for ax, bg in
+                  zip(grid[0], ("sky", "horizon", "terrain"))]
+        panels += [(ax, "real_background", bg, f"against {bg} (real)") for ax, bg in
+                   zip(grid[1], ("sky", "skyline", "terrain"))]
+        axes = grid.ravel()
+        for ax, col, bg, title in panels:
             for m, fr in frames_by_method.items():
-                v = fr[fr["visible"].astype(bool) & (fr["background"] == bg)]
+                if col not in fr.columns:
+                    continue
+                v = fr[fr["visible"].astype(bool) & (fr[col] == bg)]
                 if v.empty:
                     continue
                 b = pd.cut(v[by], list(bins), right=False)
@@ -280,13 +314,15 @@ def _plots(out: Path, frames_by_method: dict, soc: dict):
                 ax.plot(x, g["mean"], "o-", label=m)
                 for xi, yi, ni in zip(x, g["mean"], g["size"]):
                     ax.annotate(str(ni), (xi, yi), fontsize=6, textcoords="offset points", xytext=(2, 3))
-            ax.set_title(f"against {bg}")
+            ax.set_title(title)
             ax.set_xlabel(xlabel)
             ax.set_ylim(-0.05, 1.05)
             ax.grid(alpha=0.3)
-        axes[0].set_ylabel("P(detection), tuned threshold, judge+tune")
-        if any(ax.get_lines() for ax in axes):
-            axes[-1].legend(fontsize=7)
+        for ax in grid[:, 0]:
+            ax.set_ylabel("P(detection), tuned threshold, judge+tune")
+        with_lines = [ax for ax in axes if ax.get_lines()]
+        if with_lines:
+            with_lines[-1].legend(fontsize=7)
         fig.tight_layout()
         fig.savefig(out / name, dpi=110)
         plt.close(fig)
@@ -469,8 +505,8 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
                 if it.kind != "encounter":
                     continue
                 d = dets[it.name].copy()
-                from .metrics import select
-                d["detected"] = select(d, thr)
+                from .metrics import declared
+                d["detected"] = declared(d, thr, opts.metrics)   # one declaration per aircraft
                 try:
                     for r in run_chain(dsets[it.name], d):
                         chain_rows.append({"method": m, "scenario": it.name, "role": it.role, **r})
@@ -498,14 +534,21 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
         files = _plots(out, frames_tuned, soc)
     files += _run_evaluations(suite, items, out)
     cols = ["method", "role", "operating_point", "threshold", "visible_frames", "pd_all", "pd_sky_span_ge4",
-            "n_sky_span_ge4", "pd_terrain_span_ge8", "n_terrain_span_ge8", "edr", "mean_first_detection_range_m",
+            "n_sky_span_ge4", "pd_terrain_span_ge8", "n_terrain_span_ge8", "pd_sky_real_span_ge4",
+            "n_sky_real_span_ge4", "pd_skyline_real_span_ge4", "n_skyline_real_span_ge4", "pd_terrain_real_span_ge8",
+            "n_terrain_real_span_ge8", "edr", "mean_first_detection_range_m",
             "mean_first_detection_tcpa_s", "intruder_free_frames", "fp_intruder_free", "fppi_ub95",
-            "fa_per_hour_ub95", "frames_all", "fppi_all", "fppi_all_ub95", "median_ms_per_frame"]
+            "fa_per_hour_ub95", "frames_all", "fp_all", "fp_all_unmerged", "fppi_all", "fppi_all_ub95",
+            "median_ms_per_frame"]
     md = [f"# Detection benchmark: {suite.name}", "", suite.description, "",
           (f"Suite {suite.path}; attitude {opts.attitude}; tuned thresholds (one per side of the horizon line): "
           f"lowest score with <= {opts.target_fppi:g} false positives per frame (half each side) on the tune frames. Goals (issue 13): Pd >= 0.9 for "
           "spans >= 4 px against sky and >= 8 px against terrain at <= 1e-4 FP/frame; fppi_ub95 is the 95 % "
-          "upper bound of the per-frame false-alarm rate from the intruder-free frames rendered."), "",
+          "upper bound of the per-frame false-alarm rate from the intruder-free frames rendered. "
+          "pd_sky / pd_terrain: AOT's geometric split (the silhouette against the attitude's horizon line); "
+          "*_real_*: what is really behind the intruder (its lines of sight cast against the rendered terrain: "
+          "sky, skyline = split, terrain; vsaa.background). Declared candidates on one blob are merged "
+          "(best score kept) before scoring; fp_all_unmerged counts them all."), "",
           _md_table(table, cols), ""]
     if skipped:
         md += [f"Not measured (datasets not rendered): {', '.join(skipped)}.", ""]

@@ -6,19 +6,157 @@ without a declared detection, or whose window gives no trustworthy tips, is a *m
 with its reason), never a guess. :func:`run_chain` runs the tracker on those measurements and, beside
 it, on the ground-truth tips (rounded to pixels), and reports range, time-to-CPA and miss-distance
 errors against the ground truth for both.
+
+The window's tips are not the ground truth's: below ~24 px of span their span is off by ~3-4 px rms
+(the outer wing of a white aircraft fades into the render noise; sometimes a fragment, sometimes a
+mirrored half too long) and their alpha by 30-55 deg. Fed to the tracker with the ground-truth-tips
+noise (0.5 px, 3 deg) the filter believed them, was initialised with a wrong heading and then gated
+every later, correct measurement (NIS 30-10 000 on the tune NMAC head-on: a range 100-560 % long to the
+end). :class:`ChainNoise` is the automatic measurements' noise *measured on the tune encounters*
+(:func:`measurement_errors`, :func:`calibrate_noise`; ``python -m evaluation.detection.chain calibrate``);
+optionally, spans below :attr:`ChainOptions.min_trusted_span_px` are missed measurements (reason
+``untrusted_span``) that neither start nor update the track (off by default: no consistent gain on the
+tune encounters).
 """
 
 from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from .io import best_detections
 
-__all__ = ["measurements_from_detections", "run_chain"]
+__all__ = ["ChainNoise", "ChainOptions", "calibrate_noise", "measurement_errors", "measurements_from_detections",
+           "run_chain"]
 
 
-def measurements_from_detections(ds, detections: pd.DataFrame, *, options=None):
+@dataclass(frozen=True, kw_only=True)
+class ChainNoise:
+    """Noise of the automatic (window) measurements, for the tracker.
+
+    The defaults were measured on the tune encounters' frames (``sztaki_confirmed`` at its tuned point,
+    the 14:10 UTC detections of 2026-12-15: 57 measured frames of the NMAC head-on and the head-on above;
+    ``python -m evaluation.detection.chain calibrate``); nothing of a judge dataset went in.
+
+    Parameters
+    ----------
+    sigma_size_floor_px : float
+        Span standard deviation at small spans: the rms of (window span - true span) over the tune
+        frames below ``rel_from_px`` (it hardly depends on the span there: 3.3-4.3 px rms from 6 to 24 px).
+    sigma_size_rel : float
+        Relative standard deviation at large spans (robust: 1.4826 MAD of the relative error over the tune
+        frames from ``rel_from_px``; the rare gross outliers there are left to the tracker's NIS gate).
+        Per frame ``sigma = hypot(floor, rel * span)``.
+    rel_from_px : float
+    sigma_uv_px : float
+        Standard deviation of the tips' midpoint (rms over u and v on the tune frames).
+    alpha_span_edges_px, sigma_alpha_deg : tuple of float
+        Alpha's standard deviation per span bin (``len(edges) + 1`` values; rms of the wrapped error on the
+        tune frames). Above the tracker's ``alpha_init_max_sigma_deg`` (20 deg) alpha does not set the
+        velocity prior.
+    """
+
+    sigma_size_floor_px: float = 3.88
+    sigma_size_rel: float = 0.02
+    rel_from_px: float = 24.0
+    sigma_uv_px: float = 1.25
+    alpha_span_edges_px: tuple = (12.0, 24.0, 32.0)
+    sigma_alpha_deg: tuple = (47.7, 33.9, 33.1, 4.4)
+
+    def __post_init__(self):
+        for name in ("sigma_size_floor_px", "sigma_uv_px", "rel_from_px"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: {v!r} is not allowed; expected a finite number > 0")
+        if not (np.isfinite(self.sigma_size_rel) and self.sigma_size_rel >= 0):
+            raise ValueError(f"sigma_size_rel: {self.sigma_size_rel!r}; expected a finite number >= 0")
+        e = np.asarray(self.alpha_span_edges_px, dtype=np.float64)
+        a = np.asarray(self.sigma_alpha_deg, dtype=np.float64)
+        if e.ndim != 1 or np.any(np.diff(e) <= 0) or not np.all(np.isfinite(e)):
+            raise ValueError(f"alpha_span_edges_px: {self.alpha_span_edges_px!r}; expected increasing finite spans")
+        if a.shape != (len(e) + 1,) or np.any(~(a > 0)):
+            raise ValueError(f"sigma_alpha_deg: {self.sigma_alpha_deg!r}; expected {len(e) + 1} values > 0 "
+                             "(one per span bin)")
+
+    def sigma_size_px(self, span_px) -> np.ndarray:
+        """(N,) span standard deviation (px) at measured spans ``span_px`` (N,)."""
+        s = np.asarray(span_px, dtype=np.float64)
+        return np.hypot(self.sigma_size_floor_px, self.sigma_size_rel * s)
+
+    def sigma_alpha_rad(self, span_px) -> np.ndarray:
+        """(N,) alpha standard deviation (rad) at measured spans ``span_px`` (N,)."""
+        s = np.asarray(span_px, dtype=np.float64)
+        i = np.searchsorted(np.asarray(self.alpha_span_edges_px, dtype=np.float64), s, side="right")
+        return np.radians(np.asarray(self.sigma_alpha_deg, dtype=np.float64)[i])
+
+    def tracker_kwargs(self, span_px, options=None) -> dict:
+        """Keyword arguments of :func:`evaluation.tracking.track.run_tracker` for measured spans.
+
+        Parameters
+        ----------
+        span_px : (N,) ndarray
+            Measured span per step (NaN = missed; its sigma is a placeholder the tracker never uses).
+        options : evaluation.tracking.ekf.TrackerOptions or None
+            Base options; their ``sigma_uv_px`` is replaced by this noise's.
+
+        Returns
+        -------
+        dict
+            ``sigma_size_px``, ``alpha_sigma_rad`` ((N,) each) and ``options``.
+        """
+        from dataclasses import replace
+
+        from evaluation.tracking.ekf import TrackerOptions
+
+        s = np.asarray(span_px, dtype=np.float64).reshape(-1)
+        s = np.where(np.isfinite(s), s, self.rel_from_px)
+        base = options if options is not None else TrackerOptions()
+        return {"sigma_size_px": self.sigma_size_px(s), "alpha_sigma_rad": self.sigma_alpha_rad(s),
+                "options": replace(base, sigma_uv_px=self.sigma_uv_px)}
+
+
+@dataclass(frozen=True, kw_only=True)
+class ChainOptions:
+    """Options of :func:`run_chain`.
+
+    Parameters
+    ----------
+    window : evaluation.direction.window.WindowOptions or None
+        The wingtip window's options (None: its defaults).
+    noise : ChainNoise or None
+        The automatic measurements' noise handed to the tracker; None: the tracker's own defaults (the
+        ground-truth-tips noise, 0.5 px / 3 deg: the chain as it was before 2026-12-15 16:00 UTC).
+    min_trusted_span_px : float
+        Window spans below this are missed measurements (reason ``untrusted_span``), neither starting nor
+        updating the track. Default 0: every span the window accepts (its own limit is 5 px,
+        ``unresolved``). Measured on the tune encounters with the noise above: limits of 8 / 10 / 12 px
+        moved their median range errors from 10.0 / 21.3 % to 8.1 / 30.4, 6.6 / 27.0, 6.8 / 20.0 % (the
+        NMAC head-on / the head-on above) while dropping 13-65 % of the measured frames: no consistent
+        gain, so none by default.
+    """
+
+    window: object = None
+    noise: ChainNoise | None = field(default_factory=ChainNoise)
+    min_trusted_span_px: float = 0.0
+
+    def __post_init__(self):
+        from evaluation.direction.window import WindowOptions
+
+        if self.window is not None and not isinstance(self.window, WindowOptions):
+            raise TypeError(f"window: expected WindowOptions or None, got {type(self.window).__name__}")
+        if self.noise is not None and not isinstance(self.noise, ChainNoise):
+            raise TypeError(f"noise: expected ChainNoise or None, got {type(self.noise).__name__}")
+        if not (np.isfinite(self.min_trusted_span_px) and self.min_trusted_span_px >= 0):
+            raise ValueError(f"min_trusted_span_px: {self.min_trusted_span_px!r}; expected a finite number >= 0")
+
+
+def measurements_from_detections(ds, detections: pd.DataFrame, *, options=None, min_trusted_span_px: float = 0.0):
     """Wingtip measurements inside each frame's best declared detection window.
 
     The tips come from :func:`evaluation.direction.window.extract_wingtips_in_window` (local background,
@@ -30,6 +168,8 @@ def measurements_from_detections(ds, detections: pd.DataFrame, *, options=None):
     ds : vsaa.dataset.Dataset
     detections : DataFrame of a detections file
     options : evaluation.direction.window.WindowOptions or None
+    min_trusted_span_px : float
+        Tips closer than this are a missed measurement with reason ``untrusted_span`` (default 0: none).
 
     Returns
     -------
@@ -38,7 +178,8 @@ def measurements_from_detections(ds, detections: pd.DataFrame, *, options=None):
         filled where extracted, NaN elsewhere.
     reasons : list of str
         Per frame: ``ok``, ``no_detection`` or the window's failure reason (``no_blob``, ``low_snr``,
-        ``cluttered``, ``several_blobs``, ``touches_border``, ``unresolved``, ``size_mismatch``, ...).
+        ``cluttered``, ``several_blobs``, ``touches_border``, ``unresolved``, ``size_mismatch``, ...) or
+        ``untrusted_span``.
     """
     from evaluation.direction.window import WindowOptions, extract_wingtips_in_window
     from evaluation.tracking.io import Measurements
@@ -58,6 +199,9 @@ def measurements_from_detections(ds, detections: pd.DataFrame, *, options=None):
         res = extract_wingtips_in_window(ds.read_frame(int(f)), d[:2], max(float(d[2]), 1.0), o)
         if not res.ok:
             reasons.append(res.reason)
+            continue
+        if not res.span_px >= min_trusted_span_px:
+            reasons.append("untrusted_span")
             continue
         c = (np.asarray(res.left_uv) + np.asarray(res.right_uv)) / 2
         z[i] = [c[0], c[1], res.span_px]
@@ -79,45 +223,204 @@ def _errors(ds, meas, res, inp, idx, at=None) -> dict:
         terr = np.abs(res.tcpa_s - ttc)
         merr = np.abs(res.miss_m - tmiss)
     med = (lambda a: float(np.nanmedian(a)) if np.isfinite(a).any() else np.nan)
+    with np.errstate(invalid="ignore"):   # is the filter honest about its range? (an overconfident one is not)
+        within = np.abs(res.range_m - tr) <= 2 * res.range_sigma_m
     extra = {}
     if at is not None:   # the same frames as another chain's updates (where the intruder was detected)
         extra["median_range_err_pct_at_detected"] = med(rerr[init & at]) if (init & at).any() else np.nan
     return {**extra, "frames": len(idx), "measured": int(np.isfinite(meas.z[:, 0]).sum()), "initialised": int(init.sum()),
             "median_range_err_pct": med(rerr[upd]), "median_range_err_pct_all": med(rerr[init]),
+            "range_within_2sigma": float(within[upd].mean()) if upd.any() else np.nan,
             "median_tcpa_err_s": med(terr[init]), "median_miss_err_m": med(merr[init]),
             "final_range_err_pct": float(rerr[init][-1]) if init.any() else np.nan}
 
 
-def run_chain(ds, detections: pd.DataFrame) -> list[dict]:
+def _tracker_inputs(meas, inp, idx, ds, noise):
+    """Keyword arguments of ``run_tracker`` for a measurement source: alpha and, for automatic tips, their
+    measured noise (size, centroid and alpha sigma per frame)."""
+    from evaluation.tracking.io import alpha_from_tips
+
+    kw = {"alpha_rad": alpha_from_tips(meas.tips_uv, inp.R_cam_from_world[idx], ds.camera.K)}
+    if noise is not None:
+        kw.update(noise.tracker_kwargs(meas.z[:, 2]))
+    return kw
+
+
+def run_chain(ds, detections: pd.DataFrame, options: ChainOptions | None = None) -> list[dict]:
     """Detection-fed chain beside the ground-truth-tips chain on one encounter dataset.
+
+    Parameters
+    ----------
+    ds : vsaa.dataset.Dataset
+    detections : DataFrame of a detections file (``detected`` = the operating point's declarations)
+    options : ChainOptions or None
 
     Returns
     -------
     list of two dicts (``source`` = ``detections`` / ``groundtruth_tips``) with the error figures of
-    :func:`_errors`, plus the extraction outcome counts for the detection-fed one.
+    :func:`_errors`, plus, for the detection-fed one, ``detected`` (frames with a declared detection) and
+    the extraction outcome counts ``n_<reason>`` (``measured`` = ``n_ok``).
     """
-    from evaluation.tracking.io import alpha_from_tips, dataset_inputs, measurements_from_groundtruth
+    from evaluation.tracking.io import dataset_inputs, measurements_from_groundtruth
     from evaluation.tracking.track import run_tracker
 
+    o = options or ChainOptions()
+    if not isinstance(o, ChainOptions):
+        raise TypeError(f"options: expected ChainOptions, got {type(o).__name__}")
     inp = dataset_inputs(ds)
     if inp.x_true is None:
         raise ValueError(f"dataset: {ds.root} has no intruder ground truth (a flyover?)")
     pos = {int(f): i for i, f in enumerate(inp.frame)}
     out = []
-    auto, reasons = measurements_from_detections(ds, detections)
+    auto, reasons = measurements_from_detections(ds, detections, options=o.window,
+                                                 min_trusted_span_px=o.min_trusted_span_px)
     detected_at = None
     for source, meas in (("detections", auto), ("groundtruth_tips", measurements_from_groundtruth(ds))):
         idx = np.array([pos[int(f)] for f in meas.frame])
-        alpha = alpha_from_tips(meas.tips_uv, inp.R_cam_from_world[idx], ds.camera.K)
+        kw = _tracker_inputs(meas, inp, idx, ds, o.noise if source == "detections" else None)
         res = run_tracker(meas.t_s, meas.z, inp.R_cam_from_world[idx], ds.camera,
-                          own_vel_ned_mps=inp.cam_vel_ned_mps[idx], alpha_rad=alpha, use_alpha_init=True,
-                          compute_risk=False)
+                          own_vel_ned_mps=inp.cam_vel_ned_mps[idx], use_alpha_init=True, compute_risk=False, **kw)
         if source == "detections":   # frames with an initialised detection-fed track and a measurement
             detected_at = np.isfinite(res.range_m) & np.isfinite(meas.z[:, 0])
         row = {"source": source, **_errors(ds, meas, res, inp, idx,
                                            at=detected_at if source == "groundtruth_tips" else None)}
         if source == "detections":
+            row["detected"] = sum(r != "no_detection" for r in reasons)
+            row["gated"] = sum(r == "gated" for r in res.reason)
             for r in sorted(set(reasons)):
                 row[f"n_{r}"] = reasons.count(r)
         out.append(row)
     return out
+
+
+def measurement_errors(ds, detections: pd.DataFrame, *, options=None) -> pd.DataFrame:
+    """Per measured frame, the window's measurement against the ground truth (for :func:`calibrate_noise`).
+
+    Parameters
+    ----------
+    ds : vsaa.dataset.Dataset
+        An encounter dataset (ground-truth wingtips).
+    detections : DataFrame of a detections file
+    options : evaluation.direction.window.WindowOptions or None
+
+    Returns
+    -------
+    DataFrame
+        ``frame, span_meas_px, span_true_px, du_px, dv_px, alpha_err_deg`` (the tips' midpoint minus the
+        true one; alpha folded to [-90, 90), NaN where either alpha is not estimable).
+    """
+    from evaluation.tracking.io import alpha_from_tips, dataset_inputs
+
+    meas, _ = measurements_from_detections(ds, detections, options=options)
+    inp = dataset_inputs(ds)
+    gt = ds.groundtruth.sort_values("frame").reset_index(drop=True)
+    tips_true = np.stack([gt[["left_u", "left_v"]].to_numpy(np.float64),
+                          gt[["right_u", "right_v"]].to_numpy(np.float64)], axis=1)
+    pos = {int(f): i for i, f in enumerate(inp.frame)}
+    idx = np.array([pos[int(f)] for f in meas.frame])
+    a_meas = alpha_from_tips(meas.tips_uv, inp.R_cam_from_world[idx], ds.camera.K)
+    a_true = alpha_from_tips(tips_true, inp.R_cam_from_world[idx], ds.camera.K)
+    ok = np.isfinite(meas.z[:, 0])
+    mid = tips_true.mean(axis=1)
+    da = (np.degrees(a_meas - a_true) + 90.0) % 180.0 - 90.0
+    return pd.DataFrame({"frame": meas.frame[ok], "span_meas_px": meas.z[ok, 2],
+                         "span_true_px": np.linalg.norm(tips_true[ok, 1] - tips_true[ok, 0], axis=1),
+                         "du_px": meas.z[ok, 0] - mid[ok, 0], "dv_px": meas.z[ok, 1] - mid[ok, 1],
+                         "alpha_err_deg": da[ok]})
+
+
+def calibrate_noise(errors: pd.DataFrame, *, rel_from_px: float = 24.0,
+                    alpha_span_edges_px=(12.0, 24.0, 32.0)) -> ChainNoise:
+    """The automatic measurements' noise from per-frame errors (:func:`measurement_errors`; tune frames only).
+
+    Raises
+    ------
+    ValueError
+        ``errors`` lacks a column, or has no frame below ``rel_from_px`` or in an alpha bin.
+    """
+    need = ["span_meas_px", "span_true_px", "du_px", "dv_px", "alpha_err_deg"]
+    missing = [c for c in need if c not in errors.columns]
+    if missing:
+        raise ValueError(f"errors: missing columns {missing}; expected {need} (from measurement_errors)")
+    s = errors["span_meas_px"].to_numpy(np.float64)
+    ds_px = s - errors["span_true_px"].to_numpy(np.float64)
+    small = s < rel_from_px
+    if not small.any():
+        raise ValueError(f"errors: no frame with a span below rel_from_px={rel_from_px}; cannot calibrate the floor")
+    floor = float(np.sqrt(np.mean(ds_px[small] ** 2)))
+    rel = ds_px[~small] / errors["span_true_px"].to_numpy(np.float64)[~small]
+    rel_sd = float(1.4826 * np.median(np.abs(rel - np.median(rel)))) if len(rel) else ChainNoise().sigma_size_rel
+    uv = float(np.sqrt(np.mean(np.concatenate([errors["du_px"], errors["dv_px"]]) ** 2)))
+    edges = np.asarray(alpha_span_edges_px, dtype=np.float64)
+    a = errors["alpha_err_deg"].to_numpy(np.float64)
+    b = np.searchsorted(edges, s, side="right")
+    sig_a = []
+    for i in range(len(edges) + 1):
+        v = a[(b == i) & np.isfinite(a)]
+        if not len(v):
+            raise ValueError(f"errors: no frame with an alpha in span bin {i} (edges {tuple(edges)}); cannot calibrate")
+        sig_a.append(round(float(np.sqrt(np.mean(v ** 2))), 1))
+    return ChainNoise(sigma_size_floor_px=round(floor, 2), sigma_size_rel=round(rel_sd, 3), rel_from_px=rel_from_px,
+                      sigma_uv_px=round(uv, 2), alpha_span_edges_px=tuple(float(e) for e in edges),
+                      sigma_alpha_deg=tuple(sig_a))
+
+
+def _tuned_declarations(out: Path, suite, method: str) -> dict:
+    """Per encounter of ``suite`` rendered in ``out``: (role, dataset, detections declared at the tuned point),
+    the benchmark's own selection (thresholds from the tune frames only)."""
+    from vsaa.dataset import Dataset
+
+    from .benchmark import _tuned_thresholds
+    from .io import read_detections
+    from .metrics import MetricOptions, classify_candidates, select, truth_table
+
+    items = [it for it in suite.items if (out / "datasets" / it.name / "groundtruth.csv").is_file()
+             and (out / "detections" / method / f"{it.name}.csv").is_file()]
+    if not items:
+        raise ValueError(f"out: {out} holds no dataset with {method} detections (run `vsaa benchmark` first)")
+    dsets = {it.name: Dataset.open(out / "datasets" / it.name) for it in items}
+    truths = {it.name: truth_table(dsets[it.name]) for it in items}
+    dets = {it.name: classify_candidates(truths[it.name], read_detections(out / "detections" / method / f"{it.name}.csv"),
+                                         MetricOptions()) for it in items}
+    tune = [it for it in items if it.role == "tune"]
+    thr = _tuned_thresholds([dets[it.name] for it in tune], sum(len(truths[it.name]) for it in tune), 1e-4)
+    res = {}
+    for it in items:
+        if it.kind == "encounter":
+            d = dets[it.name].copy()
+            d["detected"] = select(d, thr)
+            res[it.name] = (it.role, dsets[it.name], d)
+    return res
+
+
+def main(argv=None) -> int:
+    """``python -m evaluation.detection.chain calibrate OUT [--suite S] [--method M]``: the noise of the
+    automatic measurements measured on the tune encounters of a benchmark folder (JSON on stdout; the
+    per-frame errors of every encounter, judge included for reporting only, to ``OUT/chain_errors.csv``)."""
+    from .suite import load_suite
+
+    ap = argparse.ArgumentParser(prog="python -m evaluation.detection.chain")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    c = sub.add_parser("calibrate", help="measure ChainNoise on the tune encounters of a benchmark folder")
+    c.add_argument("out", type=Path, help="a `vsaa benchmark` --out folder (datasets/, detections/)")
+    c.add_argument("--suite", type=Path, default=Path("datasets/suite"))
+    c.add_argument("--method", default="sztaki_confirmed")
+    a = ap.parse_args(argv)
+    decl = _tuned_declarations(a.out, load_suite(a.suite), a.method)
+    errs = []
+    for name, (role, ds, d) in decl.items():
+        if d["detected"].any():
+            errs.append(measurement_errors(ds, d).assign(scenario=name, role=role))
+    if not errs:
+        raise ValueError(f"out: no encounter in {a.out} has a declared {a.method} detection")
+    e = pd.concat(errs, ignore_index=True)
+    e.to_csv(a.out / "chain_errors.csv", index=False)
+    tune = e[e["role"] == "tune"]
+    noise = calibrate_noise(tune)
+    json.dump({"method": a.method, "tune_frames": len(tune), "noise": asdict(noise)}, sys.stdout, indent=1)
+    print()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

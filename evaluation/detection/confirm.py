@@ -43,6 +43,7 @@ predicts; the hypothesis with the best M-of-N evidence counts.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections import deque
 from dataclasses import dataclass
 
@@ -345,6 +346,17 @@ def _blob_against_sky(win, inside, use, k, floor):
     return spread, True, blob, fgb
 
 
+@functools.lru_cache(maxsize=16)
+def _window_grid(R: int):
+    """(yy, xx, hypot(yy, xx)) of a (2R+1, 2R+1) window, float64, offsets from its centre (read-only; the same
+    values as ``np.mgrid`` and ``np.hypot`` each frame, computed once)."""
+    yy, xx = np.mgrid[-R:R + 1, -R:R + 1].astype(float)
+    rr = np.hypot(yy, xx)
+    for a in (yy, xx, rr):
+        a.flags.writeable = False
+    return yy, xx, rr
+
+
 class ConfirmedDetector(Detector):
     """A registry detector whose candidates are rescored by M-of-N persistence (:mod:`.confirm`)."""
 
@@ -488,8 +500,7 @@ class ConfirmedDetector(Detector):
         radii = sorted({min(R, max(int(np.ceil(r1)) + 2, 16)), R})
         geo = {}
         for Rw in radii:
-            yy, xx = np.mgrid[-Rw:Rw + 1, -Rw:Rw + 1].astype(float)
-            rr = np.hypot(yy, xx)
+            yy, xx, rr = _window_grid(Rw)
             geo[Rw] = (np.arange(-Rw, Rw + 1), (rr >= r0) & (rr <= r1) & (xx * n[0] + yy * n[1] > 0))
         M = len(uv)
         spread, iso, span = np.empty(M), np.zeros(M, bool), np.full(M, np.nan)
@@ -600,8 +611,7 @@ class ConfirmedDetector(Detector):
         shift = (np.zeros(len(uv)) if size_px is None
                  else np.clip(o.ring_size_factor * np.asarray(size_px, float) - r0, 0.0, 30.0 - r1))
         R = int(np.ceil(r1 + (shift.max() if len(shift) else 0.0)))
-        yy, xx = np.mgrid[-R:R + 1, -R:R + 1]
-        rr = np.hypot(yy, xx)
+        rr = _window_grid(R)[2]
         H, W = gray.shape
         out = np.empty(len(uv))
         if len(uv) and np.all(shift == shift[0]) and R < min(H, W):
@@ -646,7 +656,9 @@ class ConfirmedDetector(Detector):
         # above the horizon line and on it (the skyline is there)
         sky = np.array([x.above_horizon >= 0 for x in c], bool)
         if o.ring_mad_max is not None and sky.any():
-            gray = as_gray(image)
+            gray = getattr(self.base, "_last_gray", None)      # the base's grey of this frame (as_gray's)
+            if gray is None:
+                gray = as_gray(image)
             spread = self.ring_spread(gray, uv[sky], size[sky])
             if o.isolation:
                 line = None

@@ -22,7 +22,7 @@ from .registry import make_detector
 
 log = logging.getLogger("vsaa.detect")
 
-__all__ = ["DETECTION_COLUMNS", "best_detections", "code_version", "detect_dataset", "read_detections", "write_detections"]
+__all__ = ["DETECTION_COLUMNS", "best_detections", "code_fingerprint", "code_version", "detect_dataset", "read_detections", "write_detections"]
 
 DETECTION_COLUMNS = ["frame", "candidate_id", "u", "v", "size_px", "score", "above_horizon", "detected"]
 # written when the detector estimates it (the confirmation stage), NaN otherwise; optional on reading
@@ -33,22 +33,54 @@ OPTIONAL_COLUMNS = ["span_px"]
 NOT_DETECTION_CODE = frozenset({"__init__.py", "benchmark.py", "chain.py", "cli.py", "metrics.py", "suite.py"})
 
 
-def code_version() -> str:
-    """sha256 (first 16 hex digits) of the detection package's sources (``evaluation/detection/*.py``,
-    file names included, less the modules that only score and report: :data:`NOT_DETECTION_CODE`):
-    detections cached by the benchmark are redone when any detector, kernel or the detections I/O
-    changed, not only when a method's options did."""
+def code_version(package_dir=None) -> str:
+    """sha256 (first 16 hex digits) of what the detection package's sources *do*: per module
+    (``evaluation/detection/*.py``, file names included, less the modules that only score and report:
+    :data:`NOT_DETECTION_CODE`) its :func:`code_fingerprint` (the syntax tree without docstrings; comments
+    and layout are not in the tree). Detections cached by the benchmark are redone when any detector,
+    kernel or the detections I/O changed, not only when a method's options did, and kept when only
+    documentation, comments or formatting changed.
+
+    Parameters
+    ----------
+    package_dir : str or Path or None
+        Folder of the modules (None: this package's).
+    """
     import hashlib
 
+    root = Path(__file__).parent if package_dir is None else Path(package_dir)
     h = hashlib.sha256()
-    for f in sorted(Path(__file__).parent.glob("*.py")):
+    for f in sorted(root.glob("*.py")):
         if f.name in NOT_DETECTION_CODE:
             continue
         h.update(f.name.encode())
         h.update(b"\0")
-        h.update(f.read_bytes())
+        h.update(code_fingerprint(f.read_text(encoding="utf-8"), f.name).encode())
         h.update(b"\0")
     return h.hexdigest()[:16]
+
+
+def code_fingerprint(source: str, filename: str = "<source>") -> str:
+    """The code of one module as a canonical string: :func:`ast.dump` of its syntax tree (no line numbers)
+    without the docstrings of the module, its classes and functions, nor any other statement that is a bare
+    string constant (it does nothing). Comments, blank lines and formatting are not in the tree.
+
+    A module whose behaviour read its own ``__doc__`` would change without changing this; no detection
+    module does (the command line's help lives in :data:`NOT_DETECTION_CODE`). A file that does not parse
+    is fingerprinted by its text (its import fails anyway).
+    """
+    import ast
+
+    try:
+        tree = ast.parse(source, filename=filename)
+    except SyntaxError:
+        return "unparsed:" + source
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if isinstance(body, list):
+            node.body = [s for s in body if not (isinstance(s, ast.Expr) and isinstance(s.value, ast.Constant)
+                                                 and isinstance(s.value.value, str))]
+    return ast.dump(tree, include_attributes=False)
 
 
 def detect_dataset(ds, method: str, *, options: dict | None = None, attitude: str = "groundtruth", frames=None,

@@ -104,6 +104,28 @@ def _sparse_peaks(score, mask, vs, us, r):
     return keep
 
 
+@nb.njit(cache=True, nogil=True)
+def _above_points(score, thr, mask, masked):
+    H, W = score.shape
+    n = 0
+    for v in range(H):
+        row = score[v]
+        for u in range(W):
+            if row[u] > thr and (not masked or mask[v, u]):
+                n += 1
+    vs = np.empty(n, np.intp)
+    us = np.empty(n, np.intp)
+    i = 0
+    for v in range(H):
+        row = score[v]
+        for u in range(W):
+            if row[u] > thr and (not masked or mask[v, u]):
+                vs[i] = v
+                us[i] = u
+                i += 1
+    return vs, us
+
+
 def sparse_local_maxima(score, masks, threshold, *, radius_px=3, max_count=50, dense_fraction=0.02):
     """:func:`.base.local_maxima` of ``where(mask, score, 0)`` per mask, visiting only the pixels above ``threshold``.
 
@@ -121,24 +143,23 @@ def sparse_local_maxima(score, masks, threshold, *, radius_px=3, max_count=50, d
     vs, us : (M,) int ndarrays, by decreasing score (ties in raster order), at most ``max_count``; a list
     of such pairs, one per mask, when ``masks`` is a tuple.
     """
-    import cv2
 
     from .base import local_maxima
 
     if threshold < 0:
         raise ValueError(f"threshold: {threshold!r}; expected >= 0 (masked-out pixels are 0)")
     many = isinstance(masks, tuple)
-    above = score > np.float32(threshold)
-    if not many:
-        above &= masks                     # one mask: only its pixels are scanned
+    # the pixels above the threshold (inside the mask when there is one), in raster order: one compiled scan
+    # (what cv2.findNonZero of ``score > threshold`` gives, without the whole-frame temporaries)
+    one = masks if not many else np.ones((1, 1), np.bool_)
+    vs_all, us_all = _above_points(score, np.float32(threshold), one, not many)
     masks = masks if many else (masks,)
-    pts = cv2.findNonZero(above.view(np.uint8))
     out = []
     for mask in masks:
-        if pts is None:
+        if len(vs_all) == 0:
             out.append((np.zeros(0, np.intp), np.zeros(0, np.intp)))
             continue
-        us, vs = pts[:, 0, 0].astype(np.intp), pts[:, 0, 1].astype(np.intp)
+        us, vs = us_all, vs_all
         inside = mask[vs, us]
         vs, us = vs[inside], us[inside]
         if len(vs) > dense_fraction * score.size:
@@ -227,28 +248,50 @@ def _ring(I, geo, n_core, n_ring, d, mask, absolute, step, Wfull, out):
     if step == 1:
         for v in range(Ho):
             o = out[v]
+            j0, j1 = 0, Wo
+            if absolute:
+                # masked: only the row's span of mask pixels is computed (the rest is 0 anyway)
+                m = mask[v]
+                j0 = 0
+                while j0 < Wo and not m[j0]:
+                    j0 += 1
+                j1 = Wo
+                while j1 > j0 and not m[j1 - 1]:
+                    j1 -= 1
+                for j in range(j0):
+                    o[j] = zero
+                for j in range(j1, Wo):
+                    o[j] = zero
+                if j1 == j0:
+                    continue
             for k in range(K):
                 g = geo[k]
-                _ring_row(I[v + g[0]], I[v + g[1]], I[v + g[4]], I[v + g[5]], g, n_core[k], n_ring[k], d[k],
-                          absolute, k == 0, o)
+                _ring_row(I[v + g[0], j0:], I[v + g[1], j0:], I[v + g[4], j0:], I[v + g[5], j0:], g, n_core[k],
+                          n_ring[k], d[k], absolute, k == 0, o[j0:j1])
             if absolute:
                 m = mask[v]
-                for j in range(Wo):
+                for j in range(j0, j1):
                     if not m[j]:
                         o[j] = zero
         return
-    # strided sample (the noise estimate): the sampled rows in full (contiguous, vectorised), every
-    # step-th column kept
-    tmp = np.empty(Wfull, np.float32)
+    # strided sample (the noise estimate): the sampled pixels only, the same operations as a full row's
     for i in range(Ho):
         v = i * step
+        o = out[i]
         for k in range(K):
             g = geo[k]
-            _ring_row(I[v + g[0]], I[v + g[1]], I[v + g[4]], I[v + g[5]], g, n_core[k], n_ring[k], d[k],
-                      absolute, k == 0, tmp)
-        o = out[i]
-        for j in range(Wo):
-            o[j] = tmp[j * step]
+            a0, a1, b0, b1 = I[v + g[0]], I[v + g[1]], I[v + g[4]], I[v + g[5]]
+            cx0, cx1, sx0, sx1 = g[2], g[3], g[6], g[7]
+            nc, nr, dk = n_core[k], n_ring[k], d[k]
+            for j in range(Wo):
+                u = j * step
+                c = np.float32(a1[cx1 + u] - a0[cx1 + u] - a1[cx0 + u] + a0[cx0 + u])
+                s = np.float32(b1[sx1 + u] - b0[sx1 + u] - b1[sx0 + u] + b0[sx0 + u])
+                r = c / nc - (s - c) / nr
+                if absolute:
+                    r = abs(r) / dk
+                if k == 0 or r > o[j]:
+                    o[j] = r
         if absolute:
             for j in range(Wo):
                 if not mask[v, j * step]:
@@ -342,12 +385,35 @@ def _change_padded(gray, prev, valid, r, top, left, out):
 
 @nb.njit(cache=True, nogil=True)
 def _integral64(p, out):
-    # cv2.integral's order: a running row sum added to the row above
+    # cv2.integral's order: a running row sum added to the row above; four rows at a time (four independent
+    # running sums per column step: the same additions, in the same order per row, without waiting on one)
     Hp, Wp = p.shape
     for x in range(Wp + 1):
         out[0, x] = 0.0
-    for y in range(Hp):
-        above, cur, src = out[y], out[y + 1], p[y]
+    y = 0
+    while y + 4 <= Hp:
+        r0, r1, r2, r3, r4 = out[y], out[y + 1], out[y + 2], out[y + 3], out[y + 4]
+        p0, p1, p2, p3 = p[y], p[y + 1], p[y + 2], p[y + 3]
+        r1[0] = 0.0
+        r2[0] = 0.0
+        r3[0] = 0.0
+        r4[0] = 0.0
+        s0 = s1 = s2 = s3 = 0.0
+        for x in range(Wp):
+            s0 += np.float64(p0[x])
+            s1 += np.float64(p1[x])
+            s2 += np.float64(p2[x])
+            s3 += np.float64(p3[x])
+            a = r0[x + 1] + s0
+            r1[x + 1] = a
+            b = a + s1
+            r2[x + 1] = b
+            c = b + s2
+            r3[x + 1] = c
+            r4[x + 1] = c + s3
+        y += 4
+    for yy in range(y, Hp):
+        above, cur, src = out[yy], out[yy + 1], p[yy]
         cur[0] = 0.0
         s = 0.0
         for x in range(Wp):
@@ -397,3 +463,129 @@ def change_integral(gray, prev, valid, change_px, padding):
     _integral64(p, out)
     return out
 
+
+
+# -- the apparent size of each peak's blob (base.residual_sizes), compiled -----------------------------
+@nb.njit(cache=True, nogil=True)
+def _box_mean_reflect(win, k, out):
+    # cv2.blur(win, (k, k), borderType=BORDER_REFLECT) of an integer-valued float32 window: the box sums are
+    # exact integers in float64 (as OpenCV's double running sums of them), scaled by 1 / k^2 and rounded to
+    # float32 as OpenCV does
+    h, w = win.shape
+    r = k // 2
+    inv = 1.0 / (k * k)
+    rows = np.empty(h + 2 * r, np.intp)
+    cols = np.empty(w + 2 * r, np.intp)
+    for a in range(-r, h + r):
+        aa = a
+        while aa < 0 or aa >= h:      # fedcba|abcdef|fedcba
+            aa = -aa - 1 if aa < 0 else 2 * h - aa - 1
+        rows[a + r] = aa
+    for b in range(-r, w + r):
+        bb = b
+        while bb < 0 or bb >= w:
+            bb = -bb - 1 if bb < 0 else 2 * w - bb - 1
+        cols[b + r] = bb
+    rs = np.empty((h, w + 2 * r))       # per row the values along the padded columns, then horizontal sums
+    for v in range(h):
+        for j in range(w + 2 * r):
+            rs[v, j] = win[v, cols[j]]
+    # sliding sums: every partial sum is an integer below 2^53, so exact in any order
+    hs = np.empty((h, w))
+    for v in range(h):
+        s = 0.0
+        for j in range(k):
+            s += rs[v, j]
+        hs[v, 0] = s
+        for u in range(1, w):
+            s += rs[v, u + k - 1] - rs[v, u - 1]
+            hs[v, u] = s
+    col = np.zeros(w)
+    for a in range(k):
+        for u in range(w):
+            col[u] += hs[rows[a], u]
+    for v in range(h):
+        if v > 0:
+            for u in range(w):
+                col[u] += hs[rows[v + k - 1], u] - hs[rows[v - 1], u]
+        for u in range(w):
+            out[v, u] = np.float32(col[u] * inv)
+
+
+@nb.njit(cache=True, nogil=True)
+def _residual_sizes(gray, vs, us, background_px, half, out):
+    H, W = gray.shape
+    n = 2 * half + 1
+    blur = np.empty((n, n), np.float32)
+    res = np.empty((n, n), np.float32)
+    seen = np.zeros((n, n), np.int32)
+    stack = np.empty((n * n, 2), np.intp)
+    for i in range(len(vs)):
+        v, u = vs[i], us[i]
+        v0, v1, u0, u1 = max(0, v - half), min(H, v + half + 1), max(0, u - half), min(W, u + half + 1)
+        win = gray[v0:v1, u0:u1]
+        h, w = v1 - v0, u1 - u0
+        b = blur[:h, :w]
+        _box_mean_reflect(win, background_px, b)
+        for a in range(h):
+            for c in range(w):
+                res[a, c] = abs(win[a, c] - b[a, c])
+        pv, pu = v - v0, u - u0
+        a0, a1, c0, c1 = max(0, pv - 1), min(h, pv + 2), max(0, pu - 1), min(w, pu + 2)
+        peak = res[a0, c0]
+        for a in range(a0, a1):
+            for c in range(c0, c1):
+                peak = max(peak, res[a, c])
+        thr = np.float32(0.5) * peak
+        # the 8-connected components of res > thr that touch the 3x3 around the peak; the one OpenCV labels
+        # last (its labels follow the first 2x2 block of each component in block-raster order) decides
+        for a in range(h):
+            for c in range(w):
+                seen[a, c] = 0
+        best_key, best_size = -1, 1.0
+        for a in range(a0, a1):
+            for c in range(c0, c1):
+                if seen[a, c] or not res[a, c] > thr:
+                    continue
+                seen[a, c] = 1
+                top = 0
+                stack[0, 0], stack[0, 1] = a, c
+                top = 1
+                key = (a // 2) * n + c // 2
+                ymin, ymax, xmin, xmax = a, a, c, c
+                while top > 0:
+                    top -= 1
+                    y, x = stack[top, 0], stack[top, 1]
+                    key = min(key, (y // 2) * n + x // 2)
+                    ymin, ymax, xmin, xmax = min(ymin, y), max(ymax, y), min(xmin, x), max(xmax, x)
+                    for dy in range(-1, 2):
+                        yy = y + dy
+                        if yy < 0 or yy >= h:
+                            continue
+                        for dx in range(-1, 2):
+                            xx = x + dx
+                            if xx < 0 or xx >= w or seen[yy, xx] or not res[yy, xx] > thr:
+                                continue
+                            seen[yy, xx] = 1
+                            stack[top, 0], stack[top, 1] = yy, xx
+                            top += 1
+                if key > best_key:
+                    best_key = key
+                    best_size = float(max(xmax - xmin + 1, ymax - ymin + 1))
+        out[i] = best_size
+
+
+def residual_sizes_integer(gray, vs, us, *, background_px: int = 15, half: int = 16):
+    """:func:`.base.residual_sizes` in one compiled pass, for an integer-valued float32 frame (from uint8).
+
+    The same values as the OpenCV version there (box mean, residual, half-peak threshold, the 8-connected
+    component OpenCV's labelling picks); the tests compare them.
+
+    Returns
+    -------
+    (M,) float64 ndarray
+    """
+    out = np.zeros(len(vs))
+    _residual_sizes(np.ascontiguousarray(gray, np.float32), np.asarray(vs, np.intp), np.asarray(us, np.intp),
+                    int(background_px), int(half), out)
+    return out

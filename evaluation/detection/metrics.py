@@ -7,8 +7,17 @@ a false positive; in between it is ignored. A candidate's box is the square of s
 
 Per frame (intruder datasets): ``visible`` (non-empty mask), ``range_m``, ``span_px`` (wingtip span),
 ``extent_px`` (larger side of the mask's box: the apparent size), ``background`` (``sky`` / ``horizon``
-/ ``terrain`` from AOT's ``is_above_horizon`` computed from the ground truth: 1 / 0 / -1), whether a
-declared candidate matched, and the false positives.
+/ ``terrain`` from AOT's ``is_above_horizon`` computed from the ground truth: 1 / 0 / -1, the silhouette
+against the *geometric* horizon line), ``real_background`` (``sky`` / ``skyline`` / ``terrain``: what is
+really behind the intruder, its lines of sight cast past it against the rendered terrain,
+:mod:`vsaa.background`; relief above the horizon line makes the two differ), whether a declared
+candidate matched, and the false positives.
+
+**Duplicates** (:func:`merge_duplicates`): several declared candidates on one aircraft (the two wing
+halves of a near aircraft, a large inter-frame box around a small sky blob) are merged before scoring,
+the best-scoring one kept, so one aircraft gives one declaration; the merged declaration matches when
+one of its members matches and is a false positive only when all are; ``n_fp_unmerged`` /
+``n_declared_unmerged`` keep the counts without merging beside it.
 
 Figures:
 
@@ -39,6 +48,7 @@ __all__ = [
     "fa_upper_bound",
     "false_alarm_summary",
     "match_frames",
+    "merge_duplicates",
     "span_estimate_table",
     "truth_table",
 ]
@@ -46,6 +56,7 @@ __all__ = [
 SPAN_BINS = (0.0, 2.0, 4.0, 8.0, 16.0, np.inf)
 RANGE_BINS = (0.0, 300.0, 700.0, 1000.0, 1500.0, 2000.0, 3000.0, np.inf)
 BACKGROUND = {1: "sky", 0: "horizon", -1: "terrain"}
+REAL_BACKGROUNDS = ("sky", "skyline", "terrain")   # vsaa.background.BACKGROUND_LABELS
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -63,6 +74,10 @@ class MetricOptions:
         EDR: tracked for ``min_track_s`` before the range drops below ``alert_range_m``.
     max_gap_frames : int
         A track survives this many missed frames.
+    merge_duplicates : bool
+        Merge declared candidates of one object before scoring (:func:`merge_duplicates`).
+    merge_pad_px : float
+        Slack of that merge beyond the kept candidate's half extent, pixels.
     """
 
     iou_match: float = 0.2
@@ -72,6 +87,8 @@ class MetricOptions:
     min_track_s: float = 3.0
     alert_range_m: float = 300.0
     max_gap_frames: int = 1
+    merge_duplicates: bool = True
+    merge_pad_px: float = 2.0
 
     def __post_init__(self):
         if not 0 <= self.iou_fp <= self.iou_match <= 1:
@@ -79,6 +96,8 @@ class MetricOptions:
                              "iou_match <= 1")
         if self.max_gap_frames < 0:
             raise ValueError(f"max_gap_frames: {self.max_gap_frames!r}; expected >= 0")
+        if not self.merge_pad_px >= 0:
+            raise ValueError(f"merge_pad_px: {self.merge_pad_px!r}; expected >= 0")
 
 
 def _enlarge(box, min_area):
@@ -116,18 +135,39 @@ def _horizon_label(mask, K, cfw):
         return 1 if d.min() > 1 else (-1 if d.max() < -1 else 0)
 
 
-def truth_table(ds) -> pd.DataFrame:
+def _real_background(ds, real_background):
+    """The real-background table of ``ds`` (:func:`vsaa.background.background_table`), or None with the
+    reason logged when its terrain cannot be rebuilt here (no FlightGear data, an unknown world)."""
+    if real_background is False:
+        return None, "not computed (real_background=False)"
+    from vsaa.background import BackgroundOptions, background_table
+    opts = real_background if isinstance(real_background, BackgroundOptions) else None
+    try:
+        return background_table(ds, opts), ""
+    except (ValueError, OSError, RuntimeError, KeyError) as exc:
+        import logging
+        logging.getLogger("vsaa.metrics").warning("%s: no real background label: %s", ds.root, exc)
+        return None, f"{type(exc).__name__}: {exc}"[:200]
+
+
+def truth_table(ds, *, real_background=True) -> pd.DataFrame:
     """Per-frame truth for scoring: visibility, mask box, range, span, extent, background, time to CPA.
 
     Parameters
     ----------
     ds : vsaa.dataset.Dataset
+    real_background : bool or vsaa.background.BackgroundOptions
+        Add the real background (lines of sight cast against the rendered terrain, cached per
+        dataset); False leaves its columns empty.
 
     Returns
     -------
     pandas.DataFrame
         ``frame, t_s, has_intruder, visible, left, top, width, height, range_m, span_px, extent_px,
-        is_above_horizon, background, tcpa_s``.
+        is_above_horizon, background, real_background, bg_sky_fraction, bg_ring_sky_fraction,
+        bg_terrain_m, bg_water_fraction, bg_reason, tcpa_s``. ``background`` is AOT's geometric
+        split (sky / horizon / terrain), ``real_background`` what is behind the intruder (sky /
+        skyline / terrain; ``""`` where not visible or not computed, ``bg_reason`` says why).
     """
     gt = ds.groundtruth
     has = "range_m" in gt.columns
@@ -153,6 +193,18 @@ def truth_table(ds) -> pd.DataFrame:
                     row["background"] = BACKGROUND[lab]
         rows.append(row)
     df = pd.DataFrame(rows)
+    bg, why = _real_background(ds, real_background) if has else (None, "no intruder")
+    cols = ["real_background", "bg_sky_fraction", "bg_ring_sky_fraction", "bg_terrain_m", "bg_water_fraction",
+            "bg_reason"]
+    if bg is not None and len(df):
+        df = df.merge(bg[["frame", *cols]], on="frame", how="left")
+        df["real_background"] = df["real_background"].fillna("").astype(str)
+        df["bg_reason"] = df["bg_reason"].fillna("").astype(str)
+    else:
+        for c in cols:
+            df[c] = "" if c in ("real_background", "bg_reason") else np.nan
+        if len(df):
+            df["bg_reason"] = np.where(df["visible"].astype(bool), why, "")
     df["tcpa_s"] = np.nan
     if has and len(gt) >= 2:
         p = gt[["intr_n_m", "intr_e_m", "intr_d_m"]].to_numpy(float) - gt[["own_n_m", "own_e_m", "own_d_m"]].to_numpy(float)
@@ -194,11 +246,116 @@ def classify_candidates(truth: pd.DataFrame, det: pd.DataFrame, options: MetricO
     e = np.array([extended_iou(b, x, o.min_box_area_px2) if v else 0.0 for b, x, v in zip(boxes, tb, vis)])
     d["eiou"] = e
     d["cls"] = np.where(e > o.iou_match, "match", np.where(e < o.iou_fp, "fp", "ignore"))
+    # merged away when every candidate counts (threshold-free; what the threshold tuning uses)
+    d["dup"] = ~merge_duplicates(d, None, o.merge_pad_px) if o.merge_duplicates else False
     return d
 
 
+def merge_duplicates(det: pd.DataFrame, selected=None, pad_px: float = 2.0, *, return_owner: bool = False):
+    """Keep one declaration per object: greedy merging of declared candidates that lie on one blob.
+
+    Per frame, the selected candidates are visited best score first; each one kept removes every
+    later candidate whose centre lies within ``0.5 max(extent_a, extent_b) + pad_px`` of its own, the
+    extent of a candidate being ``max(span_px, size_px)`` (the blob's span estimate where the detector
+    gives one, else its size). So the wing halves and the fuselage of one near aircraft, declared
+    separately, give one declaration (the best); two candidates farther apart than their blobs stay.
+    Greedy merging in score order is threshold-consistent: merging the candidates above a threshold
+    gives the same survivors as merging all candidates and then applying the threshold.
+
+    Parameters
+    ----------
+    det : DataFrame
+        ``frame, u, v, size_px, score`` (``span_px`` optional, NaN where unknown).
+    selected : (N,) bool array_like or None
+        The declared candidates (None: every row).
+    pad_px : float
+        Slack beyond the half extent, pixels (8-connected neighbours and rounding of the centres).
+    return_owner : bool
+        Also return, per row, the position of the kept candidate it was merged into (itself when
+        kept, -1 when not selected).
+
+    Returns
+    -------
+    keep : (N,) ndarray of bool
+        ``selected`` with the merged-away duplicates cleared.
+    owner : (N,) ndarray of int
+        Only with ``return_owner``.
+    """
+    n = len(det)
+    keep = np.ones(n, bool) if selected is None else np.array(selected, dtype=bool, copy=True)
+    if keep.shape != (n,):
+        raise ValueError(f"selected: shape {keep.shape}; expected ({n},)")
+    if not pad_px >= 0:
+        raise ValueError(f"pad_px: {pad_px!r}; expected >= 0")
+    idx = np.nonzero(keep)[0]
+    owner = np.where(keep, np.arange(n), -1)
+
+    def done():
+        return (keep, owner) if return_owner else keep
+
+    if len(idx) < 2:
+        return done()
+    fr = det["frame"].to_numpy()[idx]
+    score = det["score"].to_numpy(float)[idx]
+    order = np.lexsort((-score, fr))
+    idx, fr = idx[order], fr[order]
+    starts = np.flatnonzero(np.r_[True, fr[1:] != fr[:-1]])
+    ends = np.r_[starts[1:], len(fr)]
+    multi = (ends - starts) >= 2
+    if not multi.any():
+        return done()
+    u = det["u"].to_numpy(float)
+    v = det["v"].to_numpy(float)
+    size = det["size_px"].to_numpy(float)
+    span = det["span_px"].to_numpy(float) if "span_px" in det.columns else np.full(n, np.nan)
+    extent = np.fmax(np.nan_to_num(span, nan=0.0), np.nan_to_num(size, nan=0.0))
+    for a, b in zip(starts[multi], ends[multi]):
+        g = idx[a:b]                      # best score first
+        dist = np.hypot(u[g, None] - u[None, g], v[g, None] - v[None, g])
+        reach = 0.5 * np.maximum(extent[g, None], extent[None, g]) + pad_px
+        near = dist <= reach
+        alive = np.ones(len(g), bool)
+        for k in range(len(g)):
+            if alive[k]:
+                absorbed = alive[k + 1:] & near[k, k + 1:]
+                owner[g[k + 1:][absorbed]] = g[k]
+                alive[k + 1:] &= ~near[k, k + 1:]
+        keep[g[~alive]] = False
+    return done()
+
+
+_CLS_RANK = {"fp": 0, "ignore": 1, "match": 2}
+
+
+def _merged(c: pd.DataFrame, sel: np.ndarray, pad_px: float) -> pd.DataFrame:
+    """The declarations left after merging, each with the best class among the candidates merged into it.
+
+    A merged declaration stands for its members' blob: it matches the aircraft when one of them does
+    (a near aircraft's small core box can miss the 0.2 IoU that its wing box reaches), and it is a false
+    positive only when every member is one."""
+    keep, owner = merge_duplicates(c, sel, pad_px, return_owner=True)
+    out = c[keep].copy()
+    if "cls" in c.columns and (sel & ~keep).any():
+        rank = c["cls"].map(_CLS_RANK).fillna(0).to_numpy(int)
+        best = rank.copy()
+        m = sel & ~keep
+        np.maximum.at(best, owner[m], rank[m])
+        inv = {v: k for k, v in _CLS_RANK.items()}
+        out["cls"] = [inv[int(b)] for b in best[keep]]
+    return out
+
+
+def declared(det: pd.DataFrame, threshold, options: MetricOptions | None = None) -> np.ndarray:
+    """The candidates declared at ``threshold`` (:func:`select`), duplicates merged when
+    ``options.merge_duplicates`` (the default)."""
+    o = options or MetricOptions()
+    sel = select(det, threshold)
+    return merge_duplicates(det, sel, o.merge_pad_px) if o.merge_duplicates else sel
+
+
 def select(det: pd.DataFrame, threshold) -> np.ndarray:
-    """Boolean mask of the candidates declared at ``threshold`` (see :func:`match_frames`)."""
+    """Boolean mask of the candidates declared at ``threshold`` (see :func:`match_frames`); no merging
+    (:func:`declared` merges the duplicates)."""
     if threshold is None:
         return det["detected"].astype(bool).to_numpy()
     if isinstance(threshold, dict):
@@ -225,10 +382,15 @@ def match_frames(truth: pd.DataFrame, det: pd.DataFrame, *, threshold: float | N
 
     Returns
     -------
-    DataFrame: ``truth`` columns plus ``matched, n_fp, n_declared, match_score``.
+    DataFrame: ``truth`` columns plus ``matched, n_fp, n_declared, match_score`` (duplicates merged
+    when ``options.merge_duplicates``) and ``n_fp_unmerged, n_declared_unmerged`` (every selected
+    candidate counted).
     """
-    c = classify_candidates(truth, det, options) if classified is None else classified
-    c = c[select(c, threshold)]
+    o = options or MetricOptions()
+    c = classify_candidates(truth, det, o) if classified is None else classified
+    sel = select(c, threshold)
+    raw = c[sel]
+    c = _merged(c, sel, o.merge_pad_px) if o.merge_duplicates else raw
     g = c.groupby("frame")
     n_dec = g.size()
     n_fp = c[c["cls"] == "fp"].groupby("frame").size()
@@ -239,6 +401,8 @@ def match_frames(truth: pd.DataFrame, det: pd.DataFrame, *, threshold: float | N
     out["match_score"] = f.map(m).to_numpy(float)
     out["n_fp"] = f.map(n_fp).fillna(0).astype(int).to_numpy()
     out["n_declared"] = f.map(n_dec).fillna(0).astype(int).to_numpy()
+    out["n_fp_unmerged"] = f.map(raw[raw["cls"] == "fp"].groupby("frame").size()).fillna(0).astype(int).to_numpy()
+    out["n_declared_unmerged"] = f.map(raw.groupby("frame").size()).fillna(0).astype(int).to_numpy()
     return out
 
 
@@ -309,7 +473,11 @@ def false_alarm_summary(frames: pd.DataFrame, frame_interval_s: float) -> dict:
 
 
 def pd_table(frames: pd.DataFrame, by: str = "span_px", bins=SPAN_BINS) -> pd.DataFrame:
-    """Pd of visible frames per background x bin of ``by`` (with counts)."""
+    """Pd of visible frames per background x bin of ``by`` (with counts).
+
+    Rows with ``background`` sky / horizon / terrain are AOT's geometric split, ``all`` every visible
+    frame, ``real:sky`` / ``real:skyline`` / ``real:terrain`` the real background (when the frames
+    carry ``real_background``)."""
     v = frames[frames["visible"].astype(bool)].copy()
     if v.empty:
         return pd.DataFrame(columns=["background", "bin", "n", "pd"])
@@ -318,7 +486,14 @@ def pd_table(frames: pd.DataFrame, by: str = "span_px", bins=SPAN_BINS) -> pd.Da
     out = g.agg(n="size", pd="mean").reset_index()
     allbg = v.groupby("bin", observed=True)["matched"].agg(n="size", pd="mean").reset_index()
     allbg.insert(0, "background", "all")
-    return pd.concat([out, allbg], ignore_index=True)
+    parts = [out, allbg]
+    if "real_background" in v.columns:
+        r = v[v["real_background"].isin(REAL_BACKGROUNDS)].copy()
+        if len(r):
+            r["background"] = "real:" + r["real_background"]
+            parts.append(r.groupby(["background", "bin"], observed=True)["matched"].agg(n="size", pd="mean")
+                         .reset_index())
+    return pd.concat(parts, ignore_index=True)
 
 
 def span_estimate_table(truth: pd.DataFrame, classified: pd.DataFrame, threshold=None, bins=SPAN_BINS) -> pd.DataFrame:
@@ -340,7 +515,7 @@ def span_estimate_table(truth: pd.DataFrame, classified: pd.DataFrame, threshold
     DataFrame: ``bin, n_matched, n_with_span, median_span_ratio, q25_span_ratio, q75_span_ratio,
     within_20pct, median_size_ratio`` (one row per bin, then ``all``).
     """
-    c = classified[select(classified, threshold) & (classified["cls"] == "match")]
+    c = classified[declared(classified, threshold) & (classified["cls"] == "match")]
     cols = ["bin", "n_matched", "n_with_span", "median_span_ratio", "q25_span_ratio", "q75_span_ratio",
             "within_20pct", "median_size_ratio"]
     if c.empty:

@@ -163,7 +163,7 @@ def blob_filter(gray: np.ndarray, core_h: int, core_w: int, pad: int) -> np.ndar
     return core / n_core - (outer - core) / n_ring
 
 
-def directional_contrast(gray: np.ndarray, vs, us, cores, pad: int) -> np.ndarray:
+def directional_contrast(gray: np.ndarray, vs, us, cores, pad: int, *, integral=None) -> np.ndarray:
     """Core mean minus the mean of each of the four strips around it (above, below, left, right), per core.
 
     A blob differs from its background on every side with the same sign; a step edge (a skyline, a coast)
@@ -177,24 +177,161 @@ def directional_contrast(gray: np.ndarray, vs, us, cores, pad: int) -> np.ndarra
     vs, us : (N,) int ndarrays
     cores : sequence of (h, w)
     pad : int
+    integral : ndarray or None
+        :func:`padded_integral` of ``gray`` for these ``cores`` and ``pad`` (several point sets of one frame
+        share it); None: computed here.
 
     Returns
     -------
     (len(cores), 4, N) float64 ndarray
     """
-    I, vs, us = _padded_integral(gray, vs, us, cores, pad)
+    P = _integral_padding(cores, pad)
+    I = padded_integral(gray, cores, pad) if integral is None else integral
+    vs, us = np.asarray(vs, np.intp) + P, np.asarray(us, np.intp) + P
 
     # per core the inclusive (r0, r1, c0, c1) offsets of the core and of the strips above, below, left, right;
     # the box means in one compiled pass over the points (the same float64 operations, in the same order, as
     # :func:`_directional_contrast_reference`: bit for bit)
+    out = np.empty((len(cores), 4, len(vs)))
+    _directional_contrast_kernel(I, np.ascontiguousarray(vs), np.ascontiguousarray(us), _contrast_boxes(cores, pad),
+                                 out)
+    return out
+
+
+def _contrast_boxes(cores, pad) -> np.ndarray:
+    """(K, 5, 4) inclusive (r0, r1, c0, c1) offsets per core: the core, then the strips above, below, left, right."""
     boxes = np.empty((len(cores), 5, 4), np.intp)
     for k, (h, w) in enumerate(cores):
         t, b, l, r = -((int(h) - 1) // 2), int(h) // 2, -((int(w) - 1) // 2), int(w) // 2
         boxes[k] = [(t, b, l, r), (t - pad, t - 1, l - pad, r + pad), (b + 1, b + pad, l - pad, r + pad),
                     (t, b, l - pad, l - 1), (t, b, r + 1, r + pad)]
-    out = np.empty((len(cores), 4, len(vs)))
-    _directional_contrast_kernel(I, np.ascontiguousarray(vs), np.ascontiguousarray(us), boxes, out)
+    return boxes
+
+
+def band_score(gray, band, cores, pad, sigma, out, *, integral=None):
+    """``out[band] = max_k sign_consistent_min(directional_contrast_k) / sigma_k`` over the pixels of ``band``.
+
+    What ``_sign_consistent_min(directional_contrast(...)) / sigma[:, None]`` at ``np.nonzero(band)``, its
+    maximum over the cores and the float32 assignment give, bit for bit, without the (K, 4, N) intermediate
+    arrays: compiled, row by row; a row whose band pixels fill at least half of their column span is computed
+    along the span (contiguous, vectorised), a sparse row pixel by pixel (the same operations).
+
+    Parameters
+    ----------
+    gray : (H, W) ndarray
+    band : (H, W) bool ndarray
+    cores, pad : as :func:`directional_contrast`
+    sigma : (K,) float64 ndarray
+    out : (H, W) float32 ndarray, written at the band's pixels
+    integral : as :func:`directional_contrast`
+    """
+    P = _integral_padding(cores, pad)
+    I = padded_integral(gray, cores, pad) if integral is None else integral
+    _band_kernel(I, np.ascontiguousarray(band), P, _contrast_boxes(cores, pad), np.asarray(sigma, np.float64), out)
     return out
+
+
+@nb.njit(cache=True, nogil=True)
+def _band_point(I, v, u, boxes, sig):
+    # one pixel (v, u already shifted into the padded integral): the maximum over the cores
+    best = 0.0
+    d = np.empty(4)
+    for k in range(boxes.shape[0]):
+        core = 0.0
+        for s in range(5):
+            r0, r1, c0, c1 = boxes[k, s, 0], boxes[k, s, 1], boxes[k, s, 2], boxes[k, s, 3]
+            a = I[v + r1 + 1, u + c1 + 1] - I[v + r0, u + c1 + 1] - I[v + r1 + 1, u + c0] + I[v + r0, u + c0]
+            m = a / float((r1 - r0 + 1) * (c1 - c0 + 1))
+            if s == 0:
+                core = m
+            else:
+                d[s - 1] = core - m
+        pos = d[0] > 0 and d[1] > 0 and d[2] > 0 and d[3] > 0
+        neg = d[0] < 0 and d[1] < 0 and d[2] < 0 and d[3] < 0
+        m = min(min(abs(d[0]), abs(d[1])), min(abs(d[2]), abs(d[3])))
+        x = (m if (pos or neg) else 0.0) / sig[k]
+        if k == 0 or x > best:
+            best = x
+    return best
+
+
+@nb.njit(cache=True, nogil=True)
+def _band_kernel(I, band, P, boxes, sig, out):
+    H, W = band.shape
+    K = boxes.shape[0]
+    best = np.empty(W)
+    core = np.empty(W)
+    dmin = np.empty(W)
+    npos = np.empty(W, np.int64)
+    nneg = np.empty(W, np.int64)
+    for v in range(H):
+        mrow = band[v]
+        j0 = 0
+        while j0 < W and not mrow[j0]:
+            j0 += 1
+        j1 = W
+        while j1 > j0 and not mrow[j1 - 1]:
+            j1 -= 1
+        if j1 == j0:
+            continue
+        n = j1 - j0
+        cnt = 0
+        for j in range(j0, j1):
+            cnt += mrow[j]
+        o = out[v]
+        if 2 * cnt < n:                         # sparse row: pixel by pixel
+            for j in range(j0, j1):
+                if mrow[j]:
+                    o[j] = np.float32(_band_point(I, v + P, j + P, boxes, sig))
+            continue
+        # dense row: every box mean along the span, the same float64 operations as _band_point
+        for k in range(K):
+            for s in range(5):
+                r0, r1, c0, c1 = boxes[k, s, 0], boxes[k, s, 1], boxes[k, s, 2], boxes[k, s, 3]
+                area = float((r1 - r0 + 1) * (c1 - c0 + 1))
+                top, bot = I[v + P + r0], I[v + P + r1 + 1]
+                a_, b_ = j0 + P + c0, j0 + P + c1 + 1
+                t0, t1, b0, b1 = top[a_:a_ + n], top[b_:b_ + n], bot[a_:a_ + n], bot[b_:b_ + n]
+                if s == 0:
+                    for j in range(n):
+                        core[j] = (b1[j] - t1[j] - b0[j] + t0[j]) / area
+                    continue
+                for j in range(n):
+                    dd = core[j] - (b1[j] - t1[j] - b0[j] + t0[j]) / area
+                    ad = abs(dd)
+                    if s == 1:
+                        dmin[j] = ad
+                        npos[j] = 1 if dd > 0 else 0
+                        nneg[j] = 1 if dd < 0 else 0
+                    else:
+                        dmin[j] = min(dmin[j], ad)
+                        npos[j] += 1 if dd > 0 else 0
+                        nneg[j] += 1 if dd < 0 else 0
+            sk = sig[k]
+            for j in range(n):
+                x = (dmin[j] if (npos[j] == 4 or nneg[j] == 4) else 0.0) / sk
+                if k == 0 or x > best[j]:
+                    best[j] = x
+        for j in range(n):
+            if mrow[j0 + j]:
+                o[j0 + j] = np.float32(best[j])
+
+
+def _integral_padding(cores, pad) -> int:
+    return max(max(int(c[0]) for c in cores), max(int(c[1]) for c in cores)) + pad + 1
+
+
+def padded_integral(gray: np.ndarray, cores, pad: int, gray_u8=None) -> np.ndarray:
+    """float64 integral image of the frame reflect-padded (np.pad's "reflect", OpenCV's BORDER_REFLECT_101)
+    for :func:`directional_contrast`. With ``gray_u8`` (the uint8 frame ``gray`` was converted from: equal
+    values) the sums are taken from it: exact integers, the same float64 values as from ``gray``, and
+    ~50x faster than OpenCV's float64 integral."""
+    P = _integral_padding(cores, pad)
+    if P >= min(gray.shape):        # reflected more than once: np.pad's values
+        return cv2.integral(np.pad(np.asarray(gray, np.float64), P, mode="reflect"))
+    if gray_u8 is not None and gray_u8.shape == gray.shape and gray_u8.dtype == np.uint8:
+        return cv2.integral(cv2.copyMakeBorder(gray_u8, P, P, P, P, cv2.BORDER_REFLECT_101), sdepth=cv2.CV_64F)
+    return cv2.integral(cv2.copyMakeBorder(np.asarray(gray, np.float64), P, P, P, P, cv2.BORDER_REFLECT_101))
 
 
 def _padded_integral(gray, vs, us, cores, pad):
@@ -323,18 +460,18 @@ class SztakiDetector(Detector):
         answers strongly, differs from one side only and scores ~0; an aircraft above it differs from all."""
         o = self.options
         out = np.zeros(gray.shape, np.float32)
-        bv, bu = np.nonzero(band)
         sv, su = np.nonzero(sky[::10, ::10])     # the noise from a 1/100 sample of the sky
         sv, su = sv * 10, su * 10
-        d_band = directional_contrast(gray, bv, bu, o.cores, o.surround_pad)
+        # one integral image for both point sets (from the uint8 frame when there is one: exact sums)
+        g8 = getattr(self, "_gray_u8", None)
+        I = padded_integral(gray, o.cores, o.surround_pad, g8)
         if len(sv) >= 50:
-            d_sky = directional_contrast(gray, sv, su, o.cores, o.surround_pad)
+            d_sky = directional_contrast(gray, sv, su, o.cores, o.surround_pad, integral=I)
             # per core: the noise of one directional contrast in the sky (median |d| = 0.6745 sigma)
             sig = np.median(np.abs(d_sky), axis=(1, 2)) / 0.6745 + 1e-3
         else:
             sig = np.full(len(o.cores), 1.0)
-        sc = _sign_consistent_min(d_band) / sig[:, None]
-        out[bv, bu] = sc.max(axis=0)
+        band_score(gray, band, o.cores, o.surround_pad, sig, out, integral=I)
         return out
 
     def _detect(self, gray, ctx: FrameContext):
@@ -413,7 +550,7 @@ class SztakiDetector(Detector):
             vs.append(a)
             us.append(b_)
         vs, us = np.concatenate(vs).astype(int), np.concatenate(us).astype(int)
-        sizes = residual_sizes(gray, vs, us)
+        sizes = residual_sizes(gray, vs, us, integer_valued=g8 is not None and g8.shape == gray.shape)
         cands = []
         for v, u, sz in zip(vs, us, sizes):
             sc = float(score[v, u])

@@ -497,8 +497,9 @@ def run_track_benchmark(suite, out, opts: EncounterEvalOptions | None = None, *,
     if random_prior and opts.prior_draw == "fixed":
         rand = random_prior_consistency(entries, opts, fanout, reuse=noise_tab)
     if len(rand):
-        enc = enc.merge(rand[["encounter", "source", "anees", "anees_inside95"]].rename(
-            columns={"anees": "anees_random_prior", "anees_inside95": "anees_random_prior_inside95"}),
+        enc = enc.merge(rand[["encounter", "source", "anees", "anees_inside95", "anees_lo95", "anees_hi95"]].rename(
+            columns={"anees": "anees_random_prior", "anees_inside95": "anees_random_prior_inside95",
+                     "anees_lo95": "anees_random_prior_lo95", "anees_hi95": "anees_random_prior_hi95"}),
             on=["encounter", "source"], how="left")
     bins = range_bin_table(steps)
     conf = confusion_table(runs)

@@ -125,6 +125,13 @@ def register(subparsers, parents):
                    help="skip the textbook Monte Carlo consistency test (each run's prior wingspan and intruder "
                         "velocity drawn around the truth); default: run it, report its ANEES beside the deployed "
                         "prior's and choose the filter settings by it")
+    p.add_argument("--no-aspect-noise", action="store_true",
+                   help="leave out the plain size model's centroid aspect noise (the tip midpoint's offset for a "
+                        "wing of unknown direction, ~1 px inside 100 m; default: on)")
+    p.add_argument("--relinearise-threshold", type=float, default=1.0, metavar="D2",
+                   help="with the wingspan a state: iterate the update where the plain EKF step's linearisation "
+                        "error exceeds this squared Mahalanobis distance (default 1; inf = never, the fourth "
+                        "pass's plain update)")
     p.add_argument("--workers", type=int, default=1, help="encounters in N local processes (Dask LocalCluster)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run the encounters on a Dask scheduler")
     p.set_defaults(func=run_track_benchmark)
@@ -236,9 +243,21 @@ def run(args) -> int:
             alpha, alpha_sigma = aw.alpha_rad, aw.sigma_rad
             alpha_source = ("evaluation.direction.alpha.estimate_alpha on the measured tips, sigma from "
                             "evaluation.tracking.alpha_noise")
+    sigma_size = None
+    measurement_noise = None
+    if getattr(args, "detections", None):
+        # automatic tips are far noisier than ground-truth ones: the tune-measured noise of the chain
+        # (evaluation/detection/README.md) keeps the filter from gating out every later, correct frame
+        from evaluation.detection.chain import ChainNoise
+        kw = ChainNoise().tracker_kwargs(meas.z[:, 2], topt)
+        topt, sigma_size = kw["options"], kw["sigma_size_px"]
+        if need_alpha:
+            alpha_sigma = (kw["alpha_sigma_rad"] if alpha_sigma is None
+                           else np.maximum(alpha_sigma, kw["alpha_sigma_rad"]))
+        measurement_noise = "evaluation.detection.chain.ChainNoise (measured on the suite's tune encounters)"
     res = run_tracker(meas.t_s, meas.z, inp.R_cam_from_world[idx], ds.camera,
                       own_vel_ned_mps=inp.cam_vel_ned_mps[idx], alpha_rad=alpha if need_alpha else None,
-                      alpha_sigma_rad=alpha_sigma if need_alpha else None,
+                      alpha_sigma_rad=alpha_sigma if need_alpha else None, sigma_size_px=sigma_size,
                       use_alpha_init=args.use_alpha, use_alpha_update=args.use_alpha, size_model=args.size_model,
                       options=topt, risk_options=ropt)
     df = pd.DataFrame({"frame": meas.frame, "t_s": meas.t_s})
@@ -280,7 +299,7 @@ def run(args) -> int:
         summary.update({"mean_nees_velocity_by_finite_differences": float(np.nanmean(nees)) if ok.any() else None,
                         "median_abs_range_err_pct": float(np.nanmedian(np.abs(df["range_err_pct"])))})
     meta = {"command": "vsaa track", "dataset": str(ds.root), "dataset_id": ds.dataset_id,
-            "measurement_source": meas.source, "measurement_note": note,
+            "measurement_source": meas.source, "measurement_note": note, "measurement_noise": measurement_noise,
             "camera": ds.camera.to_dict(), "tracker_options": topt.to_dict(),
             "risk_options": ropt.to_dict(),
             "alert_rule": f"alert = p_nmac >= {ropt.alert_probability} for >= {ropt.alert_persistence_s} s, NMAC = horizontal < "
@@ -322,7 +341,8 @@ def run_track_benchmark(args) -> int:
 
     kw = {"runs": 2 if args.quick else args.runs, "risk_samples": 100 if args.quick else args.risk_samples,
           "extend_to_cpa": not args.no_extend, "seed": 0 if args.seed is None else int(args.seed),
-          "wingspan_m": args.wingspan_m, "rounding_model": args.rounding_model}
+          "wingspan_m": args.wingspan_m, "rounding_model": args.rounding_model,
+          "aspect_noise": not args.no_aspect_noise, "relinearise_threshold": args.relinearise_threshold}
     if args.sources:
         kw["sources"] = tuple(args.sources)
     opts = EncounterEvalOptions(**kw)
@@ -347,6 +367,10 @@ def run_track_benchmark(args) -> int:
         cmd += " --size-noise-models " + " ".join(args.size_noise_models)
     if args.no_random_prior:
         cmd += " --no-random-prior"
+    if args.no_aspect_noise:
+        cmd += " --no-aspect-noise"
+    if args.relinearise_threshold != 1.0:
+        cmd += f" --relinearise-threshold {args.relinearise_threshold:g}"
     from vsaa.fanout import FanoutOptions
     fan = FanoutOptions(workers=args.workers, scheduler=args.scheduler, progress=False)
     files, conf = _run(args.suite, out, opts, bench_dir=args.bench_dir, only=args.only,

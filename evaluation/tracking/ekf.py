@@ -100,9 +100,9 @@ class TrackerOptions:
         state, Bell & Cathey 1993); it keeps the filter consistent when a measurement arrives after a long
         gap, when the linearisation about the predicted state is poor. Each Gauss-Newton step is halved
         until the MAP cost (prior + measurement) decreases (a damped IEKF), so iterating never does worse
-        than the EKF's first step. With a wingspan state the plain EKF update is used: the scale direction
-        (p, v, b) -> c (p, v, b) leaves the measurements unchanged, and the iterations were seen to run away
-        along it.
+        than the EKF's first step. With a wingspan state the plain EKF update is used except where it is far
+        from linear (``relinearise_threshold``): the scale direction (p, v, b) -> c (p, v, b) leaves the
+        measurements unchanged, and iterating every step was seen to run away along it.
     gate_nis : float
         Innovations with NIS above this are rejected (counted as a missed update, reason
         ``"gated"``); ``inf`` disables gating. Default 30 (chi-square 3 dof: p ~ 1e-6).
@@ -121,6 +121,14 @@ class TrackerOptions:
         the plain EKF update; True the damped iterated update as for 6 states. On the suite's straight head-on
         (issue 14, fourth pass) the iterations moved the track along the unobservable scale direction
         (p, v, b) -> c (p, v, b): median range error 5.3 % against 2.2 % with the plain update.
+    relinearise_threshold : float
+        With a wingspan state and ``iterated_wingspan`` False: the damped iterated update is used on the steps
+        where the plain EKF step is far from linear, i.e. where the linearisation error of the predicted
+        measurement at the updated state, ``h(x+) - h(x) - H (x+ - x)``, exceeds this squared Mahalanobis
+        distance in the measurement covariance (default 1: a one-sigma model error). That is the first
+        measurement after a long gap (the suite's converging NMAC, unmeasured for 7.8 s at 785-348 m: NEES 75 with
+        the plain update) and the last frames before CPA; elsewhere the plain update is kept (iterating every
+        step ran along the scale direction, above). ``inf`` = never.
     intruder_velocity_prior_ned_mps : (3,) tuple of float
         Mean of the intruder's ground-velocity prior at an initialisation without alpha (NED, m/s; default
         zero: the heading is unknown). The Monte Carlo consistency test draws it per run from the prior around
@@ -144,6 +152,7 @@ class TrackerOptions:
     alpha_init_max_sigma_deg: float = 20.0
     heading_blend_sigma_deg: float = 12.0
     iterated_wingspan: bool = False
+    relinearise_threshold: float = 1.0
     intruder_velocity_prior_ned_mps: tuple = (0.0, 0.0, 0.0)
 
     def __post_init__(self):
@@ -161,6 +170,9 @@ class TrackerOptions:
         if not (isinstance(v, (tuple, list)) and len(v) == 3 and all(isinstance(c, (int, float)) and np.isfinite(c)
                                                                     for c in v)):
             raise ValueError(f"intruder_velocity_prior_ned_mps: {v!r} is not allowed; expected 3 finite numbers (m/s)")
+        rt = self.relinearise_threshold
+        if not (isinstance(rt, (int, float)) and not np.isnan(rt) and rt > 0):
+            raise ValueError(f"relinearise_threshold: {rt!r} is not allowed; expected a number > 0 (inf = never)")
         for name in ("wingspan_sigma_m", "intruder_speed_prior_mps"):
             val = getattr(self, name)
             if not (isinstance(val, (int, float)) and np.isfinite(val) and val >= 0):
@@ -417,6 +429,56 @@ def blended_size_measurement(x, R_cam_from_world, camera: Camera, wingspan_m: fl
     return (1 - lam) * z0 + lam * z1, (1 - lam) * H0 + lam * H1
 
 
+def aspect_centroid_cov_px2(x, R_cam_from_world, camera: Camera, wingspan_m: float = 11.0, *,
+                            base_dir_world=None, n_headings: int = 12) -> np.ndarray:
+    """Second moment of the tips' midpoint about the model's centroid over an unknown wing aspect, (2, 2) px^2.
+
+    The measured centroid is the midpoint of the two tip pixels; for a wing seen obliquely it sits off the
+    projection of the wing centre by a second-order perspective term, ``~ fx (b/2)^2 / Z^2`` (1.3 px at 75 m
+    on the suite's converging NMAC; 0.07 px at 300 m). A model that does not know the wing's direction (the
+    ``range`` / ``broadside`` size models) predicts the centroid of *its* wing (the projection of ``p``, or
+    the broadside wing's midpoint with ``base_dir_world``), so the offset of the real wing is an unmodelled
+    error. This is its second moment over wings-level headings uniform on [0, 180) deg (``n_headings``
+    of them), about the model's prediction: the plain model's aspect noise (issue 14, fifth pass).
+
+    Parameters
+    ----------
+    x : (6,) or (7,) ndarray
+        State (with 7 entries the 7th is the wingspan).
+    R_cam_from_world : (3, 3) ndarray
+    camera : Camera
+    wingspan_m : float
+        Used when ``x`` has 6 entries.
+    base_dir_world : (3,) ndarray or None
+        The model's wing direction (e.g. :func:`broadside_direction_world`); None = the projection of ``p``.
+    n_headings : int
+
+    Returns
+    -------
+    (2, 2) ndarray
+    """
+    x = np.asarray(x, dtype=np.float64)
+    R = np.asarray(R_cam_from_world, dtype=np.float64)
+    b = x[6] if x.shape[0] == 7 else wingspan_m
+    fx, fy, cx, cy = camera.fx_px, camera.fy, camera.cx, camera.cy
+    Xc = R @ x[:3]
+    if Xc[2] <= 1e-6:
+        return np.zeros((2, 2))
+    if base_dir_world is None:
+        c0 = _pinhole(Xc, fx, fy, cx, cy)[0]
+    else:
+        c0 = measurement_function(x, R, camera, wingspan_m, wing_dir_world=base_dir_world)[:2]
+    psi = np.arange(int(n_headings)) * (np.pi / int(n_headings))
+    W = np.stack([-np.sin(psi), np.cos(psi), np.zeros_like(psi)], 1) @ R.T * (0.5 * b)  # (n, 3) camera frame
+    Xp, Xm = Xc + W, Xc - W
+    if np.any(Xp[:, 2] <= 1e-6) or np.any(Xm[:, 2] <= 1e-6):
+        return np.zeros((2, 2))
+    mid = 0.5 * (np.stack([fx * Xp[:, 0] / Xp[:, 2], fy * Xp[:, 1] / Xp[:, 2]], 1)
+                 + np.stack([fx * Xm[:, 0] / Xm[:, 2], fy * Xm[:, 1] / Xm[:, 2]], 1)) + np.array([cx, cy])
+    d = mid - c0
+    return d.T @ d / len(psi)
+
+
 def size_heading_derivative(x, R_cam_from_world, camera: Camera, wingspan_m: float, own_vel_ned_mps) -> float:
     """d(projected wing length)/d(heading) at the state (px/rad), for the heading's share of the size noise
     (the two-tip projection of :func:`measurement_function`)."""
@@ -522,6 +584,7 @@ class IntruderEKF:
         self.K = np.zeros((self.dim_x, 3))
         self.nis = float("nan")
         self.last_heading_weight = float("nan")
+        self.relinearised = False  # the last update iterated (see TrackerOptions.relinearise_threshold)
         self.initialised = False
 
     # -- helpers ----------------------------------------------------------------------------------
@@ -681,7 +744,7 @@ class IntruderEKF:
 
     def update(self, z, R_cam_from_world, wing_dir_world=None, *, size_model: str = "range",
                own_vel_ned_mps=None, R=None, heading_weight_max: float = 1.0,
-               wing_base: str = "range") -> UpdateResult:
+               wing_base: str = "range", aspect_frames: float = 0.0) -> UpdateResult:
         """Measurement update with ``z = [u_px, v_px, size_px]`` (NaN anywhere = missed detection).
 
         Parameters
@@ -706,6 +769,11 @@ class IntruderEKF:
             holds it at 0 until alpha has informed the heading).
         wing_base : {'range', 'broadside'}
             The plain model the ``'wing'`` model blends with.
+        aspect_frames : float
+            > 0: the plain model's centroid gets the aspect noise of :func:`aspect_centroid_cov_px2` (the
+            tip midpoint's offset for a wing of unknown direction) times this factor, the number of frames
+            that offset stays correlated over (a slowly varying bias; see :func:`~.track.run_tracker`);
+            the ``'wing'`` model gets its base model's share, ``(1 - lam)^2`` of it. 0 (default): off.
 
         Returns
         -------
@@ -747,6 +815,16 @@ class IntruderEKF:
         self.last_heading_weight = lam if size_model == "wing" else float("nan")
         if not self.initialised:
             raise ValueError("update: the filter is not initialised; call initialise() first")
+        if not (np.isfinite(aspect_frames) and aspect_frames >= 0):
+            raise ValueError(f"aspect_frames: {aspect_frames!r} is not allowed; expected a finite number >= 0")
+        share = (1.0 - lam) ** 2 if size_model == "wing" else (1.0 if wing_dir_world is None else 0.0)
+        if aspect_frames > 0 and share > 0:  # the unknown aspect's offset of the tip midpoint (plain model)
+            Rc = _check_R("R_cam_from_world", R_cam_from_world)
+            use_b = size_model == "broadside" or (size_model == "wing" and wing_base == "broadside")
+            base = broadside_direction_world(self.x[:3]) if use_b else None
+            Rm = Rm.copy()
+            Rm[:2, :2] += aspect_frames * share * aspect_centroid_cov_px2(
+                self.x, Rc, self.camera, self.options.wingspan_m, base_dir_world=base)
         z = self._z(z)
         R_cw = _check_R("R_cam_from_world", R_cam_from_world)
         self.nis = float("nan")
@@ -762,8 +840,17 @@ class IntruderEKF:
         self.y, self.S, self.H = y, S, H
         if nis > self.options.gate_nis:
             return UpdateResult(False, "gated", nis, 3)
-        if self.options.iterations == 1 or (self.dim_x == 7 and not self._consider
-                                            and not self.options.iterated_wingspan):
+        plain = self.options.iterations == 1
+        if not plain and self.dim_x == 7 and not self._consider and not self.options.iterated_wingspan:
+            # span state: the plain update unless its step is far from linear (a long gap, close range)
+            plain = True
+            if np.isfinite(self.options.relinearise_threshold):
+                x1 = self.x + self._gain(H, Sinv) @ y
+                if (R_cw @ x1[:3])[2] > 1e-6:
+                    lin = model(x1, R_cw)[0] - h0 - H @ (x1 - self.x)
+                    plain = float(lin @ _inv(Rm) @ lin) <= self.options.relinearise_threshold
+        self.relinearised = not plain
+        if plain:
             self._commit(y, H, Rm, S, Sinv)
         else:
             x0, xi = self.x.copy(), self.x.copy()

@@ -141,8 +141,11 @@ class EncounterEvalOptions:
         range observable from the bearings. NEES is over position and velocity in either case (6 dof, the
         marginal ``P[:6, :6]``, which carries the span's share of the range uncertainty).
     iterated_wingspan : bool
-        'state' with the damped iterated update (``TrackerOptions.iterated_wingspan``; default False: the
-        plain EKF update).
+        'state' with the damped iterated update on every step (``TrackerOptions.iterated_wingspan``; default
+        False: the plain EKF update, relinearised where it is far from linear, below).
+    relinearise_threshold : float
+        'state': ``TrackerOptions.relinearise_threshold`` (default 1; ``inf`` = the plain EKF update always, as
+        in the fourth pass).
     intruder_speed_sigma_mps : float
         Per-axis sigma of the zero-mean prior of the intruder's horizontal ground velocity (default 40 m/s;
         ``TrackerOptions.intruder_speed_sigma_mps`` says why).
@@ -187,6 +190,11 @@ class EncounterEvalOptions:
         attitude (:mod:`~.rounding`); 'centroid': the first model, ``1 / d`` frames with ``d`` the centroid's
         (or the size's) own predicted per-frame motion, which counts a still centroid as frozen even while
         its tips move (conservative on the straight head-on / overtaking / oblique encounters).
+    aspect_noise : bool
+        The plain size model's centroid carries the aspect noise of a wing of unknown direction (the tip
+        midpoint's offset from the model's centroid, ~1 px inside 100 m, a slowly varying bias; see
+        :func:`~.track.run_tracker` ``aspect_noise``); the wing model its base's share. Default True (issue
+        14, fifth pass: the converging NMAC's horizontal cross-range was +5 sigma off inside 150 m without it).
     attitude_tau_s : float
         Correlation time of the intruder's attitude jitter assumed by the 'tips' model (default 0.5 s, the
         scenario model's ``jitter_tau_s``).
@@ -217,6 +225,7 @@ class EncounterEvalOptions:
     wingspan_sigma_m: float = 0.35
     wingspan_model: str = "consider"
     iterated_wingspan: bool = False
+    relinearise_threshold: float = 1.0
     intruder_speed_sigma_mps: float = 40.0
     prior_draw: str = "fixed"
     alpha_max_sigma_deg: float = 15.0
@@ -228,6 +237,7 @@ class EncounterEvalOptions:
     decorrelation_max_s: float = 10.0
     rounding_model: str = "tips"
     attitude_tau_s: float = 0.5
+    aspect_noise: bool = True
     sources: tuple = SOURCES
     seed: int = 0
 
@@ -534,7 +544,8 @@ def _tracker_options(o: EncounterEvalOptions, truth: EncounterTruth, z) -> tuple
     topt = TrackerOptions(alpha_init_max_sigma_deg=min(10.0, o.alpha_max_sigma_deg), wingspan_m=b_prior,
                           intruder_velocity_prior_ned_mps=v_prior,
                           wingspan_sigma_m=o.wingspan_sigma_m, wingspan_consider=o.wingspan_model == "consider",
-                          iterated_wingspan=o.iterated_wingspan, intruder_speed_sigma_mps=o.intruder_speed_sigma_mps,
+                          iterated_wingspan=o.iterated_wingspan, relinearise_threshold=o.relinearise_threshold,
+                          intruder_speed_sigma_mps=o.intruder_speed_sigma_mps,
                           accel_psd_m2ps3=q,
                           sigma_uv_px=sig_uv, sigma_size_px=sig_sr)
     size = np.asarray(z)[:, 2]
@@ -564,7 +575,8 @@ def _run_ekf(truth, z, tips, o: EncounterEvalOptions, *, size_model: str, risk: 
                       wing_base=o.plain_size_model, decorrelation_max=_decorrelation_factor(truth.t_s, o), options=topt,
                       rounding=(RoundingOptions(attitude_sigma_deg=o.attitude_sigma_deg, attitude_tau_s=o.attitude_tau_s,
                                                 size_jitter=o.size_noise_model == "attitude")
-                                if o.rounding_model == "tips" else None), risk_options=risk)
+                                if o.rounding_model == "tips" else None), aspect_noise=o.aspect_noise,
+                      risk_options=risk)
     return out, alpha_sig
 
 

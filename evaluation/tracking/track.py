@@ -158,7 +158,7 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
                 use_alpha_update: bool = False,
                 size_model: str = "range", alpha_min_interval_s: float = 0.0, reinit_after_gated: int = 0,
                 alpha_evidence: int = 0, wing_base: str = "range", decorrelation_max: float = 1.0,
-                rounding: RoundingOptions | None = None,
+                rounding: RoundingOptions | None = None, aspect_noise: bool = False,
                 options: TrackerOptions | None = None, risk_options: RiskOptions | None = None,
                 compute_risk: bool = True) -> TrackOutput:
     """Filter a whole sequence.
@@ -228,6 +228,12 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
         frames (:func:`~evaluation.tracking.rounding.rounding_inflation`).
         A still centroid whose tips move apart or jitter is then no longer counted as one frozen
         coordinate.
+    aspect_noise : bool
+        The plain size models ('range', 'broadside', and 'wing' by its base's share) add the aspect noise of
+        the centroid (:func:`~evaluation.tracking.ekf.aspect_centroid_cov_px2`: the tip midpoint's offset for a
+        wing of unknown direction, ~1 px inside 100 m). It is a slowly varying bias, not white: its variance is
+        multiplied by the frames it stays correlated over, the time its ``1 / r^2`` level takes to change,
+        ``r / (2 |r_dot|)``, in frames, clipped to [1, min(decorrelation_max, the track's age)]. Default False.
     reinit_after_gated : int
         > 0: after this many consecutive gated measurements the track is dropped and re-initialised from
         the next measurement (reason ``"reinit"``); 0 (default) never.
@@ -350,16 +356,22 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
                 base = np.diag(ekf.R).copy()
                 rnd = np.diag(R0).copy()
                 ekf.R = np.diag(base + rnd * (f - 1.0))
+            n_asp = 0.0
+            if aspect_noise:  # frames over which the aspect's centroid offset (a 1/r^2 bias) stays correlated
+                rr_ = float(np.linalg.norm(ekf.x[:3]))
+                rdot = abs(float(ekf.x[:3] @ ekf.x[3:6])) / max(rr_, 1e-9)
+                tau_frames = rr_ / max(2.0 * rdot, 1e-9) / max(t[k] - t[k - 1], 1e-9)
+                n_asp = float(np.clip(tau_frames, 1.0, max(1.0, min(decorrelation_max, len(hist) + 1))))
             if size_model == "wing":
                 # optionally wait for alpha before trusting the track's heading for the foreshortening
                 cap = 1.0 if (alpha is None or n_alpha_ok >= alpha_evidence) else 0.0
                 res = ekf.update(z[k], R[k], size_model="wing", own_vel_ned_mps=v_own[k], heading_weight_max=cap,
-                                 wing_base=wing_base)
+                                 wing_base=wing_base, aspect_frames=n_asp)
                 heading_w[k] = ekf.last_heading_weight
             elif size_model == "broadside":
-                res = ekf.update(z[k], R[k], size_model="broadside")
+                res = ekf.update(z[k], R[k], size_model="broadside", aspect_frames=n_asp)
             else:
-                res = ekf.update(z[k], R[k], wing)
+                res = ekf.update(z[k], R[k], wing, aspect_frames=n_asp)
             reason[k] = res.reason
             updated[k] = res.ok
             if res.ok:

@@ -37,7 +37,10 @@ What this writer decides for synthetic data (documented liberties):
   challenge's normaliser, which indexes the ``bb`` column; merge such flights with encounter flights
   (:func:`merge_aot_groundtruth`) before running its metrics.
 - Extra per-entity fields, ignored by AOT's tools: ``frame_file`` (``frames/NNNNNN.png`` relative to
-  the dataset folder) and, for object entities, ``span_px`` (wingtip span in pixels) when known.
+  the dataset folder) and, for object entities, ``span_px`` (wingtip span in pixels) when known and,
+  with ``aot_groundtruth(..., real_background=True)``, ``real_background`` (``sky`` / ``skyline`` /
+  ``terrain``: what is really behind the intruder, :mod:`vsaa.background`; ``is_above_horizon`` stays
+  AOT's geometric definition) and ``background_terrain_m`` (distance to that terrain, when hit).
 """
 
 from __future__ import annotations
@@ -138,7 +141,7 @@ def _frame_interval_s(t_s: np.ndarray) -> float | None:
     return float(np.median(dt)) if len(dt) else None
 
 
-def aot_groundtruth(dataset) -> dict:
+def aot_groundtruth(dataset, *, real_background: bool = False) -> dict:
     """AOT ``groundtruth.json`` document of one dataset (one flight).
 
     Parameters
@@ -146,6 +149,9 @@ def aot_groundtruth(dataset) -> dict:
     dataset : vsaa.dataset.Dataset, vsaa.export.source.ExportSource or path
         An encounter, sweep or flyover dataset (checked by :func:`vsaa.export.source.open_source`:
         masks and frames present).
+    real_background : bool
+        Add ``real_background`` / ``background_terrain_m`` to the object entities (lines of sight cast
+        against the rendered terrain; needs the world's terrain data, cached per dataset).
 
     Returns
     -------
@@ -169,6 +175,10 @@ def aot_groundtruth(dataset) -> dict:
     t_s = gt["t_s"].to_numpy(dtype=np.float64)
     dt = _frame_interval_s(t_s)
     n = len(gt)
+    real = None
+    if real_background and src.has_intruder:
+        from ..background import background_table
+        real = background_table(ds).set_index("frame")
     entities = []
     for row in gt.itertuples(index=False):
         f = int(row.frame)
@@ -191,6 +201,10 @@ def aot_groundtruth(dataset) -> dict:
         span = getattr(row, "span_px", None)
         if span is not None and np.isfinite(span):
             ent["span_px"] = float(span)
+        if real is not None and f in real.index and real.at[f, "real_background"]:
+            ent["real_background"] = str(real.at[f, "real_background"])
+            if np.isfinite(real.at[f, "bg_terrain_m"]):
+                ent["background_terrain_m"] = float(real.at[f, "bg_terrain_m"])
         entities.append(ent)
     fps = (1.0 / dt) if dt else None
     sample_meta = {"data_path": f"Images/{fid}/", "fps": fps, "number_of_frames": n,
