@@ -346,6 +346,17 @@ def _blob_against_sky(win, inside, use, k, floor):
     return spread, True, blob, fgb
 
 
+def _blob_span_px(blob: np.ndarray) -> float:
+    """Extent in px of a blob mask ((h, w) bool ndarray) along its major axis, end pixels included."""
+    vs, us = np.nonzero(blob)
+    pts = np.c_[us, vs].astype(float)
+    if len(pts) == 1:
+        return 1.0
+    _evals, evecs = np.linalg.eigh(np.cov(pts.T))
+    proj = pts @ evecs[:, -1]
+    return float(proj.max() - proj.min()) + 1.0
+
+
 @functools.lru_cache(maxsize=16)
 def _window_grid(R: int):
     """(yy, xx, hypot(yy, xx)) of a (2R+1, 2R+1) window, float64, offsets from its centre (read-only; the same
@@ -533,14 +544,7 @@ class ConfirmedDetector(Detector):
                     if again[1] and again[2] is not None:
                         spread[i], blob = again[0], again[2]
             if iso[i] and blob is not None:
-                vs, us = np.nonzero(blob)
-                pts = np.c_[us, vs].astype(float)
-                if len(pts) == 1:
-                    span[i] = 1.0
-                else:
-                    _evals, evecs = np.linalg.eigh(np.cov(pts.T))
-                    proj = pts @ evecs[:, -1]
-                    span[i] = float(proj.max() - proj.min()) + 1.0
+                span[i] = _blob_span_px(blob)
         return spread, iso, span
 
     def isolation_reference(self, gray: np.ndarray, uv: np.ndarray, line=None):
@@ -590,14 +594,7 @@ class ConfirmedDetector(Detector):
                     if again[1] and again[2] is not None:
                         spread[i], blob = again[0], again[2]
             if iso[i] and blob is not None:
-                vs, us = np.nonzero(blob)
-                pts = np.c_[us, vs].astype(float)
-                if len(pts) == 1:
-                    span[i] = 1.0
-                else:
-                    _evals, evecs = np.linalg.eigh(np.cov(pts.T))
-                    proj = pts @ evecs[:, -1]
-                    span[i] = float(proj.max() - proj.min()) + 1.0
+                span[i] = _blob_span_px(blob)
         return spread, iso, span
 
     def ring_spread(self, gray: np.ndarray, uv: np.ndarray, size_px=None) -> np.ndarray:

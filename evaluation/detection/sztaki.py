@@ -232,20 +232,26 @@ def band_score(gray, band, cores, pad, sigma, out, *, integral=None):
 
 
 @nb.njit(cache=True, nogil=True)
+def _core_minus_flanks(I, v, u, boxes, k, d):
+    # the mean of core box k minus the means of its four flank boxes, at (v, u) of the padded integral I
+    core = 0.0
+    for s in range(5):
+        r0, r1, c0, c1 = boxes[k, s, 0], boxes[k, s, 1], boxes[k, s, 2], boxes[k, s, 3]
+        a = I[v + r1 + 1, u + c1 + 1] - I[v + r0, u + c1 + 1] - I[v + r1 + 1, u + c0] + I[v + r0, u + c0]
+        m = a / float((r1 - r0 + 1) * (c1 - c0 + 1))
+        if s == 0:
+            core = m
+        else:
+            d[s - 1] = core - m
+
+
+@nb.njit(cache=True, nogil=True)
 def _band_point(I, v, u, boxes, sig):
     # one pixel (v, u already shifted into the padded integral): the maximum over the cores
     best = 0.0
     d = np.empty(4)
     for k in range(boxes.shape[0]):
-        core = 0.0
-        for s in range(5):
-            r0, r1, c0, c1 = boxes[k, s, 0], boxes[k, s, 1], boxes[k, s, 2], boxes[k, s, 3]
-            a = I[v + r1 + 1, u + c1 + 1] - I[v + r0, u + c1 + 1] - I[v + r1 + 1, u + c0] + I[v + r0, u + c0]
-            m = a / float((r1 - r0 + 1) * (c1 - c0 + 1))
-            if s == 0:
-                core = m
-            else:
-                d[s - 1] = core - m
+        _core_minus_flanks(I, v, u, boxes, k, d)
         pos = d[0] > 0 and d[1] > 0 and d[2] > 0 and d[3] > 0
         neg = d[0] < 0 and d[1] < 0 and d[2] < 0 and d[3] < 0
         m = min(min(abs(d[0]), abs(d[1])), min(abs(d[2]), abs(d[3])))
@@ -345,16 +351,7 @@ def _padded_integral(gray, vs, us, cores, pad):
 def _directional_contrast_kernel(I, vs, us, boxes, out):
     for k in range(boxes.shape[0]):
         for i in range(len(vs)):
-            v, u = vs[i], us[i]
-            core = 0.0
-            for s in range(5):
-                r0, r1, c0, c1 = boxes[k, s, 0], boxes[k, s, 1], boxes[k, s, 2], boxes[k, s, 3]
-                a = I[v + r1 + 1, u + c1 + 1] - I[v + r0, u + c1 + 1] - I[v + r1 + 1, u + c0] + I[v + r0, u + c0]
-                m = a / float((r1 - r0 + 1) * (c1 - c0 + 1))
-                if s == 0:
-                    core = m
-                else:
-                    out[k, s - 1, i] = core - m
+            _core_minus_flanks(I, vs[i], us[i], boxes, k, out[k, :, i])
 
 
 def _directional_contrast_reference(gray: np.ndarray, vs, us, cores, pad: int) -> np.ndarray:
