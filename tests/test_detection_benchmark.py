@@ -203,3 +203,9 @@ def test_suite_scene_override_keeps_the_geometry(tmp_path):
         p.write_text(f'name = "x"\n{extra}[[scenario]]\nfile = "{enc}"\nrole = "tune"\n')
         with pytest.raises(ValueError, match=word):
             load_suite(p)
+    # the suite takes every denoiser a scenario takes (it passes the choice on to each scenario)
+    p = tmp_path / "prefilter.toml"
+    p.write_text(f'name = "x"\n[render]\nsamples = 2\ndenoise = "fast_prefilter"\n[[scenario]]\nfile = "{enc}"\n'
+                 'role = "tune"\n')
+    s = load_suite(p)
+    assert s.scenario(s.items[0]).render.denoise == "fast_prefilter"

@@ -417,19 +417,23 @@ class SceneSpec(_Model):
         return {"icao": (self.location or "PHNL").upper()}
 
 
+# OIDN choices of a render (render.settings.apply_pass_sampling); the suite file takes the same ones
+Denoise = Literal["none", "fast", "fast_prefilter", "oidn"]
+
+
 class RenderSpec(_Model):
     engine: Literal["cycles"] = "cycles"
     device: Literal["cpu", "gpu"] = "cpu"
     samples: int = Field(16, ge=1, le=8192)
     adaptive_sampling: bool = True
-    denoise: Literal["none", "fast", "fast_prefilter", "oidn"] = "fast"  # fast_prefilter: render/README.md
+    denoise: Denoise = "fast"  # fast_prefilter: render/README.md
     threads: int = Field(0, ge=0, le=1024, description="0 = all cores")
     seed: int | None = Field(None, ge=0, le=2**31 - 1, description="Cycles seed; default: the scenario seed")
     # issue 15: "two_pass" renders the whole frame at `samples`/`denoise`, then the intruder's region
     # (ground-truth projection + region_margin_px) at region_samples/region_denoise (render.sampling)
     strategy: Literal["single", "two_pass"] = "single"
     region_samples: int = Field(16, ge=1, le=8192, description="two_pass: samples in the intruder's region")
-    region_denoise: Literal["none", "fast", "fast_prefilter", "oidn"] = "fast"
+    region_denoise: Denoise = "fast"
     region_margin_px: float = Field(8.0, ge=0.0, le=512.0, description="two_pass: margin around the projection")
 
 

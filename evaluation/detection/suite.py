@@ -14,6 +14,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from vsaa.scenario import Denoise
+
 __all__ = ["ROLES", "Suite", "SuiteItem", "load_suite"]
 
 ROLES = ("tune", "judge")
@@ -25,7 +27,7 @@ class _Model(BaseModel):
 
 class _Render(_Model):
     samples: int | None = Field(None, ge=1, le=8192)
-    denoise: Literal["none", "fast", "oidn"] | None = None
+    denoise: Denoise | None = None
     resolution_scale: float = Field(1.0, gt=0.0, le=4.0)
     frame_count: int = Field(0, ge=0, le=1_000_000)
 
