@@ -346,6 +346,13 @@ def _blob_against_sky(win, inside, use, k, floor):
     return spread, True, blob, fgb
 
 
+def _sky_normal(line) -> np.ndarray:
+    """(2,) unit normal of the horizon line ``(a, b, c)`` (pixel coordinates), or straight up (0, -1) without one."""
+    if line is not None and np.all(np.isfinite(line)) and np.hypot(line[0], line[1]) > 0:
+        return np.asarray(line[:2], float) / np.hypot(line[0], line[1])
+    return np.array([0.0, -1.0])
+
+
 def _blob_span_px(blob: np.ndarray) -> float:
     """Extent in px of a blob mask ((h, w) bool ndarray) along its major axis, end pixels included."""
     vs, us = np.nonzero(blob)
@@ -503,9 +510,7 @@ class ConfirmedDetector(Detector):
         o = self.options
         r0, r1 = o.ring_px
         R = int(o.isolation_px)
-        n = np.array([0.0, -1.0])
-        if line is not None and np.all(np.isfinite(line)) and np.hypot(line[0], line[1]) > 0:
-            n = np.asarray(line[:2], float) / np.hypot(line[0], line[1])
+        n = _sky_normal(line)
         g32 = np.ascontiguousarray(gray, np.float32)
         H, W = gray.shape
         radii = sorted({min(R, max(int(np.ceil(r1)) + 2, 16)), R})
@@ -555,9 +560,7 @@ class ConfirmedDetector(Detector):
         o = self.options
         r0, r1 = o.ring_px
         R = int(o.isolation_px)
-        n = np.array([0.0, -1.0])
-        if line is not None and np.all(np.isfinite(line)) and np.hypot(line[0], line[1]) > 0:
-            n = np.asarray(line[:2], float) / np.hypot(line[0], line[1])
+        n = _sky_normal(line)
         pad = np.pad(np.asarray(gray, np.float32), R, mode="edge")
         H, W = gray.shape
         inframe = np.pad(np.ones((H, W), bool), R, mode="constant", constant_values=False)

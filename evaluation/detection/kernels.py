@@ -241,6 +241,18 @@ def _ring_row(a0, a1, b0, b1, g, nc, nr, dk, absolute, first, o):
 
 
 @nb.njit(cache=True, nogil=True)
+def row_span(m, W):
+    """(j0, j1): the first and one past the last True of the row mask ``m[:W]`` (j0 == j1 when none)."""
+    j0 = 0
+    while j0 < W and not m[j0]:
+        j0 += 1
+    j1 = W
+    while j1 > j0 and not m[j1 - 1]:
+        j1 -= 1
+    return j0, j1
+
+
+@nb.njit(cache=True, nogil=True)
 def _ring(I, geo, n_core, n_ring, d, mask, absolute, step, Wfull, out):
     K = geo.shape[0]
     Ho, Wo = out.shape
@@ -251,13 +263,7 @@ def _ring(I, geo, n_core, n_ring, d, mask, absolute, step, Wfull, out):
             j0, j1 = 0, Wo
             if absolute:
                 # masked: only the row's span of mask pixels is computed (the rest is 0 anyway)
-                m = mask[v]
-                j0 = 0
-                while j0 < Wo and not m[j0]:
-                    j0 += 1
-                j1 = Wo
-                while j1 > j0 and not m[j1 - 1]:
-                    j1 -= 1
+                j0, j1 = row_span(mask[v], Wo)
                 for j in range(j0):
                     o[j] = zero
                 for j in range(j1, Wo):

@@ -46,6 +46,7 @@ from .kernels import (
     or_below_line,
     ring_geometry,
     ring_response,
+    row_span,
     sparse_local_maxima,
     terrain_score,
 )
@@ -272,12 +273,7 @@ def _band_kernel(I, band, P, boxes, sig, out):
     nneg = np.empty(W, np.int64)
     for v in range(H):
         mrow = band[v]
-        j0 = 0
-        while j0 < W and not mrow[j0]:
-            j0 += 1
-        j1 = W
-        while j1 > j0 and not mrow[j1 - 1]:
-            j1 -= 1
+        j0, j1 = row_span(mrow, W)
         if j1 == j0:
             continue
         n = j1 - j0
