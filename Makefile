@@ -96,7 +96,7 @@ TRACK_BENCH_DIR ?= $(firstword $(wildcard reports/suite-fg reports/suite))
 TRACK_WORKERS ?= 4
 reports/tracking-suite/tracking.md: $(STAMP) $(wildcard datasets/suite/*.toml)
 	OPENBLAS_NUM_THREADS=1 $(VSAA) track-benchmark datasets/suite --runs 6 --noise-scales 1 \
-	  --wingspan-models consider state --size-noise-models attitude \
+	  --wingspan-models consider state --size-noise-models attitude --accel-psd-floor 0.0025 0.005 0.01 \
 	  $(if $(TRACK_BENCH_DIR),--bench-dir $(TRACK_BENCH_DIR)) --workers $(TRACK_WORKERS) --out reports/tracking-suite
 
 track-benchmark: reports/tracking-suite/tracking.md ## Encounter-level tracking + alerts on the suite (issue 14) -> reports/tracking-suite
@@ -177,11 +177,11 @@ bench-detect: $(STAMP) ## Detection per 752x480 frame on one core: every detecto
 	$(PY) bench/bench_detect.py --frames 12 --repeat 3 --reference --out reports/bench/bench_detect.json
 
 reports/suite-fg/table.md: $(STAMP) datasets/suite/suite.toml $(wildcard datasets/suite/*.toml) ## Detection benchmark on the FlightGear encounter suite (renders what is missing, ~50 min)
-	$(VSAA) benchmark datasets/suite --out reports/suite-fg --methods baseline,sztaki,cmo_hmm,cmo_viterbi,stabilised,sztaki_confirmed,stabilised_confirmed,terrain_change --workers 1
+	$(VSAA) benchmark datasets/suite --out reports/suite-fg --methods baseline,sztaki,cmo_hmm,cmo_viterbi,stabilised,sztaki_confirmed,stabilised_confirmed,terrain_change,sense --workers 1
 
-detect-terrain: $(STAMP) ## Terrain detection (issue 13): baseline, stabilised, terrain_change on the suite's rendered datasets, never renders -> reports/suite-terrain
+detect-terrain: $(STAMP) ## Terrain detection (issue 13): baseline, stabilised, terrain_change, sense on the suite's rendered datasets, never renders -> reports/suite-terrain
 	mkdir -p reports/suite-terrain && ln -sfn ../suite-fg/datasets reports/suite-terrain/datasets
-	$(VSAA) benchmark datasets/suite --out reports/suite-terrain --no-render --skip-missing --no-chain --methods baseline,stabilised,terrain_change --workers 1
+	$(VSAA) benchmark datasets/suite --out reports/suite-terrain --no-render --skip-missing --no-chain --methods baseline,stabilised,terrain_change,sense --workers 1
 
 detect-background: $(STAMP) ## Pd by the real background (lines of sight vs the rendered terrain) and duplicates merged (issue 13): baseline, sztaki_confirmed, terrain_change, never renders -> reports/suite-background
 	mkdir -p reports/suite-background && ln -sfn ../suite-fg/datasets reports/suite-background/datasets

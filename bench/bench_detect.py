@@ -123,7 +123,7 @@ def main(argv=None) -> int:
                     help="wvga_70 dataset folder (repeatable; default: the suite's straight head-on and sinusoid "
                          "crossing, if rendered)")
     ap.add_argument("--methods", default="baseline,sztaki,cmo_hmm,cmo_viterbi,stabilised,sztaki_confirmed,"
-                    "stabilised_confirmed,terrain_change")
+                    "stabilised_confirmed,terrain_change,sense")
     ap.add_argument("--reference", action="store_true",
                     help=f"also time {REFERENCE} (the SZTAKI stage before the speed work, same output)")
     ap.add_argument("--out", default=None, help="JSON results file")

@@ -109,8 +109,12 @@ def test_detect_wingtips_and_track_from_detections(bench, tmp_path):
     assert "declared" in p.stdout
     df = pd.read_csv(out)
     assert list(df.columns) == ["frame", "candidate_id", "u", "v", "size_px", "score", "above_horizon", "detected",
-                                "span_px"]
+                                "span_px", "merged_into"]
     assert df["span_px"].isna().all()          # plain SZTAKI does not estimate the span
+    # one declaration per blob; a merged member names its declaration, on the same frame
+    m = df[df["merged_into"] >= 0]
+    reps = df.set_index(["frame", "candidate_id"])
+    assert all(reps.loc[(r.frame, r.merged_into), "detected"] == 1 for r in m.itertuples())
     side = json.loads(out.with_suffix(".json").read_text())
     assert side["method"] == "sztaki" and len(side["status"]) == 3 and side["attitude"] == "groundtruth"
     # wingtips with the region of interest from the detections; frames without one say so
@@ -209,3 +213,14 @@ def test_suite_scene_override_keeps_the_geometry(tmp_path):
                  'role = "tune"\n')
     s = load_suite(p)
     assert s.scenario(s.items[0]).render.denoise == "fast_prefilter"
+    # an entry's own samples / denoiser win over the suite's [render]; a bad one is refused by name
+    p = tmp_path / "entry.toml"
+    p.write_text(f'name = "x"\n[render]\nsamples = 2\ndenoise = "none"\n[[scenario]]\nfile = "{enc}"\n'
+                 'role = "tune"\nsamples = 16\n')
+    s = load_suite(p)
+    assert s.items[0].render_overrides == {"samples": 16}
+    r = s.scenario(s.items[0]).render
+    assert (r.samples, r.denoise) == (16, "none")
+    p.write_text(f'name = "x"\n[[scenario]]\nfile = "{enc}"\nrole = "tune"\nsamples = 0\n')
+    with pytest.raises(ValueError, match="samples"):
+        load_suite(p)

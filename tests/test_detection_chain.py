@@ -121,3 +121,134 @@ def test_chain_counts_every_detected_frame():
     assert auto["detected"] == len(ds.frames)
     counted = sum(v for k, v in auto.items() if k.startswith("n_") and k != "n_no_detection")
     assert counted == auto["detected"] and auto["measured"] == auto.get("n_ok", 0) == len(ok)
+
+
+# --- the calibration as a committed file (chain_noise.json) ------------------------------------------
+
+
+def _synthetic_errors(seed=3, n=4000):
+    """A per-frame errors table like :func:`measurement_errors`' (spans 5-80 px, every alpha bin filled)."""
+    rng = np.random.default_rng(seed)
+    true = np.concatenate([rng.uniform(5, 20, n), rng.uniform(30, 80, n)])
+    meas = np.concatenate([true[:n] + rng.normal(0, 3.0, n), true[n:] * (1 + rng.normal(0, 0.05, n))])
+    return pd.DataFrame({"span_meas_px": meas, "span_true_px": true, "du_px": rng.normal(0, 1.2, 2 * n),
+                         "dv_px": rng.normal(0, 1.2, 2 * n), "alpha_err_deg": rng.normal(0, 20, 2 * n)})
+
+
+def test_committed_noise_file_is_todays_calibration():
+    import json
+
+    from evaluation.detection.chain import CHAIN_NOISE_FILE, calibrated_chain_noise, load_chain_noise
+
+    assert CHAIN_NOISE_FILE.name == "chain_noise.json" and CHAIN_NOISE_FILE.is_file()
+    assert load_chain_noise() == ChainNoise() == ChainNoise.from_file() == calibrated_chain_noise()
+    assert ChainNoise() == ChainNoise(sigma_size_floor_px=3.88, sigma_size_rel=0.02, rel_from_px=24.0,
+                                      sigma_uv_px=1.25, alpha_span_edges_px=(12.0, 24.0, 32.0),
+                                      sigma_alpha_deg=(47.7, 33.9, 33.1, 4.4))
+    doc = json.loads(CHAIN_NOISE_FILE.read_text(encoding="utf-8"))
+    assert doc["method"] == "sztaki_confirmed" and doc["tune_frames"] == 57
+    assert "tune encounters only" in doc["measured"] and "calibrate" in doc["command"]
+    assert ChainOptions().noise == ChainNoise()   # the chain's default is the file's
+    # chain.py scores and reports only: the file and the module stay out of the detections' code version
+    from evaluation.detection.io import NOT_DETECTION_CODE
+
+    assert "chain.py" in NOT_DETECTION_CODE
+
+
+def test_noise_file_round_trip(tmp_path):
+    import json
+
+    from evaluation.detection.chain import load_chain_noise, write_chain_noise
+
+    n = calibrate_noise(_synthetic_errors(), rel_from_px=24.0, alpha_span_edges_px=(12.0, 32.0))
+    p = write_chain_noise(n, tmp_path / "sub" / "noise.json", method="m", tune_frames=8000, benchmark="B",
+                          measured="now", command="python -m evaluation.detection.chain calibrate B --write")
+    assert p == tmp_path / "sub" / "noise.json"
+    assert load_chain_noise(p) == ChainNoise.from_file(str(p)) == n
+    doc = json.loads(p.read_text(encoding="utf-8"))
+    assert list(doc) == ["method", "tune_frames", "measured", "benchmark", "command", "noise"]
+    assert doc["tune_frames"] == 8000 and doc["noise"]["alpha_span_edges_px"] == [12.0, 32.0]
+    assert not list(p.parent.glob(".*tmp"))   # atomic: no temporary file left
+    q = write_chain_noise(ChainNoise(), tmp_path / "bare.json")   # provenance is optional
+    assert list(json.loads(q.read_text(encoding="utf-8"))) == ["noise"] and load_chain_noise(q) == ChainNoise()
+    with pytest.raises(ValueError, match="unknown key 'when'.*allowed"):
+        write_chain_noise(n, tmp_path / "x.json", when="now")
+    with pytest.raises(TypeError, match="noise"):
+        write_chain_noise({"sigma_uv_px": 1.0}, tmp_path / "x.json")
+
+
+def test_noise_file_rejects_bad_files(tmp_path):
+    import json
+
+    from evaluation.detection.chain import CHAIN_NOISE_FILE, load_chain_noise
+
+    good = json.loads(CHAIN_NOISE_FILE.read_text(encoding="utf-8"))
+
+    def write(name, doc):
+        p = tmp_path / name
+        p.write_text(doc if isinstance(doc, str) else json.dumps(doc), encoding="utf-8")
+        return p
+
+    with pytest.raises(ValueError, match=r"unknown key 'sigma'.*allowed.*'noise'"):
+        load_chain_noise(write("top.json", {**good, "sigma": 1.0}))
+    with pytest.raises(ValueError, match=r"unknown key 'noise.sigma_px'.*allowed.*'sigma_uv_px'"):
+        load_chain_noise(write("inner.json", {**good, "noise": {**good["noise"], "sigma_px": 1.0}}))
+    short = {k: v for k, v in good["noise"].items() if k != "sigma_uv_px"}
+    with pytest.raises(ValueError, match=r"lacks \['sigma_uv_px'\]"):
+        load_chain_noise(write("short.json", {**good, "noise": short}))
+    with pytest.raises(ValueError, match="missing key 'noise'"):
+        load_chain_noise(write("nonoise.json", {"method": "m"}))
+    with pytest.raises(ValueError, match="sigma_size_floor_px"):   # ChainNoise's own check
+        load_chain_noise(write("zero.json", {**good, "noise": {**good["noise"], "sigma_size_floor_px": 0.0}}))
+    with pytest.raises(ValueError, match="sigma_alpha_deg"):
+        load_chain_noise(write("bins.json", {**good, "noise": {**good["noise"], "sigma_alpha_deg": [40.0, 5.0]}}))
+    with pytest.raises(ValueError, match="sigma_uv_px.*expected a number"):
+        load_chain_noise(write("str.json", {**good, "noise": {**good["noise"], "sigma_uv_px": "1.25"}}))
+    with pytest.raises(ValueError, match="tune_frames"):
+        load_chain_noise(write("tf.json", {**good, "tune_frames": -1}))
+    missing = tmp_path / "nope.json"
+    with pytest.raises(ValueError, match=f"path: .*{missing.name}"):
+        load_chain_noise(missing)
+    with pytest.raises(ValueError, match="path: .*bad.json is not valid JSON"):
+        load_chain_noise(write("bad.json", "{not json"))
+    with pytest.raises(ValueError, match="path: .*list.json .*JSON object"):
+        load_chain_noise(write("list.json", [1, 2]))
+
+
+def test_calibrate_write(tmp_path, monkeypatch, capsys):
+    """``calibrate OUT --write PATH`` writes what it prints, with its provenance; without --write only
+    ``chain_errors.csv`` is written. The benchmark folder is faked (no cheap fixture holds one): the
+    declarations and the per-frame errors are stubbed, the rest of the command is the real one."""
+    import json
+    from dataclasses import asdict
+
+    from evaluation.detection import chain, suite
+    from evaluation.detection.chain import load_chain_noise
+
+    e = _synthetic_errors(n=200)
+    det = pd.DataFrame({"detected": [True]})
+    monkeypatch.setattr(suite, "load_suite", lambda path: None)
+    monkeypatch.setattr(chain, "_tuned_declarations", lambda out, s, method: {
+        "enc-tune": ("tune", None, det), "enc-judge": ("judge", None, det)})
+    monkeypatch.setattr(chain, "measurement_errors", lambda ds, d: e.copy())
+    out = tmp_path / "bench"
+    out.mkdir()
+    assert chain.main(["calibrate", str(out)]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert sorted(p.name for p in out.iterdir()) == ["chain_errors.csv"]
+    target = tmp_path / "noise.json"
+    assert chain.main(["calibrate", str(out), "--write", str(target)]) == 0
+    assert json.loads(capsys.readouterr().out) == printed   # the same JSON as without --write
+    assert sorted(p.name for p in out.iterdir()) == ["chain_errors.csv"]
+    doc = json.loads(target.read_text(encoding="utf-8"))
+    assert doc["noise"] == printed["noise"] == {k: list(v) if isinstance(v, tuple) else v
+                                                for k, v in asdict(load_chain_noise(target)).items()}
+    assert doc["method"] == "sztaki_confirmed" and doc["tune_frames"] == printed["tune_frames"] == len(e)
+    assert doc["benchmark"] == str(out) and "UTC" in doc["measured"] and "enc-tune" in doc["measured"]
+    assert "enc-judge" not in doc["measured"]
+    assert doc["command"].startswith("python -m evaluation.detection.chain calibrate ") and "--write" in doc["command"]
+    # a bare --write means the committed file: parsed to it, never written by this test
+    written = []
+    monkeypatch.setattr(chain, "write_chain_noise", lambda n, path, **kw: written.append(path))
+    assert chain.main(["calibrate", str(out), "--write"]) == 0
+    assert written == [chain.CHAIN_NOISE_FILE]

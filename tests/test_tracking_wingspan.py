@@ -134,3 +134,39 @@ def test_track_benchmark_chooses_the_wingspan_model_on_tune_and_reports_the_rand
     md = (out / "tracking.md").read_text()
     assert "anees_random_prior" in md and "wingspan model" in md
     assert "--wingspan-models consider state" in (out / "tracking.json").read_text()
+
+
+def test_track_benchmark_chooses_the_process_noise_floor_on_tune(tmp_path):
+    """``--accel-psd-floor`` candidates are scored on the tune encounters (textbook test) and the chosen one
+    is the one the report and every encounter then run with."""
+    from vsaa.cli import main
+
+    out = tmp_path / "rep"
+    rc = main(["track-benchmark", str(SUITE), "--quick", "--only", "nmac-headon-straight-wvga",
+               "converging-below-sinusoid-wvga", "--sources", "gt_tips", "--accel-psd-floor", "0.0025", "0.04",
+               "--risk-samples", "20", "--out", str(out), "-q"])
+    assert rc == 0
+    tun = pd.read_csv(out / "tuning_noise_scale.csv")
+    assert sorted(set(tun.accel_psd_floor)) == [0.0025, 0.04]
+    assert set(tun.encounter) == {"nmac-headon-straight-wvga"}
+    best = tun.groupby("accel_psd_floor")["score_mean_abs_log_anees_over_6"].first().idxmin()
+    assert tun[tun.chosen].accel_psd_floor.unique().tolist() == [best]
+    assert f"process-noise floor {best:g} m^2/s^3" in (out / "tracking.md").read_text()
+    assert "--accel-psd-floor 0.0025 0.04" in (out / "tracking.json").read_text()
+
+
+@pytest.mark.parametrize("floors", [[], [0.0], [-1e-3], [float("nan")], ["x"]])
+def test_accel_psd_floor_candidates_are_validated(floors):
+    from evaluation.tracking.benchmark import check_accel_psd_floors
+
+    with pytest.raises(ValueError, match="accel_psd_floors"):
+        check_accel_psd_floors(floors)
+
+
+def test_bad_accel_psd_floor_on_the_command_line_names_the_option(tmp_path, capsys):
+    from vsaa.cli import main
+
+    assert main(["track-benchmark", str(SUITE), "--quick", "--only", "nmac-headon-straight-wvga",
+                 "--accel-psd-floor", "0", "--out", str(tmp_path / "r"), "-q"]) == 2
+    assert "--accel-psd-floor" in capsys.readouterr().err
+    assert not (tmp_path / "r" / "tracking.md").exists()

@@ -13,7 +13,9 @@ mirrored half too long) and their alpha by 30-55 deg. Fed to the tracker with th
 noise (0.5 px, 3 deg) the filter believed them, was initialised with a wrong heading and then gated
 every later, correct measurement (NIS 30-10 000 on the tune NMAC head-on: a range 100-560 % long to the
 end). :class:`ChainNoise` is the automatic measurements' noise *measured on the tune encounters*
-(:func:`measurement_errors`, :func:`calibrate_noise`; ``python -m evaluation.detection.chain calibrate``);
+(:func:`measurement_errors`, :func:`calibrate_noise`; ``python -m evaluation.detection.chain calibrate``),
+committed as ``chain_noise.json`` beside this module (:func:`load_chain_noise`; ``calibrate --write``
+rewrites it) and read by its users (:func:`calibrated_chain_noise`, the default of :class:`ChainOptions`);
 optionally, spans below :attr:`ChainOptions.min_trusted_span_px` are missed measurements (reason
 ``untrusted_span``) that neither start nor update the track (off by default: no consistent gain on the
 tune encounters).
@@ -22,9 +24,11 @@ tune encounters).
 from __future__ import annotations
 
 import argparse
+import functools
 import json
+import shlex
 import sys
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -32,8 +36,16 @@ import pandas as pd
 
 from .io import best_detections
 
-__all__ = ["ChainNoise", "ChainOptions", "calibrate_noise", "measurement_errors", "measurements_from_detections",
-           "run_chain"]
+__all__ = ["CHAIN_NOISE_FILE", "ChainNoise", "ChainOptions", "calibrate_noise", "calibrated_chain_noise",
+           "load_chain_noise", "measurement_errors", "measurements_from_detections", "run_chain",
+           "write_chain_noise"]
+
+#: The committed calibration of :class:`ChainNoise` (read by :func:`load_chain_noise`, written by
+#: ``python -m evaluation.detection.chain calibrate OUT --write``).
+CHAIN_NOISE_FILE = Path(__file__).resolve().parent / "chain_noise.json"
+
+#: Provenance keys of a noise file, beside its ``noise`` (all optional).
+CHAIN_NOISE_PROVENANCE = ("method", "tune_frames", "measured", "benchmark", "command")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -42,7 +54,10 @@ class ChainNoise:
 
     The defaults were measured on the tune encounters' frames (``sztaki_confirmed`` at its tuned point,
     the 14:10 UTC detections of 2026-12-15: 57 measured frames of the NMAC head-on and the head-on above;
-    ``python -m evaluation.detection.chain calibrate``); nothing of a judge dataset went in.
+    ``python -m evaluation.detection.chain calibrate``); nothing of a judge dataset went in. The calibration
+    its users apply is the committed file :data:`CHAIN_NOISE_FILE` (:meth:`from_file`,
+    :func:`calibrated_chain_noise`), which holds these same values until it is recalibrated
+    (``calibrate OUT --write``).
 
     Parameters
     ----------
@@ -84,6 +99,11 @@ class ChainNoise:
             raise ValueError(f"sigma_alpha_deg: {self.sigma_alpha_deg!r}; expected {len(e) + 1} values > 0 "
                              "(one per span bin)")
 
+    @classmethod
+    def from_file(cls, path=None) -> ChainNoise:
+        """The noise of a calibration file (:func:`load_chain_noise`; None: the committed one)."""
+        return load_chain_noise(path)
+
     def sigma_size_px(self, span_px) -> np.ndarray:
         """(N,) span standard deviation (px) at measured spans ``span_px`` (N,)."""
         s = np.asarray(span_px, dtype=np.float64)
@@ -121,6 +141,126 @@ class ChainNoise:
                 "options": replace(base, sigma_uv_px=self.sigma_uv_px)}
 
 
+def _noise_path(path) -> Path:
+    return CHAIN_NOISE_FILE if path is None else Path(path)
+
+
+def load_chain_noise(path=None) -> ChainNoise:
+    """Read and validate a :class:`ChainNoise` calibration file.
+
+    The file is a JSON object: ``noise`` (every field of :class:`ChainNoise`; the two span-bin fields as
+    lists) beside optional provenance (:data:`CHAIN_NOISE_PROVENANCE`: ``method``, ``tune_frames``,
+    ``measured``, ``benchmark``, ``command``), as written by :func:`write_chain_noise`.
+
+    Parameters
+    ----------
+    path : str or Path or None
+        The file (None: the committed calibration, :data:`CHAIN_NOISE_FILE`).
+
+    Returns
+    -------
+    ChainNoise
+
+    Raises
+    ------
+    ValueError
+        The file is missing or unreadable or not valid JSON (the message names the path); a key is unknown
+        or missing (named, with the allowed ones); a value is not a number (list of numbers) or is rejected
+        by :class:`ChainNoise` itself.
+    """
+    p = _noise_path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as e:
+        raise ValueError(f"path: cannot read the chain noise file {p} ({e.strerror or e})") from e
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ValueError(f"path: {p} is not valid JSON ({e})") from e
+    allowed = ("noise", *CHAIN_NOISE_PROVENANCE)
+    if not isinstance(doc, dict):
+        raise ValueError(f"path: {p} holds a {type(doc).__name__}; expected a JSON object "  # noqa: TRY004
+                         f"with keys {list(allowed)}")
+    for k in doc:
+        if k not in allowed:
+            raise ValueError(f"{p}: unknown key {k!r}; allowed: {list(allowed)}")
+    if "noise" not in doc:
+        raise ValueError(f"{p}: missing key 'noise'; expected an object with {[f.name for f in fields(ChainNoise)]}")
+    noise = doc["noise"]
+    names = [f.name for f in fields(ChainNoise)]
+    if not isinstance(noise, dict):
+        raise ValueError(f"{p}: noise: {noise!r}; expected an object with keys {names}")  # noqa: TRY004
+    for k in noise:
+        if k not in names:
+            raise ValueError(f"{p}: unknown key 'noise.{k}'; allowed: {names}")
+    missing = [k for k in names if k not in noise]
+    if missing:
+        raise ValueError(f"{p}: noise lacks {missing}; expected every one of {names}")
+    isnum = (lambda v: isinstance(v, (int, float)) and not isinstance(v, bool))
+    kw = {}
+    for k in names:
+        v = noise[k]
+        if k in ("alpha_span_edges_px", "sigma_alpha_deg"):
+            if not (isinstance(v, list) and all(isnum(x) for x in v)):
+                raise ValueError(f"{p}: noise.{k}: {v!r}; expected a list of numbers")
+            kw[k] = tuple(float(x) for x in v)
+        else:
+            if not isnum(v):
+                raise ValueError(f"{p}: noise.{k}: {v!r}; expected a number")
+            kw[k] = float(v)
+    tf = doc.get("tune_frames")
+    if tf is not None and not (isinstance(tf, int) and not isinstance(tf, bool) and tf >= 0):
+        raise ValueError(f"{p}: tune_frames: {tf!r}; expected an integer >= 0")
+    for k in ("method", "measured", "benchmark", "command"):
+        if doc.get(k) is not None and not isinstance(doc[k], str):
+            raise ValueError(f"{p}: {k}: {doc[k]!r}; expected a string")
+    try:
+        return ChainNoise(**kw)
+    except ValueError as e:
+        raise ValueError(f"{p}: noise.{e}") from e
+
+
+@functools.lru_cache(maxsize=1)
+def calibrated_chain_noise() -> ChainNoise:
+    """The committed calibration (:data:`CHAIN_NOISE_FILE`), read once per process (cached; a
+    :func:`write_chain_noise` to that file clears the cache)."""
+    return load_chain_noise(None)
+
+
+def write_chain_noise(noise: ChainNoise, path=None, **provenance) -> Path:
+    """Write a :class:`ChainNoise` calibration file atomically (read back by :func:`load_chain_noise`).
+
+    Parameters
+    ----------
+    noise : ChainNoise
+    path : str or Path or None
+        The file (None: the committed calibration, :data:`CHAIN_NOISE_FILE`).
+    **provenance
+        Any of :data:`CHAIN_NOISE_PROVENANCE` (``method``, ``tune_frames``, ``measured``, ``benchmark``,
+        ``command``), written before ``noise``; None values are left out.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    from vsaa.dataset import atomic_write_text
+
+    if not isinstance(noise, ChainNoise):
+        raise TypeError(f"noise: expected ChainNoise, got {type(noise).__name__}")
+    for k in provenance:
+        if k not in CHAIN_NOISE_PROVENANCE:
+            raise ValueError(f"provenance: unknown key {k!r}; allowed: {list(CHAIN_NOISE_PROVENANCE)}")
+    p = _noise_path(path)
+    doc = {k: provenance[k] for k in CHAIN_NOISE_PROVENANCE if provenance.get(k) is not None}
+    doc["noise"] = {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(noise).items()}
+    atomic_write_text(p, json.dumps(doc, indent=1) + "\n")
+    if p.resolve() == CHAIN_NOISE_FILE:
+        calibrated_chain_noise.cache_clear()
+    load_chain_noise(p)   # what was written reads back
+    return p
+
+
 @dataclass(frozen=True, kw_only=True)
 class ChainOptions:
     """Options of :func:`run_chain`.
@@ -130,8 +270,9 @@ class ChainOptions:
     window : evaluation.direction.window.WindowOptions or None
         The wingtip window's options (None: its defaults).
     noise : ChainNoise or None
-        The automatic measurements' noise handed to the tracker; None: the tracker's own defaults (the
-        ground-truth-tips noise, 0.5 px / 3 deg: the chain as it was before 2026-12-15 16:00 UTC).
+        The automatic measurements' noise handed to the tracker (default: the committed calibration,
+        :func:`calibrated_chain_noise`); None: the tracker's own defaults (the ground-truth-tips noise,
+        0.5 px / 3 deg: the chain as it was before 2026-12-15 16:00 UTC).
     min_trusted_span_px : float
         Window spans below this are missed measurements (reason ``untrusted_span``), neither starting nor
         updating the track. Default 0: every span the window accepts (its own limit is 5 px,
@@ -142,7 +283,7 @@ class ChainOptions:
     """
 
     window: object = None
-    noise: ChainNoise | None = field(default_factory=ChainNoise)
+    noise: ChainNoise | None = field(default_factory=calibrated_chain_noise)
     min_trusted_span_px: float = 0.0
 
     def __post_init__(self):
@@ -394,9 +535,13 @@ def _tuned_declarations(out: Path, suite, method: str) -> dict:
 
 
 def main(argv=None) -> int:
-    """``python -m evaluation.detection.chain calibrate OUT [--suite S] [--method M]``: the noise of the
-    automatic measurements measured on the tune encounters of a benchmark folder (JSON on stdout; the
-    per-frame errors of every encounter, judge included for reporting only, to ``OUT/chain_errors.csv``)."""
+    """``python -m evaluation.detection.chain calibrate OUT [--suite S] [--method M] [--write [PATH]]``: the
+    noise of the automatic measurements measured on the tune encounters of a benchmark folder (JSON on
+    stdout; the per-frame errors of every encounter, judge included for reporting only, to
+    ``OUT/chain_errors.csv``). ``--write`` also writes the noise with its provenance to PATH (default: the
+    committed :data:`CHAIN_NOISE_FILE`, which the chain's users read), atomically."""
+    from datetime import UTC, datetime
+
     from .suite import load_suite
 
     ap = argparse.ArgumentParser(prog="python -m evaluation.detection.chain")
@@ -405,6 +550,10 @@ def main(argv=None) -> int:
     c.add_argument("out", type=Path, help="a `vsaa benchmark` --out folder (datasets/, detections/)")
     c.add_argument("--suite", type=Path, default=Path("datasets/suite"))
     c.add_argument("--method", default="sztaki_confirmed")
+    c.add_argument("--write", nargs="?", type=Path, const=CHAIN_NOISE_FILE, default=None, metavar="PATH",
+                   help="also write the measured noise with its provenance to PATH (default: the committed "
+                        "evaluation/detection/chain_noise.json, which the chain and `vsaa track` read)")
+    argv = list(sys.argv[1:] if argv is None else argv)
     a = ap.parse_args(argv)
     decl = _tuned_declarations(a.out, load_suite(a.suite), a.method)
     errs = []
@@ -417,6 +566,13 @@ def main(argv=None) -> int:
     e.to_csv(a.out / "chain_errors.csv", index=False)
     tune = e[e["role"] == "tune"]
     noise = calibrate_noise(tune)
+    if a.write is not None:
+        when = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
+        names = sorted(tune["scenario"].unique())
+        write_chain_noise(noise, a.write, method=a.method, tune_frames=len(tune),
+                          measured=f"{when} calibration, tune encounters only ({', '.join(names)})",
+                          benchmark=str(a.out), command=shlex.join(["python", "-m", "evaluation.detection.chain",
+                                                                    *argv]))
     json.dump({"method": a.method, "tune_frames": len(tune), "noise": asdict(noise)}, sys.stdout, indent=1)
     print()
     return 0

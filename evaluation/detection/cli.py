@@ -29,15 +29,20 @@ def register(subparsers, parents):
         "detect", parents=parents, help="detect the intruder in every frame of a dataset (issue 13)",
         description="Run a detector over the frames of a dataset in order and write one row per candidate: "
                     "frame, candidate_id, u, v, size_px, score, above_horizon (1/0/-1, from the camera "
-                    "attitude), detected (1 = declared at the detector's operating point), span_px (the "
-                    "wingtip-span estimate of the confirmation stage; empty for other detectors). A JSON sidecar "
+                    "attitude), detected (1 = declared at the detector's operating point, one per blob), span_px "
+                    "(the wingtip-span estimate of the confirmation stage; empty for other detectors), merged_into "
+                    "(for a declared duplicate on the same blob: the candidate_id it was merged into; -1 "
+                    "elsewhere). A JSON sidecar "
                     "beside --out records the method, options, attitude source and per-frame status/time.")
     p.add_argument("dataset", metavar="DIR", help="dataset folder (SPEC §5)")
     p.add_argument("--method", required=True, choices=sorted(METHODS),
                    help="baseline (the wingtip extractor's candidate pass), sztaki (edge density, sky blob "
                         "filter, terrain inter-frame), cmo_hmm / cmo_viterbi (CMO + HMM track-before-detect), "
                         "stabilised (ground-stabilised differencing + the HMM bank), <base>_confirmed "
-                        "(clear-sky check + M-of-N persistence over sztaki / stabilised)")
+                        "(clear-sky check + M-of-N persistence over sztaki / stabilised), terrain_change (CMO + "
+                        "HMM above the horizon, change against the median of ground-stabilised old frames below), "
+                        "sense (the fused stage: sztaki_confirmed above the horizon line, terrain_change's change "
+                        "below)")
     p.add_argument("--options", default=None, metavar="JSON",
                    help='method options as a JSON object, e.g. \'{"declare_score": 0.6}\'')
     p.add_argument("--attitude", choices=list(SOURCES), default="groundtruth",
@@ -85,9 +90,10 @@ def run_detect(args) -> int:
     write_detections(table, info, Path(args.out))
     if not args.quiet:
         n_dec = int(table["detected"].sum())
+        n_merged = int((table["merged_into"] >= 0).sum())
         frames_dec = table.loc[table["detected"] == 1, "frame"].nunique()
         print(f"detect {args.method}: {len(info['frames'])} frames, {len(table)} candidates, {n_dec} declared on "
-              f"{frames_dec} frames, median {info['median_ms_per_frame']:.1f} ms/frame -> {args.out}")
+              f"{frames_dec} frames ({n_merged} duplicates merged into them), median {info['median_ms_per_frame']:.1f} ms/frame -> {args.out}")
     return 0
 
 

@@ -1,9 +1,14 @@
 """The detections file (``vsaa detect --out detections.csv``) and running a detector over a dataset.
 
-One row per candidate: ``frame, candidate_id, u, v, size_px, score, above_horizon, detected, span_px``
-(``candidate_id`` 0.. per frame in decreasing score; ``detected`` 1 for the candidates declared at the
-detector's operating point; ``span_px`` the detector's wingtip-span estimate, NaN where it has none, and
-optional on reading; a frame without candidates has no row). A JSON sidecar beside the CSV
+One row per candidate: ``frame, candidate_id, u, v, size_px, score, above_horizon, detected, span_px,
+merged_into`` (``candidate_id`` 0.. per frame in decreasing score; ``detected`` 1 for the candidates
+declared at the detector's operating point, one per blob: declared candidates on one blob, such as the
+two wing halves of a near aircraft, are merged (:mod:`.merge`), the best kept ``detected`` and the others
+kept as rows with ``detected`` 0 and ``merged_into`` the kept one's ``candidate_id``, -1 on every other
+row; ``span_px`` the detector's wingtip-span estimate, NaN where it has none; both optional on reading; a
+frame without candidates has no row). The scoring (:mod:`.metrics`) rebuilds the declarations as the
+detector made them from ``detected`` and ``merged_into`` and merges them itself, so a merged and an
+unmerged file score the same. A JSON sidecar beside the CSV
 records the method, its options, the code version (:func:`code_version`), the attitude source, and per frame the status and processing time.
 """
 
@@ -18,6 +23,7 @@ import numpy as np
 import pandas as pd
 
 from .base import FrameContext
+from .merge import MERGE_PAD_PX, merge_declared
 from .registry import make_detector
 
 log = logging.getLogger("vsaa.detect")
@@ -25,8 +31,10 @@ log = logging.getLogger("vsaa.detect")
 __all__ = ["DETECTION_COLUMNS", "best_detections", "code_fingerprint", "code_version", "detect_dataset", "read_detections", "write_detections"]
 
 DETECTION_COLUMNS = ["frame", "candidate_id", "u", "v", "size_px", "score", "above_horizon", "detected"]
-# written when the detector estimates it (the confirmation stage), NaN otherwise; optional on reading
-OPTIONAL_COLUMNS = ["span_px"]
+# span_px: written when the detector estimates it (the confirmation stage), NaN otherwise; merged_into: the
+# candidate_id of the declaration a declared duplicate was merged into (.merge), -1 elsewhere. Optional on
+# reading (NaN / -1 when absent: a file written before the merge)
+OPTIONAL_COLUMNS = ["span_px", "merged_into"]
 
 
 # scoring, reporting and the command line: their changes do not change a detection
@@ -132,8 +140,10 @@ def detect_dataset(ds, method: str, *, options: dict | None = None, attitude: st
         secs.append(res.seconds)
         for i, c in enumerate(res.candidates):
             rows.append((int(f), i, c.u, c.v, c.size_px, c.score, c.above_horizon, int(c.detected), c.span_px))
-    table = pd.DataFrame(rows, columns=DETECTION_COLUMNS + OPTIONAL_COLUMNS)
+    # one declaration per blob: the other declared members stay as rows, detected 0, merged_into set
+    table = merge_declared(pd.DataFrame(rows, columns=DETECTION_COLUMNS + ["span_px"]), MERGE_PAD_PX)
     info = {"method": method, "options": dataclasses.asdict(det.options), "code_version": code_version(),
+            "merge_pad_px": MERGE_PAD_PX,
             "attitude": attitude,
             "attitude_note": note, "dataset": str(ds.root), "dataset_id": ds.dataset_id,
             "frames": [int(f) for f in frames], "status": status, "seconds": secs,
@@ -171,9 +181,10 @@ def read_detections(path, ds=None) -> pd.DataFrame:
     if missing:
         raise ValueError(f"{path}: missing columns {missing}; a detections file has {DETECTION_COLUMNS}")
     df["detected"] = df["detected"].astype(int).astype(bool)
-    for col in OPTIONAL_COLUMNS:
-        if col not in df.columns:
-            df[col] = np.nan
+    if "span_px" not in df.columns:
+        df["span_px"] = np.nan
+    df["merged_into"] = (pd.to_numeric(df["merged_into"], errors="coerce").fillna(-1).astype(np.int64)
+                         if "merged_into" in df.columns else np.full(len(df), -1, np.int64))
     if ds is not None:
         bad = sorted(set(df["frame"].astype(int)) - {int(f) for f in ds.frames})
         if bad:

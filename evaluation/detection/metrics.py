@@ -40,6 +40,8 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from .merge import MERGE_PAD_PX, declared_members, merge_duplicates
+
 __all__ = [
     "MetricOptions",
     "classify_candidates",
@@ -88,7 +90,7 @@ class MetricOptions:
     alert_range_m: float = 300.0
     max_gap_frames: int = 1
     merge_duplicates: bool = True
-    merge_pad_px: float = 2.0
+    merge_pad_px: float = MERGE_PAD_PX
 
     def __post_init__(self):
         if not 0 <= self.iou_fp <= self.iou_match <= 1:
@@ -251,79 +253,6 @@ def classify_candidates(truth: pd.DataFrame, det: pd.DataFrame, options: MetricO
     return d
 
 
-def merge_duplicates(det: pd.DataFrame, selected=None, pad_px: float = 2.0, *, return_owner: bool = False):
-    """Keep one declaration per object: greedy merging of declared candidates that lie on one blob.
-
-    Per frame, the selected candidates are visited best score first; each one kept removes every
-    later candidate whose centre lies within ``0.5 max(extent_a, extent_b) + pad_px`` of its own, the
-    extent of a candidate being ``max(span_px, size_px)`` (the blob's span estimate where the detector
-    gives one, else its size). So the wing halves and the fuselage of one near aircraft, declared
-    separately, give one declaration (the best); two candidates farther apart than their blobs stay.
-    Greedy merging in score order is threshold-consistent: merging the candidates above a threshold
-    gives the same survivors as merging all candidates and then applying the threshold.
-
-    Parameters
-    ----------
-    det : DataFrame
-        ``frame, u, v, size_px, score`` (``span_px`` optional, NaN where unknown).
-    selected : (N,) bool array_like or None
-        The declared candidates (None: every row).
-    pad_px : float
-        Slack beyond the half extent, pixels (8-connected neighbours and rounding of the centres).
-    return_owner : bool
-        Also return, per row, the position of the kept candidate it was merged into (itself when
-        kept, -1 when not selected).
-
-    Returns
-    -------
-    keep : (N,) ndarray of bool
-        ``selected`` with the merged-away duplicates cleared.
-    owner : (N,) ndarray of int
-        Only with ``return_owner``.
-    """
-    n = len(det)
-    keep = np.ones(n, bool) if selected is None else np.array(selected, dtype=bool, copy=True)
-    if keep.shape != (n,):
-        raise ValueError(f"selected: shape {keep.shape}; expected ({n},)")
-    if not pad_px >= 0:
-        raise ValueError(f"pad_px: {pad_px!r}; expected >= 0")
-    idx = np.nonzero(keep)[0]
-    owner = np.where(keep, np.arange(n), -1)
-
-    def done():
-        return (keep, owner) if return_owner else keep
-
-    if len(idx) < 2:
-        return done()
-    fr = det["frame"].to_numpy()[idx]
-    score = det["score"].to_numpy(float)[idx]
-    order = np.lexsort((-score, fr))
-    idx, fr = idx[order], fr[order]
-    starts = np.flatnonzero(np.r_[True, fr[1:] != fr[:-1]])
-    ends = np.r_[starts[1:], len(fr)]
-    multi = (ends - starts) >= 2
-    if not multi.any():
-        return done()
-    u = det["u"].to_numpy(float)
-    v = det["v"].to_numpy(float)
-    size = det["size_px"].to_numpy(float)
-    span = det["span_px"].to_numpy(float) if "span_px" in det.columns else np.full(n, np.nan)
-    extent = np.fmax(np.nan_to_num(span, nan=0.0), np.nan_to_num(size, nan=0.0))
-    for a, b in zip(starts[multi], ends[multi]):
-        g = idx[a:b]                      # best score first
-        dist = np.hypot(u[g, None] - u[None, g], v[g, None] - v[None, g])
-        reach = 0.5 * np.maximum(extent[g, None], extent[None, g]) + pad_px
-        near = dist <= reach
-        alive = np.ones(len(g), bool)
-        for k in range(len(g)):
-            if alive[k]:
-                absorbed = alive[k + 1:] & near[k, k + 1:]
-                owner[g[k + 1:][absorbed]] = g[k]
-                alive[k + 1:] &= ~near[k, k + 1:]
-        keep[g[~alive]] = False
-    return done()
-
-
 _CLS_RANK = {"fp": 0, "ignore": 1, "match": 2}
 
 
@@ -357,7 +286,9 @@ def select(det: pd.DataFrame, threshold) -> np.ndarray:
     """Boolean mask of the candidates declared at ``threshold`` (see :func:`match_frames`); no merging
     (:func:`declared` merges the duplicates)."""
     if threshold is None:
-        return det["detected"].astype(bool).to_numpy()
+        # the detector's own declarations, as it made them (a merged table's members included: scoring
+        # merges them again, with the same result)
+        return declared_members(det)
     if isinstance(threshold, dict):
         above = det["above_horizon"].to_numpy() == 1
         thr = np.where(above, float(threshold["above"]), float(threshold["below"]))

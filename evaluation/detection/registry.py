@@ -7,6 +7,7 @@ import dataclasses
 from .baseline import BaselineDetector, BaselineOptions
 from .cmo_hmm import CmoHmmDetector, CmoHmmOptions
 from .confirm import ConfirmedDetector, ConfirmOptions
+from .sense import SenseDetector, SenseOptions
 from .stabilised import StabilisedDetector, StabilisedOptions
 from .sztaki import SztakiDetector, SztakiOptions
 from .terrain_change import TerrainChangeDetector, TerrainChangeOptions
@@ -24,6 +25,8 @@ METHODS = {
     # M-of-N persistence over the base's candidates (evaluation/detection/confirm.py)
     "sztaki_confirmed": (ConfirmedDetector, ConfirmOptions),
     "stabilised_confirmed": (ConfirmedDetector, ConfirmOptions),
+    # the fused sensing stage: sztaki_confirmed above the horizon line, terrain_change's change below (.sense)
+    "sense": (SenseDetector, SenseOptions),
 }
 
 

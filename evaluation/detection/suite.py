@@ -46,6 +46,10 @@ class _Scenario(_Model):
     role: str
     tags: list[str] = Field(default_factory=list)
     render: bool = True
+    # This entry's own samples / denoiser, over the suite's [render] (e.g. terrain-backed encounters at
+    # 16 spp, where 2-spp Monte Carlo noise, not the detector, is what limits detection).
+    samples: int | None = Field(None, ge=1, le=8192)
+    denoise: Denoise | None = None
 
 
 class _Evaluation(_Model):
@@ -87,6 +91,8 @@ class SuiteItem:
         False: ``vsaa benchmark`` does not render it (a ground-truth-only scenario, or one left out of the
         render budget); it is scored when its dataset is already in ``DIR/datasets``, else listed as
         not measured.
+    render_overrides : dict
+        This entry's own ``samples`` / ``denoise`` (over the suite's ``[render]``); empty when it has none.
     """
 
     name: str
@@ -98,6 +104,7 @@ class SuiteItem:
     detections: dict = field(default_factory=dict)
     suite_name: str = ""
     render: bool = True
+    render_overrides: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -115,10 +122,11 @@ class Suite:
 
         ``[scene]`` moves every scenario into one world (e.g. ``terrain = "flightgear"``, ``location``):
         the flight geometry stays as written, so ground-truth-only users (``vsaa track-benchmark``) see
-        the same encounter. A location given by the suite replaces the scenario's own one."""
+        the same encounter. A location given by the suite replaces the scenario's own one. An entry's own
+        ``samples`` / ``denoise`` win over the suite's ``[render]``."""
         from vsaa.scenario import load_scenario
         sc = load_scenario(item.scenario_path)
-        r = self.render
+        r = {**self.render, **item.render_overrides}
         over = {}
         if r.get("samples") or r.get("denoise"):
             over["render"] = {k: r[k] for k in ("samples", "denoise") if r.get(k)}
@@ -176,7 +184,9 @@ def load_suite(path) -> Suite:
             raise ValueError(f"{p}: scenario[{i}] ({sc.file}): name {scen.name!r} is used twice; names must "
                              "be unique (they name the dataset folders)")
         names.add(scen.name)
-        items.append(SuiteItem(scen.name, sc.role, scen.kind, tuple(sc.tags), f, suite_name=s.name, render=sc.render))
+        own = {k: v for k, v in (("samples", sc.samples), ("denoise", sc.denoise)) if v is not None}
+        items.append(SuiteItem(scen.name, sc.role, scen.kind, tuple(sc.tags), f, suite_name=s.name,
+                               render=sc.render, render_overrides=own))
     for e in s.evaluation:
         bad = [r for r in e.roles if r not in ROLES]
         if bad:

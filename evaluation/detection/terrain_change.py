@@ -327,15 +327,49 @@ class TerrainChangeDetector(CmoHmmDetector):
             return None
         return terrain_change_z(gray, np.stack(olds), valid, o)
 
-    def _detect(self, gray, ctx: FrameContext):
+    def terrain_candidates(self, gray, ctx: FrameContext):
+        """The below-horizon half alone: the frame joins the history, its change ``z`` is scored
+        (:meth:`change_z`, kept as ``last_z``) and its local maxima are the candidates.
+
+        A fused stage (:mod:`.sense`) calls this without the CMO bank above the horizon. Call it once per
+        frame, in order (it keeps the history).
+
+        Parameters
+        ----------
+        gray : (H, W) float32 ndarray
+            The frame's grey, 0-255.
+        ctx : FrameContext
+
+        Returns
+        -------
+        (reason, candidates): ``"warming_up"`` while fewer than ``min_lags`` old frames exist, ``"no_attitude"``
+        without K and attitude (no horizon, no ground warp: no candidates), else ``"ok"``; the candidates
+        below the horizon line (``above_horizon`` left 0: :meth:`Detector.detect` sets it).
+        """
         o = self.options
-        reason, cands = super()._detect(gray, ctx)
-        z = self.change_z(gray, ctx) if ctx.K is not None and ctx.R_cam_from_world is not None else None
+        has_att = ctx.K is not None and ctx.R_cam_from_world is not None
+        z = self.change_z(gray, ctx) if has_att else None
         self._history.append((np.asarray(gray, np.float32),
                               None if ctx.R_cam_from_world is None else np.asarray(ctx.R_cam_from_world, float),
                               None if ctx.t_cam_from_world is None else np.asarray(ctx.t_cam_from_world, float)))
         self.last_z = z
-        if ctx.K is None or ctx.R_cam_from_world is None:
+        if not has_att:
+            return "no_attitude", []
+        if z is None:
+            n_back = len(self._history) - 1   # old frames there were for this one
+            warming = sum(k <= n_back for k in o.lags) < o.min_lags
+            return ("warming_up" if warming else "ok"), []
+        vs, us = local_maxima(z, float(o.candidate_z), radius_px=4, max_count=int(o.max_terrain_candidates))
+        if not len(vs):
+            return "ok", []
+        sizes = residual_sizes(gray, vs, us)
+        return "ok", [Candidate(u=float(u), v=float(v), size_px=float(sz), score=float(z[v, u]),
+                                detected=bool(z[v, u] >= o.declare_z)) for v, u, sz in zip(vs, us, sizes)]
+
+    def _detect(self, gray, ctx: FrameContext):
+        reason, cands = super()._detect(gray, ctx)
+        why, below = self.terrain_candidates(gray, ctx)
+        if why == "no_attitude":
             return reason, cands
         line = horizon_line(ctx.K, ctx.R_cam_from_world)
         if cands:
@@ -344,13 +378,6 @@ class TerrainChangeDetector(CmoHmmDetector):
             uv = np.array([[c.u, c.v] for c in cands])
             side = horizon_side(uv, line, np.array([0.5 * c.size_px + 1.0 for c in cands]))
             cands = [c for c, s in zip(cands, side) if s == 1]
-        if z is None:
-            n_back = len(self._history) - 1   # old frames there were for this one
-            warming = sum(k <= n_back for k in o.lags) < o.min_lags
-            return ("warming_up" if reason == "ok" and warming else reason), cands
-        vs, us = local_maxima(z, float(o.candidate_z), radius_px=4, max_count=int(o.max_terrain_candidates))
-        if len(vs):
-            sizes = residual_sizes(gray, vs, us)
-            cands = cands + [Candidate(u=float(u), v=float(v), size_px=float(sz), score=float(z[v, u]),
-                                       detected=bool(z[v, u] >= o.declare_z)) for v, u, sz in zip(vs, us, sizes)]
-        return reason, cands
+        if why == "warming_up" and reason == "ok":
+            reason = "warming_up"
+        return reason, cands + below

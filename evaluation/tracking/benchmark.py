@@ -29,7 +29,8 @@ from .encounters import (
 
 log = logging.getLogger("vsaa.track")
 
-__all__ = ["BOOKLET", "GOALS", "apply_thresholds", "run_track_benchmark", "tune_thresholds", "wing_vs_plain"]
+__all__ = ["BOOKLET", "GOALS", "apply_thresholds", "check_accel_psd_floors", "run_track_benchmark",
+           "tune_thresholds", "wing_vs_plain"]
 
 BOOKLET = {
     "ekf": "an EKF in order to predict the relative 3D position of the intruder [from] the subtended angle and "
@@ -274,10 +275,10 @@ def write_report(out: Path, enc, bins, conf, goals, wing, tuning, notes, opts, s
                                               "median_lead_s"]]) if len(tuning) else "(no tune encounters)\n", "",
              "Filter settings chosen on the tune encounters: measurement-noise scale (the rounding sigmas' factor) "
              f"{opts.noise_scale:g}, wingspan model '{opts.wingspan_model}', size noise model "
-             f"'{opts.size_noise_model}'"
+             f"'{opts.size_noise_model}', process-noise floor {opts.accel_psd_floor:g} m^2/s^3"
              + (" (candidates and their ANEES in `tuning_noise_scale.csv`)." if noise_tuned else
-                " (fixed; rerun with `--noise-scales` / `--wingspan-models` / `--size-noise-models` to choose "
-                "them)."), "",
+                " (fixed; rerun with `--noise-scales` / `--wingspan-models` / `--size-noise-models` / "
+                "`--accel-psd-floor` to choose them)."), "",
              ("ANEES is over the 6 position and velocity states (the marginal covariance, which carries the "
               "wingspan's share of the range uncertainty), against the two-sided 95 % chi-square band of 6 x runs "
               "dof per step, averaged over steps. `anees` runs every seed from the deployed prior (wingspan "
@@ -321,14 +322,35 @@ def _consistency_rows(tasks, results) -> list[dict]:
     for (e, o, _, _), (st, ru, _) in zip(tasks, results):
         for r in encounter_table(st, ru, o).itertuples():
             rows.append({"noise_scale": float(o.noise_scale), "wingspan_model": o.wingspan_model,
-                         "size_noise_model": o.size_noise_model, "prior_draw": o.prior_draw, "encounter": e.name, "role": e.role, "source": r.source,
+                         "size_noise_model": o.size_noise_model, "accel_psd_floor": float(o.accel_psd_floor),
+                         "prior_draw": o.prior_draw, "encounter": e.name, "role": e.role, "source": r.source,
                          "anees": r.anees, "anees_lo95": r.anees_lo95, "anees_hi95": r.anees_hi95,
                          "anees_inside95": r.anees_inside95, "anis": r.anis})
     return rows
 
 
+def check_accel_psd_floors(floors, name: str = "accel_psd_floors") -> list[float]:
+    """Candidate process-noise floors (m^2/s^3) as floats; ``ValueError`` naming ``name`` unless every one is a
+    finite number > 0 (a zero floor leaves a noise-free intruder without process noise, which the filter
+    rejects)."""
+    vals = list(floors)
+    if not vals:
+        raise ValueError(f"{name}: no candidate given; expected one or more finite numbers > 0 (m^2/s^3)")
+    out = []
+    for v in vals:
+        try:
+            f = float(v)
+        except (TypeError, ValueError):
+            f = float("nan")
+        if not (np.isfinite(f) and f > 0):
+            raise ValueError(f"{name}: {v!r} is not allowed; expected finite numbers > 0 (m^2/s^3, the filter's "
+                             "white-acceleration PSD floor)")
+        out.append(f)
+    return out
+
+
 def tune_noise_scale(entries, opts: EncounterEvalOptions, scales, fanout=None, *, wingspan_models=None,
-                     size_noise_models=None, prior_draw: str | None = None) -> pd.DataFrame:
+                     size_noise_models=None, accel_psd_floors=None, prior_draw: str | None = None) -> pd.DataFrame:
     """ANEES of the ground-truth tips sources on the tune encounters for each candidate filter setting.
 
     Parameters
@@ -343,6 +365,9 @@ def tune_noise_scale(entries, opts: EncounterEvalOptions, scales, fanout=None, *
         Candidate ``wingspan_model`` values (None: ``opts.wingspan_model`` only).
     size_noise_models : sequence of str or None
         Candidate ``size_noise_model`` values (None: ``opts.size_noise_model`` only).
+    accel_psd_floors : sequence of float or None
+        Candidate ``accel_psd_floor`` values (m^2/s^3, each finite and > 0; None: ``opts.accel_psd_floor``
+        only): the floor of the filter's white-acceleration PSD under the scenario's own intruder noise.
     prior_draw : {'fixed', 'random'} or None
         The consistency test the candidates are scored by (None: ``opts.prior_draw``); the benchmark uses
         'random', the textbook Monte Carlo test (see ``EncounterEvalOptions.prior_draw``).
@@ -359,17 +384,19 @@ def tune_noise_scale(entries, opts: EncounterEvalOptions, scales, fanout=None, *
     tune = [e for e in entries if e.role == "tune"]
     models = list(wingspan_models or [opts.wingspan_model])
     size_models = list(size_noise_models or [opts.size_noise_model])
+    floors = (check_accel_psd_floors(accel_psd_floors) if accel_psd_floors is not None
+              else [float(opts.accel_psd_floor)])
     draw = prior_draw or opts.prior_draw
     srcs = tuple(s for s in ("gt_tips", "gt_tips_wing") if s in opts.sources) or ("gt_tips",)
     # ANEES only: a few risk samples (p(NMAC) is not scored here)
-    tasks = [(e, replace(opts, noise_scale=float(sc), wingspan_model=m, size_noise_model=sm, prior_draw=draw,
-                         sources=srcs, risk_samples=10), None, None)
-             for sc in scales for m in models for sm in size_models for e in tune]
+    tasks = [(e, replace(opts, noise_scale=float(sc), wingspan_model=m, size_noise_model=sm, accel_psd_floor=fl,
+                         prior_draw=draw, sources=srcs, risk_samples=10), None, None)
+             for sc in scales for m in models for sm in size_models for fl in floors for e in tune]
     results = run_tasks(_evaluate_task, tasks, fanout or FanoutOptions(progress=False), desc="filter settings",
                         unit="encounter")
     df = pd.DataFrame(_consistency_rows(tasks, results))
     if len(df):
-        key = ["noise_scale", "wingspan_model", "size_noise_model"]
+        key = ["noise_scale", "wingspan_model", "size_noise_model", "accel_psd_floor"]
         score = df.assign(d=np.abs(np.log(df.anees / 6.0))).groupby(key)["d"].mean()
         df["score_mean_abs_log_anees_over_6"] = [score[k] for k in zip(*(df[c] for c in key))]
         best = score.idxmin()
@@ -391,14 +418,15 @@ def random_prior_consistency(entries, opts: EncounterEvalOptions, fanout=None, r
         return pd.DataFrame()
     old = pd.DataFrame() if reuse is None or not len(reuse) else reuse[
         (reuse.noise_scale == opts.noise_scale) & (reuse.wingspan_model == opts.wingspan_model)
-        & (reuse.size_noise_model == opts.size_noise_model) & (reuse.prior_draw == "random") & reuse.source.isin(srcs)]
+        & (reuse.size_noise_model == opts.size_noise_model) & (reuse.prior_draw == "random") & reuse.source.isin(srcs)
+        & (reuse.get("accel_psd_floor", opts.accel_psd_floor) == opts.accel_psd_floor)]
     done = set(old.encounter) if len(old) else set()
     tasks = [(e, replace(opts, prior_draw="random", sources=srcs, risk_samples=10), None, None)
              for e in entries if e.name not in done]
     results = run_tasks(_evaluate_task, tasks, fanout or FanoutOptions(progress=False), desc="random-prior ANEES",
                         unit="encounter") if tasks else []
     new = pd.DataFrame(_consistency_rows(tasks, results))
-    keep = ["noise_scale", "wingspan_model", "size_noise_model", "prior_draw", "encounter", "role", "source", "anees", "anees_lo95",
+    keep = ["noise_scale", "wingspan_model", "size_noise_model", "accel_psd_floor", "prior_draw", "encounter", "role", "source", "anees", "anees_lo95",
             "anees_hi95", "anees_inside95", "anis"]
     parts = [d[keep] for d in (old, new) if len(d)]
     return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
@@ -406,7 +434,7 @@ def random_prior_consistency(entries, opts: EncounterEvalOptions, fanout=None, r
 
 def run_track_benchmark(suite, out, opts: EncounterEvalOptions | None = None, *, bench_dir=None,
                         only=None, noise_scales=None, command: str = "vsaa track-benchmark",
-                        fanout=None, wingspan_models=None, size_noise_models=None,
+                        fanout=None, wingspan_models=None, size_noise_models=None, accel_psd_floors=None,
                         random_prior: bool = True) -> tuple[list[Path], pd.DataFrame]:
     """Evaluate every encounter of ``suite`` and write the report into ``out``.
 
@@ -431,6 +459,9 @@ def run_track_benchmark(suite, out, opts: EncounterEvalOptions | None = None, *,
         encounters; None keeps ``opts.wingspan_model``.
     size_noise_models : list of str or None
         Candidate ``size_noise_model`` values ('relative', 'attitude'), chosen likewise.
+    accel_psd_floors : list of float or None
+        Candidate ``accel_psd_floor`` values (m^2/s^3, finite and > 0), chosen likewise; None keeps
+        ``opts.accel_psd_floor``.
     random_prior : bool
         Also run the textbook Monte Carlo consistency test (each run's prior drawn around the truth,
         :func:`random_prior_consistency`; default True): its ANEES is reported beside the deployed prior's
@@ -451,15 +482,18 @@ def run_track_benchmark(suite, out, opts: EncounterEvalOptions | None = None, *,
         if unknown:
             raise ValueError(f"--only: {unknown} are not encounters of the suite; known: {[e.name for e in entries]}")
         entries = [e for e in entries if e.name in only]
+    if accel_psd_floors is not None:
+        accel_psd_floors = check_accel_psd_floors(accel_psd_floors, "accel_psd_floors (--accel-psd-floor)")
     noise_tab = pd.DataFrame()
-    if noise_scales or wingspan_models or size_noise_models:
+    if noise_scales or wingspan_models or size_noise_models or accel_psd_floors:
         noise_tab = tune_noise_scale(entries, opts, noise_scales or [opts.noise_scale], fanout,
                                      wingspan_models=wingspan_models, size_noise_models=size_noise_models,
+                                     accel_psd_floors=accel_psd_floors,
                                      prior_draw="random" if random_prior else opts.prior_draw)
         if len(noise_tab):
             pick = noise_tab[noise_tab.chosen].iloc[0]
             opts = replace(opts, noise_scale=float(pick.noise_scale), wingspan_model=str(pick.wingspan_model),
-                           size_noise_model=str(pick.size_noise_model))
+                           size_noise_model=str(pick.size_noise_model), accel_psd_floor=float(pick.accel_psd_floor))
         atomic_write_text(out / "tuning_noise_scale.csv", noise_tab.to_csv(index=False))
     from vsaa.fanout import FanoutOptions, run_tasks
 

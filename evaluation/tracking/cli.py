@@ -121,6 +121,10 @@ def register(subparsers, parents):
                    help="candidate size-noise models, chosen likewise: 'relative' (a flat 2 %% of the span) and/or "
                         "'attitude' (the span's first-order change under the intruder's roll / yaw jitter at the "
                         "tracked geometry). Default: relative only")
+    p.add_argument("--accel-psd-floor", nargs="+", type=float, default=None, metavar="Q",
+                   help="candidate floors of the filter's white-acceleration PSD (m^2/s^3, > 0; under it the "
+                        "scenario's own intruder noise), chosen likewise on the tune encounters. Default: the "
+                        "built-in 0.0025 (chosen so on 2026-12-23)")
     p.add_argument("--no-random-prior", action="store_true",
                    help="skip the textbook Monte Carlo consistency test (each run's prior wingspan and intruder "
                         "velocity drawn around the truth); default: run it, report its ANEES beside the deployed "
@@ -247,9 +251,10 @@ def run(args) -> int:
     measurement_noise = None
     if getattr(args, "detections", None):
         # automatic tips are far noisier than ground-truth ones: the tune-measured noise of the chain
-        # (evaluation/detection/README.md) keeps the filter from gating out every later, correct frame
-        from evaluation.detection.chain import ChainNoise
-        kw = ChainNoise().tracker_kwargs(meas.z[:, 2], topt)
+        # (evaluation/detection/README.md) keeps the filter from gating out every later, correct frame;
+        # the committed calibration, evaluation/detection/chain_noise.json
+        from evaluation.detection.chain import calibrated_chain_noise
+        kw = calibrated_chain_noise().tracker_kwargs(meas.z[:, 2], topt)
         topt, sigma_size = kw["options"], kw["sigma_size_px"]
         if need_alpha:
             alpha_sigma = (kw["alpha_sigma_rad"] if alpha_sigma is None
@@ -365,6 +370,8 @@ def run_track_benchmark(args) -> int:
         cmd += " --wingspan-models " + " ".join(args.wingspan_models)
     if args.size_noise_models:
         cmd += " --size-noise-models " + " ".join(args.size_noise_models)
+    if args.accel_psd_floor:
+        cmd += " --accel-psd-floor " + " ".join(f"{x:g}" for x in args.accel_psd_floor)
     if args.no_random_prior:
         cmd += " --no-random-prior"
     if args.no_aspect_noise:
@@ -376,7 +383,7 @@ def run_track_benchmark(args) -> int:
     files, conf = _run(args.suite, out, opts, bench_dir=args.bench_dir, only=args.only,
                        noise_scales=args.noise_scales, command=cmd, fanout=fan,
                        wingspan_models=args.wingspan_models, size_noise_models=args.size_noise_models,
-                       random_prior=not args.no_random_prior)
+                       accel_psd_floors=args.accel_psd_floor, random_prior=not args.no_random_prior)
     if not getattr(args, "quiet", False):
         for f in files:
             print(f)

@@ -97,7 +97,8 @@ class EncounterEvalOptions:
         The filter's white-noise acceleration PSD; None = the scenario's intruder noise
         (``accel_noise_mps2^2 / 100 Hz``) with a floor of ``accel_psd_floor``.
     accel_psd_floor : float
-        Default 0.01 m^2/s^3.
+        Default 0.0025 m^2/s^3: the floor chosen on the suite's tune encounters by `vsaa track-benchmark
+        --accel-psd-floor 0.0025 0.005 0.01` (2026-12-23; 0.01 before, evaluation/tracking/README.md).
     attitude_sigma_deg : float
         Intruder roll/yaw jitter assumed by alpha's noise model (default 1 deg; the suite's wind jitter).
     alpha_inflation : float
@@ -208,7 +209,7 @@ class EncounterEvalOptions:
     extend_to_cpa: bool = True
     stop_before_cpa_s: float = 1.0
     accel_psd_m2ps3: float | None = None
-    accel_psd_floor: float = 0.01
+    accel_psd_floor: float = 0.0025
     attitude_sigma_deg: float = 1.0
     alpha_inflation: float = 1.5
     size_sigma_rel: float = 0.02

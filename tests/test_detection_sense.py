@@ -1,0 +1,130 @@
+"""sense: the fused sensing stage, sztaki_confirmed above the horizon line, terrain_change's change below."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from evaluation.detection.base import FrameContext
+from evaluation.detection.merge import declared_members
+from evaluation.detection.registry import METHODS, make_detector
+from evaluation.detection.sense import SenseDetector, SenseOptions
+from evaluation.detection.terrain_change import TerrainChangeOptions
+
+FIXTURES = Path(__file__).parent / "fixtures"
+
+from test_detection_terrain_change import _sequence
+
+
+def _run(det, frames, ctxs):
+    det.reset()
+    return [det.detect(f, c) for f, c in zip(frames, ctxs)]
+
+
+def _dataset_run(method, ds, **options):
+    from evaluation.detection.io import detect_dataset
+
+    table, info = detect_dataset(ds, method, options=options or None, progress=False)
+    return table, info
+
+
+def test_registered_and_options_validated():
+    assert "sense" in METHODS
+    det = make_detector("sense")
+    assert isinstance(det, SenseDetector) and det.name == "sense"
+    for bad, match in (({"sky": {"window": 3}}, "sky: unknown keys"), ({"terrain": {"lag_frames": 2}}, "terrain"),
+                       ({"sky": {"base": "stabilised"}}, "base"), ({"terrain_declare": 0.0}, "terrain_declare"),
+                       ({"sky_declare": float("nan")}, "sky_declare"), ({"sky": [1]}, "sky")):
+        with pytest.raises(ValueError, match=match):
+            SenseOptions(**bad)
+    with pytest.raises(ValueError, match="unknown keys"):
+        make_detector("sense", declare_z=3.0)
+    with pytest.raises(ValueError, match="min_lags"):         # the parts' own validation
+        make_detector("sense", terrain={"min_lags": 9})
+    with pytest.raises(TypeError):
+        SenseDetector(object())
+
+
+def test_below_the_horizon_it_is_terrain_change_in_units_of_its_operating_point():
+    """On the synthetic textured ground (a target moving against it): the fused stage's below-horizon
+    candidates are terrain_change's, each score divided by terrain_declare; declared from 1 up; the target
+    found on every frame with a full background and nothing else declared below the line."""
+    frames, ctxs, truth = _sequence(target=True)
+    tdec = TerrainChangeOptions().declare_z      # terrain_change's own operating point on this sequence
+    fused = _run(make_detector("sense", terrain_declare=tdec), frames, ctxs)
+    tc = _run(make_detector("terrain_change"), frames, ctxs)
+    assert [r.reason for r in fused[:3]] == ["warming_up"] * 3 and all(r.ok for r in fused)
+    hits = 0
+    for rf, rt, (u, v) in zip(fused[6:], tc[6:], truth[6:]):
+        # below the line (-1) both lists are the terrain change's alone (on the line, 0, the fused stage also
+        # keeps the sky part's candidates)
+        fb = sorted((c.u, c.v, round(c.score * tdec, 4)) for c in rf.candidates if c.above_horizon == -1)
+        tb = sorted((c.u, c.v, round(c.score, 4)) for c in rt.candidates if c.above_horizon == -1)
+        assert fb == tb and len(fb)
+        assert all(c.detected == (c.score >= 1.0) for c in rf.candidates)
+        dec = [c for c in rf.declared if c.above_horizon != 1]
+        assert all(np.hypot(c.u - u, c.v - v) < 6 for c in dec), (rf.frame, dec)
+        hits += any(np.hypot(c.u - u, c.v - v) < 6 for c in dec)
+    assert hits == len(frames) - 6
+    # without a target nothing is declared below the line
+    frames0, ctxs0, _ = _sequence(target=False, seed=5)
+    res0 = _run(make_detector("sense", terrain_declare=tdec), frames0, ctxs0)
+    assert not [c for r in res0 for c in r.declared if c.above_horizon != 1]
+
+
+@pytest.mark.skipif(not (FIXTURES / "encounter" / "metadata.json").is_file(), reason="encounter fixture missing")
+def test_above_the_horizon_it_is_sztaki_confirmed_and_declares_the_encounter_fixtures_intruder():
+    """The tiny FlightGear encounter (the Cessna above the horizon line, 38-52 px of span): the fused
+    stage's candidates on or above the line are sztaki_confirmed's, scores divided by sky_declare
+    (line_declare on the line), and the intruder of the last frame is declared."""
+    import cv2
+
+    from vsaa.dataset import Dataset
+
+    ds = Dataset.open(FIXTURES / "encounter")
+    sky_dec, line_dec = 2.0, 7.0
+    fused, _ = _dataset_run("sense", ds, sky_declare=sky_dec, line_declare=line_dec)
+    conf, _ = _dataset_run("sztaki_confirmed", ds)
+    conf = conf[conf["above_horizon"] >= 0].copy()
+    conf["score"] = conf["score"] / np.where(conf["above_horizon"] == 1, sky_dec, line_dec)
+    fused_sky = fused[fused["above_horizon"] >= 0]
+    key = ["frame", "u", "v", "size_px", "above_horizon"]
+    a = fused_sky.sort_values(key)[key + ["score"]].to_numpy(float)
+    b = conf.sort_values(key)[key + ["score"]].to_numpy(float)
+    assert a.shape == b.shape and len(a) > 0
+    np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
+    # declared from 1 up (the file keeps one declaration per blob: the merged members count as declared)
+    assert (declared_members(fused) == (fused["score"] >= 1.0)).all()
+    last = int(ds.frames[-1])
+    m = cv2.imread(str(ds.root / "masks" / f"{last:06d}.png"), cv2.IMREAD_UNCHANGED)
+    vs, us = np.nonzero(m)
+    d = fused[(fused["frame"] == last) & fused["detected"]]
+    on = d[(d["u"] >= us.min() - 2) & (d["u"] <= us.max() + 2) & (d["v"] >= vs.min() - 2) & (d["v"] <= vs.max() + 2)]
+    assert len(on), "the intruder of the last frame should be declared"
+
+
+@pytest.mark.skipif(not (FIXTURES / "flyover" / "metadata.json").is_file(), reason="flyover fixture missing")
+def test_real_flightgear_flyover_nothing_declared_below_the_line():
+    from vsaa.dataset import Dataset
+
+    ds = Dataset.open(FIXTURES / "flyover")
+    # four frames 0.5 s apart: the background is the median of the three before the last frame
+    table, info = _dataset_run("sense", ds, terrain={"lags": (1, 2, 3)})
+    assert info["status"][0] == "warming_up" and info["status"][-1] == "ok"
+    below = table[(table["above_horizon"] != 1) & (table["frame"] == ds.frames[-1])]
+    assert len(below) > 0                       # the change is scored there
+    assert not below["detected"].any()
+    # no sztaki (inter-frame) candidate below the line survives: every below-line candidate is the terrain part's
+    assert (table["above_horizon"] >= -1).all()
+
+
+def test_without_attitude_it_is_the_sky_part_alone():
+    frames, _, _ = _sequence(n=5)
+    res = _run(make_detector("sense"), frames, [FrameContext(frame=k) for k in range(5)])
+    ref = _run(make_detector("sztaki_confirmed"), frames, [FrameContext(frame=k) for k in range(5)])
+    assert all(r.ok for r in res)
+    for r, q in zip(res, ref):
+        assert all(c.above_horizon == 0 for c in r.candidates)
+        assert sorted((c.u, c.v) for c in r.candidates) == sorted((c.u, c.v) for c in q.candidates)
+        np.testing.assert_allclose(sorted(c.score for c in r.candidates),
+                                   sorted(c.score / SenseOptions().line_declare for c in q.candidates))
