@@ -29,6 +29,8 @@ from vsaa.dataset import (
     write_metadata,
 )
 
+from .reproduce import cpu_signature, tables_equivalent
+
 __all__ = [
     "MANIFEST",
     "all_frames_done",
@@ -208,8 +210,8 @@ def check_dataset_identity(out: Path, resolved_scenario: dict, renderer: dict, g
                          f"{MANIFEST} says which scenario they are of; {hint}")
     gt = out / "groundtruth.csv"
     if gt.exists():
-        try:
-            same = gt.read_text(encoding="utf-8") == groundtruth_text
+        try:  # written on another CPU family it differs in the last bits only (render/reproduce.py)
+            same = tables_equivalent(gt.read_text(encoding="utf-8"), groundtruth_text)[0]
         except (OSError, UnicodeDecodeError):
             same = False
         if not same:
@@ -223,25 +225,30 @@ def groundtruth_text(plan) -> str:
 
 
 def write_static_files(out: Path, plan) -> None:
-    """groundtruth.csv (and .parquet if pyarrow exists) and targets.csv, from the float64 plan."""
+    """groundtruth.csv (and .parquet if pyarrow exists) and targets.csv, from the float64 plan.
+
+    A table already there that equals the plan's up to the last bits (written by the same scenario on
+    another CPU family, :func:`render.reproduce.tables_equivalent`) is kept, so that resuming or reusing a
+    dataset made elsewhere leaves its checksummed files as they are.
+    """
     out.mkdir(parents=True, exist_ok=True)
-    gt = plan.groundtruth
-    text = _csv_text(gt)
-    p = out / "groundtruth.csv"
-    if not p.is_file() or p.read_text() != text:
-        atomic_write_text(p, text)
+    _write_table(out / "groundtruth.csv", _csv_text(plan.groundtruth))
     if plan.targets_px is not None:
         tp = plan.targets_px.copy()
         tp["frame"] = tp["frame"].astype(int)
         tp["target_id"] = tp["target_id"].astype(int)
-        t2 = _csv_text(tp[["frame", "target_id", "u", "v"]])
-        p = out / "targets.csv"
-        if not p.is_file() or p.read_text() != t2:
-            atomic_write_text(p, t2)
-        t3 = _csv_text(plan.targets)
-        p = out / "targets_world.csv"
-        if not p.is_file() or p.read_text() != t3:
-            atomic_write_text(p, t3)
+        _write_table(out / "targets.csv", _csv_text(tp[["frame", "target_id", "u", "v"]]))
+        _write_table(out / "targets_world.csv", _csv_text(plan.targets))
+
+
+def _write_table(p: Path, text: str) -> None:
+    if p.is_file():
+        try:
+            if tables_equivalent(p.read_text(encoding="utf-8"), text)[0]:
+                return
+        except (OSError, UnicodeDecodeError):
+            pass
+    atomic_write_text(p, text)
 
 
 def frame_done(out: Path, frame: int) -> bool:
@@ -319,7 +326,7 @@ def _versions() -> dict:
 
     v = {"vsaa": getattr(vsaa, "__version__", "?"), "python": sys.version.split()[0],
          "numpy": np.__version__, "opencv": cv2.__version__, "pandas": pd.__version__,
-         "platform": platform.platform()}
+         "platform": platform.platform(), "cpu": cpu_signature()}
     try:
         from importlib.metadata import version
 

@@ -68,6 +68,17 @@ def test_calibrate_noise_recovers_the_errors():
         calibrate_noise(e.drop(columns="du_px"))
     with pytest.raises(ValueError, match="rel_from_px"):
         calibrate_noise(e[e["span_meas_px"] > 40])
+    # a bin with too few frames (here 3 between 12 and 32 px) takes the sigma of the bin below it
+    sparse = pd.concat([e[e.span_meas_px < 12], e[(e.span_meas_px >= 12) & (e.span_meas_px < 32)].head(3),
+                        e[e.span_meas_px >= 32]])
+    n2 = calibrate_noise(sparse, rel_from_px=24.0, alpha_span_edges_px=(12.0, 32.0))
+    assert n2.sigma_alpha_deg[1] == n2.sigma_alpha_deg[0] == pytest.approx(40.0, rel=0.1)
+    assert n2.sigma_alpha_deg[2] == pytest.approx(5.0, rel=0.1)
+    few_large = pd.concat([e[e.span_meas_px < 24], e[e.span_meas_px >= 24].head(2)])
+    assert calibrate_noise(few_large, alpha_span_edges_px=(12.0, 32.0)).sigma_size_rel == pytest.approx(
+        calibrate_noise(few_large, alpha_span_edges_px=(12.0, 32.0)).sigma_size_floor_px / 24.0, abs=1e-3)
+    with pytest.raises(ValueError, match="span bin 0"):
+        calibrate_noise(e[e.span_meas_px >= 12], alpha_span_edges_px=(12.0, 32.0))
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -142,11 +153,11 @@ def test_committed_noise_file_is_todays_calibration():
 
     assert CHAIN_NOISE_FILE.name == "chain_noise.json" and CHAIN_NOISE_FILE.is_file()
     assert load_chain_noise() == ChainNoise() == ChainNoise.from_file() == calibrated_chain_noise()
-    assert ChainNoise() == ChainNoise(sigma_size_floor_px=3.88, sigma_size_rel=0.02, rel_from_px=24.0,
+    assert ChainNoise() == ChainNoise(sigma_size_floor_px=2.45, sigma_size_rel=0.102, rel_from_px=24.0,
                                       sigma_uv_px=1.25, alpha_span_edges_px=(12.0, 24.0, 32.0),
-                                      sigma_alpha_deg=(47.7, 33.9, 33.1, 4.4))
+                                      sigma_alpha_deg=(39.6, 17.7, 17.7, 17.7))
     doc = json.loads(CHAIN_NOISE_FILE.read_text(encoding="utf-8"))
-    assert doc["method"] == "sztaki_confirmed" and doc["tune_frames"] == 57
+    assert doc["method"] == "sense" and doc["tune_frames"] == 47
     assert "tune encounters only" in doc["measured"] and "calibrate" in doc["command"]
     assert ChainOptions().noise == ChainNoise()   # the chain's default is the file's
     # chain.py scores and reports only: the file and the module stay out of the detections' code version

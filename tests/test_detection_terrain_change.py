@@ -29,7 +29,7 @@ def _camera(pitch_down_deg, north_m, down_m=-300.0):
     return R, -R @ np.array([north_m, 0.0, down_m])
 
 
-def _sequence(n=10, target=True, seed=3, noise=12.0, W=320, H=240):
+def _sequence(n=10, target=True, seed=3, noise=12.0, W=320, H=240, pitch_deg=12.0):
     """A textured level ground seen from 300 m while flying north at 40 m/s (4 Hz): each frame is the
     first frame's ground warped by the ground-plane homography, with its own render-like noise; a
     bright 9x2 px bar (the intruder, +50 grey) moves 2 px down a frame against the ground."""
@@ -38,10 +38,10 @@ def _sequence(n=10, target=True, seed=3, noise=12.0, W=320, H=240):
     tex = cv2.GaussianBlur(rng.normal(0, 1, (H * 2, W * 2)).astype(np.float32), (0, 0), 1.2)
     tex = cv2.resize(tex, (W, H), interpolation=cv2.INTER_AREA)
     tex = (120 + 35 * tex / tex.std()).astype(np.float32)
-    R0, t0 = _camera(12.0, 0.0)
+    R0, t0 = _camera(pitch_deg, 0.0)
     frames, ctxs, truth = [], [], []
     for k in range(n):
-        R, t = _camera(12.0, 10.0 * k)
+        R, t = _camera(pitch_deg, 10.0 * k)
         Hm = ground_homography(K, R0, t0, R, t, 0.0)
         g = cv2.warpPerspective(tex, Hm, (W, H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
         line = horizon_line(K, R)
@@ -66,6 +66,16 @@ def test_median_var_is_numpys_median_and_variance():
         np.testing.assert_allclose(var, a[:n].var(axis=0), rtol=1e-4, atol=1e-3)
     with pytest.raises(ValueError, match="old"):
         median_var(a[0])
+    # N = 5 runs a sorting network: the same bits as the general insertion-sort kernel, ties included
+    from evaluation.detection.terrain_change import _median_var
+
+    b = np.round(a / 16).astype(np.float32)  # many ties
+    for x in (a, b):
+        m1, v1 = median_var(x)
+        m2, v2 = np.empty_like(m1), np.empty_like(v1)
+        _median_var(np.ascontiguousarray(x), m2, v2)
+        np.testing.assert_array_equal(m1, m2)
+        np.testing.assert_array_equal(v1, v2)
 
 
 def test_finds_the_target_against_moving_textured_ground_and_nothing_else():
@@ -164,3 +174,48 @@ def test_real_flightgear_flyover_gives_no_declared_terrain_candidate():
     below = table[(table["above_horizon"] != 1) & (table["frame"] == ds.frames[-1])]
     assert len(below) > 0                         # the change is scored there (candidates from 4 sigma)
     assert not below["detected"].any()
+
+
+def _full_frame_change_z(det, gray, ctx):
+    """The change of ``change_z`` computed over the whole frame, as before the band crop (the reference)."""
+    o = det.options
+    H, W = gray.shape
+    hist = list(det._history)
+    valid, _ = det._below_valid(gray.shape, ctx)
+    olds = []
+    for k in o.lags:
+        if k > len(hist):
+            continue
+        prev, R1, t1 = hist[len(hist) - k]
+        Hm = ground_homography(ctx.K, R1, t1, ctx.R_cam_from_world, ctx.t_cam_from_world, o.ground_down_m)
+        olds.append(cv2.warpPerspective(prev, Hm, (W, H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE))
+        valid &= cv2.warpPerspective(np.ones((H, W), np.uint8), Hm, (W, H), flags=cv2.INTER_NEAREST,
+                                     borderMode=cv2.BORDER_CONSTANT, borderValue=0).view(bool)
+    if len(olds) < o.min_lags:
+        return None
+    b = int(o.border_px)
+    if b:
+        valid = cv2.erode(valid.view(np.uint8), np.ones((2 * b + 1, 2 * b + 1), np.uint8),
+                          borderType=cv2.BORDER_CONSTANT, borderValue=0).view(bool)
+    return terrain_change_z(gray, np.stack(olds), valid, o)
+
+
+@pytest.mark.parametrize("pitch_deg,border_px", [(12.0, 12), (3.0, 12), (3.0, 0)])
+def test_band_crop_gives_the_whole_frames_change(pitch_deg, border_px):
+    """change_z warps and scores only the rows below the horizon (plus the filters' reach): bit for bit the
+    whole frame's result, with the horizon near the top (pitch 12 deg) and across the middle (3 deg), and
+    without the border erosion (then the scored pixels reach the band's edge)."""
+    frames, ctxs, _ = _sequence(n=9, pitch_deg=pitch_deg)
+    det = TerrainChangeDetector(TerrainChangeOptions(border_px=border_px))
+    det.reset()
+    n_cmp = 0
+    for img, ctx in zip(frames, ctxs):
+        gray = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY).astype(np.float32) if img.ndim == 3 else img.astype(np.float32)
+        ref = _full_frame_change_z(det, gray, ctx)
+        z = det.change_z(gray, ctx)
+        det._history.append((gray, ctx.R_cam_from_world, ctx.t_cam_from_world))
+        assert (ref is None) == (z is None)
+        if z is not None:
+            np.testing.assert_array_equal(z, ref)
+            n_cmp += 1
+    assert n_cmp >= 5

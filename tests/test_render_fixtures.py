@@ -9,6 +9,7 @@ import pandas as pd
 import pytest
 
 from render.check import check_calibration, check_dataset, check_files, check_wingtips
+from render.reproduce import recorded_cpu, same_cpu_family, tables_equivalent
 from render.writer import _csv_text
 
 FIX = Path(__file__).parent / "fixtures"
@@ -87,7 +88,12 @@ def test_groundtruth_is_the_float64_model(name):
     a = _csv_text(plan_frames(sc).groundtruth)
     b = _csv_text(plan_frames(load_scenario(ROOT / NAMES[name])).groundtruth)
     assert a == b
-    assert (root / "groundtruth.csv").read_text() == a
+    rec = (root / "groundtruth.csv").read_text()
+    if same_cpu_family(recorded_cpu(root)):
+        assert rec == a
+    else:  # rendered on another CPU family: NumPy's kernels differ there in the last bits
+        same, why = tables_equivalent(rec, a)
+        assert same, why
 
 
 def _copy(name, tmp_path):

@@ -235,3 +235,34 @@ def test_oblique_encounters_flown_with_an_own_manoeuvre():
         assert np.ptp(hdg) > 10.0
         assert not tr.nmac
     assert set(roles.values()) == {"tune", "judge"}
+
+
+def test_automatic_sources_are_told_the_chain_noise_not_the_rounded_tips_one():
+    """auto_noise 'chain' (default): the automatic sources' tracker assumes the chain's measured noise (a span
+    sigma of ~4 px, not a rounding sigma of ~0.4 px), so its range sigma is several times wider on the same
+    measurements; the ground-truth sources are unchanged by the option."""
+    from dataclasses import replace
+
+    from evaluation.detection.chain import calibrated_chain_noise
+    from evaluation.tracking.encounters import evaluate_run, tips_measurements
+
+    truth = encounter_truth(_entry("headon-above-straight-wvga").scenario, extend_to_cpa=False)
+    z, tips = tips_measurements(truth.tips_uv)
+    o = EncounterEvalOptions(runs=1, risk_samples=20)
+    assert o.auto_noise == "chain"
+    chain = evaluate_run(truth, "auto_det", 0, o, z=z, tips=tips, source_label="auto_det:gt")
+    rounded = evaluate_run(truth, "auto_det", 0, replace(o, auto_noise="tips"), z=z, tips=tips)
+    ok = chain.range_sigma_m.notna() & rounded.range_sigma_m.notna()
+    assert ok.sum() > 10
+    ratio = float(np.median(chain.range_sigma_m[ok] / rounded.range_sigma_m[ok]))
+    assert ratio > 2.0, ratio
+    # with that noise the filter is still honest about these (better) measurements: errors inside 3 sigma
+    inside = (chain.range_m - chain.true_range_m).abs() <= 3 * chain.range_sigma_m
+    assert inside[ok].mean() > 0.9
+    assert calibrated_chain_noise().sigma_size_floor_px > 1.0
+    for src in ("gt_tips", "gt_tips_wing"):
+        a = evaluate_run(truth, src, 0, o, z=z, tips=tips)
+        b = evaluate_run(truth, src, 0, replace(o, auto_noise="tips"), z=z, tips=tips)
+        pd.testing.assert_series_equal(a.range_m, b.range_m)
+    with pytest.raises(ValueError, match="auto_noise"):
+        EncounterEvalOptions(auto_noise="chian")

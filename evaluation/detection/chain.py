@@ -52,22 +52,26 @@ CHAIN_NOISE_PROVENANCE = ("method", "tune_frames", "measured", "benchmark", "com
 class ChainNoise:
     """Noise of the automatic (window) measurements, for the tracker.
 
-    The defaults were measured on the tune encounters' frames (``sztaki_confirmed`` at its tuned point,
-    the 14:10 UTC detections of 2026-12-15: 57 measured frames of the NMAC head-on and the head-on above;
-    ``python -m evaluation.detection.chain calibrate``); nothing of a judge dataset went in. The calibration
-    its users apply is the committed file :data:`CHAIN_NOISE_FILE` (:meth:`from_file`,
-    :func:`calibrated_chain_noise`), which holds these same values until it is recalibrated
-    (``calibrate OUT --write``).
+    The defaults were measured on the tune encounters' frames (``sense`` at its tuned point on the
+    2026-12-23 benchmark ``reports/suite-fg``: 47 measured frames of the head-on above, the head-on below and
+    the oblique crossing below; ``python -m evaluation.detection.chain calibrate reports/suite-fg --method
+    sense``); nothing of a judge dataset went in. Before, they were ``sztaki_confirmed``'s of 2026-12-15
+    (57 frames; floor 3.88 px, 2 %, 1.25 px, alpha 47.7 / 33.9 / 33.1 / 4.4 deg). The calibration its users
+    apply is the committed file :data:`CHAIN_NOISE_FILE` (:meth:`from_file`, :func:`calibrated_chain_noise`),
+    which holds these same values until it is recalibrated (``calibrate OUT --write``).
 
     Parameters
     ----------
     sigma_size_floor_px : float
         Span standard deviation at small spans: the rms of (window span - true span) over the tune
-        frames below ``rel_from_px`` (it hardly depends on the span there: 3.3-4.3 px rms from 6 to 24 px).
+        frames below ``rel_from_px`` (it hardly depends on the span there: 3.3-4.3 px rms from 6 to 24 px
+        with ``sztaki_confirmed``; with ``sense`` 5.3 px on the 2-spp sky head-on, 1.1-1.3 px on the 16-spp
+        terrain encounters, 2.45 px over all).
     sigma_size_rel : float
         Relative standard deviation at large spans (robust: 1.4826 MAD of the relative error over the tune
-        frames from ``rel_from_px``; the rare gross outliers there are left to the tracker's NIS gate).
-        Per frame ``sigma = hypot(floor, rel * span)``.
+        frames from ``rel_from_px``; the rare gross outliers there are left to the tracker's NIS gate;
+        with fewer than ``calibrate_noise``'s ``min_bin_frames`` such frames, as in the 2026-12-23
+        calibration (2), ``floor / rel_from_px``). Per frame ``sigma = hypot(floor, rel * span)``.
     rel_from_px : float
     sigma_uv_px : float
         Standard deviation of the tips' midpoint (rms over u and v on the tune frames).
@@ -77,12 +81,12 @@ class ChainNoise:
         velocity prior.
     """
 
-    sigma_size_floor_px: float = 3.88
-    sigma_size_rel: float = 0.02
+    sigma_size_floor_px: float = 2.45
+    sigma_size_rel: float = 0.102
     rel_from_px: float = 24.0
     sigma_uv_px: float = 1.25
     alpha_span_edges_px: tuple = (12.0, 24.0, 32.0)
-    sigma_alpha_deg: tuple = (47.7, 33.9, 33.1, 4.4)
+    sigma_alpha_deg: tuple = (39.6, 17.7, 17.7, 17.7)
 
     def __post_init__(self):
         for name in ("sigma_size_floor_px", "sigma_uv_px", "rel_from_px"):
@@ -471,13 +475,19 @@ def measurement_errors(ds, detections: pd.DataFrame, *, options=None) -> pd.Data
 
 
 def calibrate_noise(errors: pd.DataFrame, *, rel_from_px: float = 24.0,
-                    alpha_span_edges_px=(12.0, 24.0, 32.0)) -> ChainNoise:
+                    alpha_span_edges_px=(12.0, 24.0, 32.0), min_bin_frames: int = 5) -> ChainNoise:
     """The automatic measurements' noise from per-frame errors (:func:`measurement_errors`; tune frames only).
+
+    An alpha span bin with fewer than ``min_bin_frames`` frames takes the sigma of the bin below it (alpha's
+    error falls with the span, so that is the conservative value; an rms of one or two frames is no
+    estimate); with fewer large spans (>= ``rel_from_px``) than that, the relative size sigma is
+    ``floor / rel_from_px`` (the floor's share at the boundary) instead of a MAD of a frame or two.
 
     Raises
     ------
     ValueError
-        ``errors`` lacks a column, or has no frame below ``rel_from_px`` or in an alpha bin.
+        ``errors`` lacks a column, has no frame below ``rel_from_px``, or fewer than ``min_bin_frames`` in
+        the smallest alpha bin.
     """
     need = ["span_meas_px", "span_true_px", "du_px", "dv_px", "alpha_err_deg"]
     missing = [c for c in need if c not in errors.columns]
@@ -490,7 +500,10 @@ def calibrate_noise(errors: pd.DataFrame, *, rel_from_px: float = 24.0,
         raise ValueError(f"errors: no frame with a span below rel_from_px={rel_from_px}; cannot calibrate the floor")
     floor = float(np.sqrt(np.mean(ds_px[small] ** 2)))
     rel = ds_px[~small] / errors["span_true_px"].to_numpy(np.float64)[~small]
-    rel_sd = float(1.4826 * np.median(np.abs(rel - np.median(rel)))) if len(rel) else ChainNoise().sigma_size_rel
+    if len(rel) >= max(1, int(min_bin_frames)):
+        rel_sd = float(1.4826 * np.median(np.abs(rel - np.median(rel))))
+    else:  # too few large spans to measure: the floor's share at rel_from_px, carried on proportionally
+        rel_sd = floor / rel_from_px
     uv = float(np.sqrt(np.mean(np.concatenate([errors["du_px"], errors["dv_px"]]) ** 2)))
     edges = np.asarray(alpha_span_edges_px, dtype=np.float64)
     a = errors["alpha_err_deg"].to_numpy(np.float64)
@@ -498,8 +511,12 @@ def calibrate_noise(errors: pd.DataFrame, *, rel_from_px: float = 24.0,
     sig_a = []
     for i in range(len(edges) + 1):
         v = a[(b == i) & np.isfinite(a)]
-        if not len(v):
-            raise ValueError(f"errors: no frame with an alpha in span bin {i} (edges {tuple(edges)}); cannot calibrate")
+        if len(v) < max(1, int(min_bin_frames)):
+            if i == 0:
+                raise ValueError(f"errors: {len(v)} frames with an alpha in span bin 0 (below {edges[0]:g} px; "
+                                 f"min_bin_frames={min_bin_frames}); cannot calibrate")
+            sig_a.append(sig_a[-1])
+            continue
         sig_a.append(round(float(np.sqrt(np.mean(v ** 2))), 1))
     return ChainNoise(sigma_size_floor_px=round(floor, 2), sigma_size_rel=round(rel_sd, 3), rel_from_px=rel_from_px,
                       sigma_uv_px=round(uv, 2), alpha_span_edges_px=tuple(float(e) for e in edges),

@@ -173,6 +173,55 @@ def _median_var(old, med, var):
             var[v, u] = s2 / N
 
 
+@nb.njit(cache=True, nogil=True)
+def _median_var5(old, med, var):
+    """:func:`_median_var` for N = 5 (the default lags): a 9-comparator sorting network that LLVM turns into
+    branch-free min / max over the row, ~20x faster; the same sorted values, summed in the same order, so
+    the same bits."""
+    _, H, W = old.shape
+    for v in range(H):
+        for u in range(W):
+            a0, a1, a2, a3, a4 = old[0, v, u], old[1, v, u], old[2, v, u], old[3, v, u], old[4, v, u]
+            s = 0.0
+            s += a0
+            s += a1
+            s += a2
+            s += a3
+            s += a4
+            if a0 > a1:
+                a0, a1 = a1, a0
+            if a3 > a4:
+                a3, a4 = a4, a3
+            if a2 > a4:
+                a2, a4 = a4, a2
+            if a2 > a3:
+                a2, a3 = a3, a2
+            if a0 > a3:
+                a0, a3 = a3, a0
+            if a0 > a2:
+                a0, a2 = a2, a0
+            if a1 > a4:
+                a1, a4 = a4, a1
+            if a1 > a3:
+                a1, a3 = a3, a1
+            if a1 > a2:
+                a1, a2 = a2, a1
+            med[v, u] = a2
+            m = s / 5
+            s2 = 0.0
+            d = a0 - m
+            s2 += d * d
+            d = a1 - m
+            s2 += d * d
+            d = a2 - m
+            s2 += d * d
+            d = a3 - m
+            s2 += d * d
+            d = a4 - m
+            s2 += d * d
+            var[v, u] = s2 / 5
+
+
 def median_var(old):
     """Per-pixel median and (population) variance of a stack, one compiled pass.
 
@@ -189,7 +238,7 @@ def median_var(old):
         raise ValueError(f"old: shape {old.shape} is not allowed; expected (N, H, W) with N >= 1")
     med = np.empty(old.shape[1:], np.float32)
     var = np.empty(old.shape[1:], np.float32)
-    _median_var(old, med, var)
+    (_median_var5 if len(old) == 5 else _median_var)(old, med, var)
     return med, var
 
 
@@ -300,9 +349,19 @@ class TerrainChangeDetector(CmoHmmDetector):
         hist = [h for h in self._history if h[0].shape == gray.shape]
         n_back = len(hist)
         olds = []
-        valid, _ = self._below_valid(gray.shape, ctx)
-        if not valid.any():
+        valid_full, _ = self._below_valid(gray.shape, ctx)
+        rows = np.flatnonzero(valid_full.any(axis=1))
+        if not len(rows):
             return None
+        # Only the band of rows below the horizon is warped and scored, with a margin wider than every
+        # filter's reach (so the scored pixels see what they would in the whole frame: identical output;
+        # tests/test_detection_terrain_change.py). Above the horizon there is nothing to score.
+        reach = (int(o.tolerance_px) + max(int(o.noise_px) // 2, int(o.spread_px) // 2,
+                                           max(int(h) for h, _ in o.cores) // 2) + 2)
+        top, bot = max(0, int(rows[0]) - reach), min(H, int(rows[-1]) + 1 + reach)
+        valid = valid_full[top:bot].copy()
+        shift = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, -float(top)], [0.0, 0.0, 1.0]])  # full -> band rows
+        Hb = bot - top
         R2 = np.asarray(ctx.R_cam_from_world, float)
         for k in o.lags:
             if k > n_back:
@@ -313,8 +372,10 @@ class TerrainChangeDetector(CmoHmmDetector):
                 Hm = ground_homography(ctx.K, R1, t1, R2, ctx.t_cam_from_world, o.ground_down_m)
             if Hm is None:
                 Hm = ctx.K @ (R2 @ R1.T) @ np.linalg.inv(ctx.K)
-            olds.append(cv2.warpPerspective(prev, Hm, (W, H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE))
-            cover = cv2.warpPerspective(np.ones((H, W), np.uint8), Hm, (W, H), flags=cv2.INTER_NEAREST,
+            Hm = shift @ Hm
+            olds.append(cv2.warpPerspective(prev, Hm, (W, Hb), flags=cv2.INTER_LINEAR,
+                                            borderMode=cv2.BORDER_REPLICATE))
+            cover = cv2.warpPerspective(self._ones(H, W), Hm, (W, Hb), flags=cv2.INTER_NEAREST,
                                         borderMode=cv2.BORDER_CONSTANT, borderValue=0)
             valid &= cover.view(bool)
         if len(olds) < o.min_lags:
@@ -325,7 +386,16 @@ class TerrainChangeDetector(CmoHmmDetector):
                               borderType=cv2.BORDER_CONSTANT, borderValue=0).view(bool)
         if not valid.any():
             return None
-        return terrain_change_z(gray, np.stack(olds), valid, o)
+        z = np.zeros((H, W), np.float32)
+        z[top:bot] = terrain_change_z(gray[top:bot], np.stack(olds), valid, o)
+        return z
+
+    def _ones(self, H, W):
+        """A cached (H, W) uint8 frame of ones: the coverage warps' source."""
+        ones = getattr(self, "_ones_cache", None)
+        if ones is None or ones.shape != (H, W):
+            ones = self._ones_cache = np.ones((H, W), np.uint8)
+        return ones
 
     def terrain_candidates(self, gray, ctx: FrameContext):
         """The below-horizon half alone: the frame joins the history, its change ``z`` is scored

@@ -129,6 +129,10 @@ def register(subparsers, parents):
                    help="skip the textbook Monte Carlo consistency test (each run's prior wingspan and intruder "
                         "velocity drawn around the truth); default: run it, report its ANEES beside the deployed "
                         "prior's and choose the filter settings by it")
+    p.add_argument("--auto-noise", choices=["chain", "tips"], default="chain",
+                   help="measurement noise the tracker assumes for the automatic sources: 'chain' (default; the "
+                        "automatic chain's own, measured on tune encounters: evaluation/detection/chain_noise.json) "
+                        "or 'tips' (the rounded ground-truth tips' model, as before, to compare)")
     p.add_argument("--no-aspect-noise", action="store_true",
                    help="leave out the plain size model's centroid aspect noise (the tip midpoint's offset for a "
                         "wing of unknown direction, ~1 px inside 100 m; default: on)")
@@ -347,7 +351,8 @@ def run_track_benchmark(args) -> int:
     kw = {"runs": 2 if args.quick else args.runs, "risk_samples": 100 if args.quick else args.risk_samples,
           "extend_to_cpa": not args.no_extend, "seed": 0 if args.seed is None else int(args.seed),
           "wingspan_m": args.wingspan_m, "rounding_model": args.rounding_model,
-          "aspect_noise": not args.no_aspect_noise, "relinearise_threshold": args.relinearise_threshold}
+          "aspect_noise": not args.no_aspect_noise, "relinearise_threshold": args.relinearise_threshold,
+          "auto_noise": args.auto_noise}
     if args.sources:
         kw["sources"] = tuple(args.sources)
     opts = EncounterEvalOptions(**kw)
@@ -376,6 +381,8 @@ def run_track_benchmark(args) -> int:
         cmd += " --no-random-prior"
     if args.no_aspect_noise:
         cmd += " --no-aspect-noise"
+    if args.auto_noise != "chain":
+        cmd += f" --auto-noise {args.auto_noise}"
     if args.relinearise_threshold != 1.0:
         cmd += f" --relinearise-threshold {args.relinearise_threshold:g}"
     from vsaa.fanout import FanoutOptions

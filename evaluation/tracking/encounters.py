@@ -201,6 +201,14 @@ class EncounterEvalOptions:
         scenario model's ``jitter_tau_s``).
     sources : tuple of str
         Which sources to run (subset of :data:`SOURCES`; ``auto_*`` only where data exist).
+    auto_noise : {'chain', 'tips'}
+        The measurement noise the tracker is told for the automatic sources (``auto_tips``, ``auto_det``).
+        'chain' (default): the automatic chain's own, measured on tune encounters and committed
+        (``evaluation/detection/chain_noise.json``, :func:`evaluation.detection.chain.calibrated_chain_noise`):
+        centroid sigma, size sigma per span, alpha sigma per span (the larger of it and the tips' model), no
+        rounding correlation (the window's tips are not rounded ground truth). 'tips': the ground-truth
+        tips' rounding model, as before 2026-12-23 (it tells the filter the automatic tips are as good as
+        rounded ground truth; kept to compare).
     seed : int
         Seed of the risk Monte Carlo.
     """
@@ -240,9 +248,12 @@ class EncounterEvalOptions:
     attitude_tau_s: float = 0.5
     aspect_noise: bool = True
     sources: tuple = SOURCES
+    auto_noise: str = "chain"
     seed: int = 0
 
     def __post_init__(self):
+        if self.auto_noise not in ("chain", "tips"):
+            raise ValueError(f"auto_noise: {self.auto_noise!r} is not allowed; expected 'chain' or 'tips'")
         if not (isinstance(self.runs, int) and 1 <= self.runs <= 1000):
             raise ValueError(f"runs: {self.runs!r} is not allowed; expected an integer in [1, 1000]")
         bad = [s for s in self.sources if s not in SOURCES]
@@ -562,7 +573,15 @@ def _decorrelation_factor(t_s, o: EncounterEvalOptions) -> float:
     return max(1.0, o.decorrelation_max_s / float(np.median(np.diff(t_s))))
 
 
-def _run_ekf(truth, z, tips, o: EncounterEvalOptions, *, size_model: str, risk: RiskOptions):
+def _chain_noise():
+    from evaluation.detection.chain import calibrated_chain_noise
+
+    return calibrated_chain_noise()
+
+
+def _run_ekf(truth, z, tips, o: EncounterEvalOptions, *, size_model: str, risk: RiskOptions, chain_noise=None):
+    """The tracker on one measurement sequence. ``chain_noise`` (a ``ChainNoise``): the automatic chain's
+    measured noise replaces the rounded-tips model (``EncounterEvalOptions.auto_noise``)."""
     topt, sig_s = _tracker_options(o, truth, z)
     alpha = alpha_sig = None
     if size_model == "wing" and tips is not None:
@@ -570,14 +589,21 @@ def _run_ekf(truth, z, tips, o: EncounterEvalOptions, *, size_model: str, risk: 
                               AlphaNoiseOptions(attitude_sigma_deg=o.attitude_sigma_deg, wingspan_m=o.wingspan_m,
                                                 inflation=o.alpha_inflation, max_sigma_deg=o.alpha_max_sigma_deg))
         alpha, alpha_sig = aw.alpha_rad, aw.sigma_rad
+    rounding = (RoundingOptions(attitude_sigma_deg=o.attitude_sigma_deg, attitude_tau_s=o.attitude_tau_s,
+                                size_jitter=o.size_noise_model == "attitude") if o.rounding_model == "tips" else None)
+    decorrelation = _decorrelation_factor(truth.t_s, o)
+    if chain_noise is not None:
+        kw = chain_noise.tracker_kwargs(np.asarray(z)[:, 2], topt)
+        topt, sig_s = kw["options"], kw["sigma_size_px"]
+        if alpha_sig is not None:  # the window's alpha is no better than either model says
+            alpha_sig = np.fmax(alpha_sig, kw["alpha_sigma_rad"])
+            alpha_sig = np.where(alpha_sig > np.radians(o.alpha_max_sigma_deg), np.inf, alpha_sig)
+        rounding, decorrelation = None, 1.0
     out = run_tracker(truth.t_s, z, truth.R_cam_from_world, truth.camera, own_vel_ned_mps=truth.own_vel_ned_mps,
                       alpha_rad=alpha, alpha_sigma_rad=alpha_sig, sigma_size_px=sig_s, size_model=size_model,
                       alpha_min_interval_s=o.alpha_min_interval_s, reinit_after_gated=o.reinit_after_gated,
-                      wing_base=o.plain_size_model, decorrelation_max=_decorrelation_factor(truth.t_s, o), options=topt,
-                      rounding=(RoundingOptions(attitude_sigma_deg=o.attitude_sigma_deg, attitude_tau_s=o.attitude_tau_s,
-                                                size_jitter=o.size_noise_model == "attitude")
-                                if o.rounding_model == "tips" else None), aspect_noise=o.aspect_noise,
-                      risk_options=risk)
+                      wing_base=o.plain_size_model, decorrelation_max=decorrelation, options=topt,
+                      rounding=rounding, aspect_noise=o.aspect_noise, risk_options=risk)
     return out, alpha_sig
 
 
@@ -636,7 +662,9 @@ def evaluate_run(truth: EncounterTruth, source: str, run: int, o: EncounterEvalO
         nan = np.full(n, np.nan)
         return _steps_frame(truth, z, label, run, rng_m, nan, tcpa, miss, p, nan, nan)
     size_model = "wing" if source in ("gt_tips_wing", "auto_tips", "auto_det") else o.plain_size_model
-    out, alpha_sig = _run_ekf(truth, z, tips if size_model == "wing" else None, o, size_model=size_model, risk=risk)
+    noise = _chain_noise() if source.startswith("auto_") and o.auto_noise == "chain" else None
+    out, alpha_sig = _run_ekf(truth, z, tips if size_model == "wing" else None, o, size_model=size_model, risk=risk,
+                              chain_noise=noise)
     init = out.initialised
     e = out.x[:, :6] - truth.x_true
     nees = np.full(n, np.nan)
