@@ -10,7 +10,7 @@ Stages, each run for real as its own ``vsaa`` command (so each is also reproduci
    --quick`` on the rendered sweep and encounter with those labels (booklet vs ours), the label report;
 4. thesis 2: ``vsaa rotation-study --quick`` (Table 1 beside the booklet's) and on the rendered flyover;
 5. tracking: ``vsaa track`` on the rendered encounter and ``vsaa track-study --quick``;
-6. detection: ``vsaa detect --method sztaki_confirmed`` on the rendered encounter, ``vsaa track`` fed by those
+6. detection: ``vsaa detect --method sense`` on the rendered encounter, ``vsaa track`` fed by those
    detections, and the encounter exported as AOT ``groundtruth.json`` and COCO keypoints;
 7. the five notebooks in quick mode on the demo datasets (HTML);
 8. ``<out>/index.html``: every thesis claim with our figure beside the booklet's.
@@ -183,17 +183,19 @@ def run(args) -> int:
         st = Stage("Detection on the rendered encounter, the chain fed by it, and AOT / COCO exports")
         det = out / "detection"
         det.mkdir(parents=True, exist_ok=True)
-        detections = det / "sztaki_confirmed.csv"
-        _run_stage(st, [["detect", ds["encounter"], "--method", "sztaki_confirmed", "--out", detections,
+        detections = det / "sense.csv"
+        _run_stage(st, [["detect", ds["encounter"], "--method", "sense", "--out", detections,
                          "--no-progress"],
                         ["track", ds["encounter"], "--source", "frames", "--detections", detections,
                          "--out", det / "track-from-detections.csv"],
                         ["export", ds["encounter"], "--format", "aot", "--out", det / "aot", "--force"],
                         ["export", ds["encounter"], "--format", "coco", "--out", det / "coco.json", "--force"]],
                    out)
-        st.html = ("<p><code>vsaa detect --method sztaki_confirmed</code> (the thesis group's detector, "
-                   "reconstructed, with the confirmation stage: isolated against the sky, 3 of 5 frames under "
-                   "a constant-velocity gate): one row per candidate, <code>detected</code> = declared at its "
+        st.html = ("<p><code>vsaa detect --method sense</code> (the fused stage a system would fly: above the "
+                   "horizon line the thesis group's detector, reconstructed, with the confirmation stage, "
+                   "isolated against the sky, 3 of 5 frames under a constant-velocity gate; below it the "
+                   "whitened change against a ground-stabilised median of five earlier frames): one row per "
+                   "candidate, <code>detected</code> = declared at its "
                    "operating point, <code>span_px</code> its span estimate; then "
                    "<code>vsaa track --source frames --detections</code> takes each frame's region of interest "
                    "from the best declared detection (a frame without one is a missed measurement). The "
