@@ -190,7 +190,10 @@ def test_ctrl_c_while_the_command_starts(tmp_path):
     out, tmpdir = tmp_path / "cal", tmp_path / "tmp"
     tmpdir.mkdir()
     p = _start(TINY_CAL, out, tmpdir)
-    time.sleep(1.0)  # the parent imports its subcommands (pydantic, scipy, ...) for seconds
+    # the parent installs its start-up handler within ~0.05 s and has built its parser at ~0.9 s (measured
+    # 2026-12-23 on a warm 2-core machine; 1.0 s, used before, once landed after the parse in CI): 0.3 s is
+    # inside that window with a margin either way, and load only widens it
+    time.sleep(0.3)
     os.killpg(p.pid, signal.SIGINT)
     _, err = p.communicate(timeout=60)
     assert p.returncode == 130, err
