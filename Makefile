@@ -111,7 +111,7 @@ direction-study: $(STAMP) ## Thesis 1.1-1.3 tables and figures (booklet vs ours)
 	$(VSAA) direction-study --out reports/direction-study
 	$(VSAA) direction-study --out reports/direction-study-rendered --dataset tests/fixtures/tiny-sweep --dataset tests/fixtures/encounter
 
-notebooks: $(STAMP) ## Run the five notebooks on the full datasets -> reports/notebooks/*.html
+notebooks: $(STAMP) ## Run the six notebooks on the full datasets -> reports/notebooks/*.html
 	$(PY) notebooks/run.py --datasets datasets/rendered --out reports/notebooks \
 	  -p results_dir=reports/rotation-study -p workers=2
 

@@ -2,7 +2,7 @@
 
 Run: ``.venv/bin/python bench/bench_notebooks.py``
 
-Target (issue 8): all five notebooks in quick mode on the committed fixtures well under 3 minutes in
+Target (issue 8): all six notebooks in quick mode on the committed fixtures well under 3 minutes in
 total on the 2-core development machine. The baseline, measured in the same run, is an empty notebook
 (one parameters cell and one ``pass`` cell): the fixed cost of a kernel start, papermill and the HTML
 export; each notebook's time is printed as a multiple of it.

@@ -15,6 +15,8 @@ from evaluation.detection.metrics import (
     extended_iou,
     fa_upper_bound,
     match_frames,
+    pd_by_scr_table,
+    signal_to_clutter,
 )
 
 H, W = 240, 320
@@ -207,3 +209,50 @@ def test_match_frames_and_encounter_detection_rate():
 def test_false_alarm_upper_bound():
     assert fa_upper_bound(0, 30000) == pytest.approx(2.9957 / 30000, rel=1e-3)
     assert fa_upper_bound(3, 100) > 3 / 100
+
+
+def test_signal_to_clutter_ratio():
+    rng = np.random.default_rng(3)
+    bg = rng.normal(150.0, 10.0, (60, 80))
+    mask = np.zeros((60, 80), bool)
+    mask[29:31, 30:42] = True                       # a 12 x 2 px wing line
+    img = bg.copy()
+    img[mask] = 180.0
+    # the pixels next to the silhouette (the pixel filter's blend) are not background: brighten them, no effect
+    img[27:33, 28:44][~mask[27:33, 28:44]] += 40.0
+    c = signal_to_clutter(img, mask)
+    assert c["scr_reason"] == "" and c["target_grey"] == pytest.approx(180.0)
+    assert c["ring_grey"] == pytest.approx(150.0, abs=2.0) and c["ring_sd_grey"] == pytest.approx(10.0, rel=0.15)
+    assert c["scr"] == pytest.approx(3.0, rel=0.15)
+    # camouflage: as bright as the texture behind it -> SCR near 0, whatever its size
+    img2 = bg.copy()
+    img2[mask] = 150.0
+    assert signal_to_clutter(img2, mask)["scr"] < 0.3
+    # dark targets count by magnitude; a flat background's sigma is floored at 1 grey level
+    flat = np.full((60, 80), 200.0)
+    flat[mask] = 190.0
+    assert signal_to_clutter(flat, mask)["scr"] == pytest.approx(10.0)
+    # failures are values with a reason; bad input names the argument
+    assert signal_to_clutter(img, np.zeros_like(mask))["scr_reason"] == "empty mask"
+    full = signal_to_clutter(img, np.ones_like(mask))
+    assert np.isnan(full["scr"]) and "ring" in full["scr_reason"]
+    with pytest.raises(ValueError, match="ring_px"):
+        signal_to_clutter(img, mask, ring_px=(3, 3))
+    with pytest.raises(ValueError, match="gray, mask"):
+        signal_to_clutter(img, mask[:10])
+
+
+def test_pd_by_scr_table_splits_the_goal_populations():
+    fr = pd.DataFrame({"visible": True, "span_px": [10.0, 10.0, 10.0, 5.0, 5.0, 3.0, 10.0],
+                       "scr": [0.5, 0.7, 3.0, 2.5, 5.0, 5.0, np.nan],
+                       "matched": [False, True, True, True, False, True, True],
+                       "background": ["terrain"] * 3 + ["sky"] * 3 + ["terrain"],
+                       "real_background": ["terrain", "terrain", "terrain", "sky", "sky", "sky", "terrain"]})
+    t = pd_by_scr_table(fr).set_index(["population", "bin"])
+    assert t.loc[("terrain_span_ge8", "[0.0, 1.0)"), "n"] == 2 and t.loc[("terrain_span_ge8", "[0.0, 1.0)"), "pd"] == 0.5
+    assert t.loc[("real:terrain_span_ge8", "[2.0, 4.0)"), "pd"] == 1.0
+    # the 3 px sky frame is outside the >= 4 px population; the frame without an SCR is left out
+    assert t.loc[("sky_span_ge4", "[4.0, inf)"), "n"] == 1 and t.loc[("sky_span_ge4", "[4.0, inf)"), "pd"] == 0.0
+    assert t.xs("terrain_span_ge8")["n"].sum() == 3
+    with pytest.raises(ValueError, match="scr"):
+        pd_by_scr_table(fr.drop(columns=["scr"]))

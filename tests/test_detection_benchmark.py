@@ -48,7 +48,8 @@ def broken_hook(item, out_dir):
 
 def test_benchmark_outputs(bench):
     for name in ("table.csv", "table.md", "encounters.csv", "false_alarms.csv", "pd_by_span.csv",
-                 "pd_by_range.csv", "chain.csv", "soc.csv", "pd_vs_range.png", "pd_vs_span.png", "soc.png",
+                 "pd_by_range.csv", "pd_by_scr.csv", "chain.csv", "soc.csv", "pd_vs_range.png", "pd_vs_span.png",
+                 "pd_vs_scr.png", "soc.png",
                  "benchmark.json"):
         assert (bench / name).is_file(), name
     table = pd.read_csv(bench / "table.csv")
@@ -66,7 +67,13 @@ def test_benchmark_outputs(bench):
     assert set(enc["scenario"]) == {"tiny-headon-tune", "tiny-converging-judge"}
     truth = pd.read_csv(bench / "metrics" / "truth_tiny-converging-judge.csv")
     assert set(truth["background"]) == {"terrain"}           # below the horizon, from the ground truth
-    assert set(pd.read_csv(bench / "metrics" / "truth_tiny-headon-tune.csv")["background"]) == {"sky"}
+    head = pd.read_csv(bench / "metrics" / "truth_tiny-headon-tune.csv")
+    assert set(head["background"]) == {"sky"}
+    # the intruder's signal-to-clutter ratio from the rendered frames: a Cessna seen against the sky stands out
+    assert head["scr"].notna().all() and (head["scr"] > 1.0).all() and (head["ring_sd_grey"] > 0).all()
+    scr = pd.read_csv(bench / "pd_by_scr.csv")
+    assert {"method", "role", "population", "bin", "n", "pd"} <= set(scr.columns)
+    assert "signal-to-clutter" in (bench / "table.md").read_text()
     chain = pd.read_csv(bench / "chain.csv")
     assert set(chain["source"]) == {"detections", "groundtruth_tips"}
     gt_chain = chain[chain["source"] == "groundtruth_tips"]

@@ -12,6 +12,7 @@ from evaluation.detection.stabilised import ground_homography
 from evaluation.detection.terrain_change import (
     TerrainChangeDetector,
     TerrainChangeOptions,
+    covers_whole_output,
     median_var,
     terrain_change_z,
 )
@@ -219,3 +220,44 @@ def test_band_crop_gives_the_whole_frames_change(pitch_deg, border_px):
             np.testing.assert_array_equal(z, ref)
             n_cmp += 1
     assert n_cmp >= 5
+
+
+def test_coverage_shortcut_only_where_the_warp_of_ones_is_all_ones():
+    """change_z skips a coverage warp when covers_whole_output proves it all ones: never wrongly (random
+    homographies near the identity, bands of any height, against OpenCV's own nearest-neighbour warp), and
+    not vacuously (it proves most small shifts, and declines shifted views and a plane seen past its
+    horizon, whose denominator changes sign)."""
+    rng = np.random.default_rng(5)
+    H, W = 240, 320
+    ones = np.ones((H, W), np.uint8)
+    proved = declined_partial = 0
+    for _ in range(1500):
+        Hb = int(rng.integers(20, H + 1))
+        top = int(rng.integers(0, H - Hb + 1))
+        s = float(rng.choice([0.3, 1.0, 3.0, 12.0]))
+        M = np.eye(3) + np.array([[rng.normal(0, 0.002), rng.normal(0, 0.002), rng.normal(0, s)],
+                                  [rng.normal(0, 0.002), rng.normal(0, 0.002), rng.normal(0, s)],
+                                  [rng.normal(0, 3e-6), rng.normal(0, 3e-6), 0.0]])
+        M = np.array([[1.0, 0, 0], [0, 1.0, -top], [0, 0, 1.0]]) @ M
+        w = cv2.warpPerspective(ones, M, (W, Hb), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                                borderValue=0)
+        if covers_whole_output(M, (H, W), (Hb, W)):
+            assert w.all()
+            proved += 1
+        elif not w.all():
+            declined_partial += 1
+    assert proved > 100 and declined_partial > 300, (proved, declined_partial)
+    # a shift of 1 px uncovers a column; a projective row past the plane's horizon is never proved
+    assert not covers_whole_output(np.array([[1.0, 0, 1.0], [0, 1.0, 0], [0, 0, 1.0]]), (H, W), (H, W))
+    assert not covers_whole_output(np.array([[1.0, 0, 0], [0, 1.0, 0], [0, 0.01, 1.0]]), (H, W), (H, W))
+    assert not covers_whole_output(np.zeros((3, 3)), (H, W), (H, W))
+    # a forward flight over level ground (the synthetic sequence): the old frames cover the scored rows,
+    # so the band test above runs through the shortcut
+    _, ctxs, _ = _sequence(n=3)
+    K = ctxs[0].K
+    Hm = ground_homography(K, ctxs[0].R_cam_from_world, ctxs[0].t_cam_from_world, ctxs[2].R_cam_from_world,
+                           ctxs[2].t_cam_from_world, 0.0)
+    v_line = -horizon_line(K, ctxs[2].R_cam_from_world)[2] / horizon_line(K, ctxs[2].R_cam_from_world)[1]
+    r0 = int(np.ceil(v_line + TerrainChangeOptions().horizon_margin_px))
+    sub = np.array([[1.0, 0, 0], [0, 1.0, -r0], [0, 0, 1.0]]) @ Hm
+    assert covers_whole_output(sub, (240, 320), (240 - r0, 320))

@@ -50,9 +50,9 @@ def _summary(out: Path, name: str) -> dict:
     return json.loads((out / name / "summary.json").read_text())
 
 
-def test_all_five_notebooks_exist():
+def test_all_six_notebooks_exist():
     prefixes = sorted(n[:2] for n in NAMES)
-    assert prefixes == ["01", "02", "03", "04", "05"], NAMES
+    assert prefixes == ["01", "02", "03", "04", "05", "06"], NAMES
     for p in RUN.notebook_paths():
         text = p.read_text()
         assert '# %% tags=["parameters"]' in text, p
@@ -112,6 +112,13 @@ def test_tracking_notebook_figures(executed):
     assert v["α at init + update"] < v["no α"]
     assert s["suite_nmac_runs"] >= 2                            # issue 14: NMAC encounters of the suite ...
     assert s["suite_true_alerts"] == s["suite_nmac_runs"]       # ... all alerted >= 12.5 s before CPA
+
+
+def test_detection_notebook_figures(executed):
+    s = _summary(executed[0], "06-detection")
+    assert s["n_frames"] >= 4 and s["n_scr_finite"] == s["n_frames"]   # every visible frame has its SCR
+    assert s["scr_min"] > 2.0          # the fixture's Cessna is seen against the sky: it stands out
+    assert 0.0 <= s["pd_all"] <= 1.0 and s["method"] == "sense"
 
 
 def test_a_broken_notebook_fails(tmp_path):

@@ -12,7 +12,7 @@ Stages, each run for real as its own ``vsaa`` command (so each is also reproduci
 5. tracking: ``vsaa track`` on the rendered encounter and ``vsaa track-study --quick``;
 6. detection: ``vsaa detect --method sense`` on the rendered encounter, ``vsaa track`` fed by those
    detections, and the encounter exported as AOT ``groundtruth.json`` and COCO keypoints;
-7. the five notebooks in quick mode on the demo datasets (HTML);
+7. the six notebooks in quick mode on the demo datasets (HTML);
 8. ``<out>/index.html``: every thesis claim with our figure beside the booklet's.
 
 A stage that fails is shown as failed in the report (with its error) and makes the command exit 1.

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import itertools
 import json
 import logging
 import subprocess
@@ -37,12 +38,14 @@ import pandas as pd
 
 from .metrics import (
     RANGE_BINS,
+    SCR_BINS,
     SPAN_BINS,
     MetricOptions,
     classify_candidates,
     encounter_summary,
     false_alarm_summary,
     match_frames,
+    pd_by_scr_table,
     pd_table,
     truth_table,
 )
@@ -247,6 +250,13 @@ def _real_columns(vis: pd.DataFrame) -> dict:
         out[f"pd_{lab}_real_span_ge{span}"] = float(vis.loc[sel, "matched"].mean()) if sel.any() else np.nan
         out[f"n_{lab}_real_span_ge{span}"] = int(sel.sum())
     out["n_real_unlabelled"] = int((~rb.isin(["sky", "skyline", "terrain"])).sum())
+    # the same where the intruder stands out in the pixels at all (signal-to-clutter ratio >= 2, the edge of
+    # the fixed SCR bins: a reporting split, no detector parameter depends on it)
+    scr = vis["scr"] if "scr" in vis.columns else pd.Series(np.nan, index=vis.index)
+    for lab, span in (("sky", 4), ("terrain", 8)):
+        sel = (rb == lab) & (vis["span_px"] >= span) & (scr >= 2.0)
+        out[f"pd_{lab}_real_span_ge{span}_scr_ge2"] = float(vis.loc[sel, "matched"].mean()) if sel.any() else np.nan
+        out[f"n_{lab}_real_span_ge{span}_scr_ge2"] = int(sel.sum())
     return out
 
 
@@ -293,7 +303,8 @@ def _plots(out: Path, frames_by_method: dict, soc: dict):
 
     files = []
     for by, bins, name, xlabel in (("range_m", RANGE_BINS, "pd_vs_range.png", "range (m)"),
-                                   ("span_px", SPAN_BINS, "pd_vs_span.png", "wingtip span (px)")):
+                                   ("span_px", SPAN_BINS, "pd_vs_span.png", "wingtip span (px)"),
+                                   ("scr", SCR_BINS, "pd_vs_scr.png", "signal-to-clutter ratio (rendered)")):
         # top row: AOT's geometric split; bottom row: the real background (vsaa.background)
         fig, grid = plt.subplots(2, 3, figsize=(13, 7.4), sharey=True)
         panels = [(ax, "background", bg, f"against {bg} (geometric)") for ax, bg in
@@ -348,6 +359,17 @@ def _plots(out: Path, frames_by_method: dict, soc: dict):
     plt.close(fig)
     files.append(out / "soc.png")
     return files
+
+
+def _scr_md(tab: pd.DataFrame) -> str:
+    """Method x role x population rows, one ``pd (n)`` column per SCR bin."""
+    bins = [str(pd.Interval(lo, hi, closed="left")) for lo, hi in itertools.pairwise(SCR_BINS)]
+    lines = ["| method | role | population | " + " | ".join(f"SCR {b}" for b in bins) + " |",
+             "|" + "---|" * (3 + len(bins))]
+    for (m, role, pop), g in tab.groupby(["method", "role", "population"], sort=False):
+        cell = {r.bin: f"{r.pd:.2f} ({int(r.n)})" for r in g.itertuples()}
+        lines.append(f"| {m} | {role} | {pop} | " + " | ".join(cell.get(b, "-") for b in bins) + " |")
+    return "\n".join(lines)
 
 
 def _md_table(df: pd.DataFrame, cols) -> str:
@@ -451,7 +473,7 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
         truths[it.name] = truth_table(dsets[it.name])
         truths[it.name].to_csv(p, index=False)
     rows, enc_all, fa_all, frames_tuned, soc, thresholds, span_tabs, range_tabs = [], [], [], {}, {}, {}, [], []
-    chain_rows, span_est_tabs = [], []
+    chain_rows, span_est_tabs, scr_tabs = [], [], []
     for m in opts.methods:
         dets = {it.name: classify_candidates(truths[it.name], read_detections(it.detections[m]), opts.metrics)
                 for it in items}
@@ -484,6 +506,10 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
                         tab.insert(0, "role", role)
                         tab.insert(0, "method", m)
                         acc.append(tab)
+                    tab = pd_by_scr_table(fr)
+                    tab.insert(0, "role", role)
+                    tab.insert(0, "method", m)
+                    scr_tabs.append(tab)
         for role in ("tune", "judge"):  # the span estimate against the truth, declared at the tuned point
             from .metrics import span_estimate_table
             enc_items = [it for it in items if it.role == role and it.kind == "encounter"]
@@ -523,6 +549,9 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
         pd.concat(range_tabs, ignore_index=True).to_csv(out / "pd_by_range.csv", index=False)
     if span_est_tabs:
         pd.concat(span_est_tabs, ignore_index=True).to_csv(out / "span_estimate.csv", index=False)
+    scr_tab = pd.concat(scr_tabs, ignore_index=True) if scr_tabs else pd.DataFrame()
+    if len(scr_tab):
+        scr_tab.to_csv(out / "pd_by_scr.csv", index=False)
     socs = [s for s in soc.values() if len(s)]
     if socs:
         pd.concat(socs, ignore_index=True).to_csv(out / "soc.csv", index=False)
@@ -536,7 +565,7 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
     cols = ["method", "role", "operating_point", "threshold", "visible_frames", "pd_all", "pd_sky_span_ge4",
             "n_sky_span_ge4", "pd_terrain_span_ge8", "n_terrain_span_ge8", "pd_sky_real_span_ge4",
             "n_sky_real_span_ge4", "pd_skyline_real_span_ge4", "n_skyline_real_span_ge4", "pd_terrain_real_span_ge8",
-            "n_terrain_real_span_ge8", "edr", "mean_first_detection_range_m",
+            "n_terrain_real_span_ge8", "pd_terrain_real_span_ge8_scr_ge2", "n_terrain_real_span_ge8_scr_ge2", "edr", "mean_first_detection_range_m",
             "mean_first_detection_tcpa_s", "intruder_free_frames", "fp_intruder_free", "fppi_ub95",
             "fa_per_hour_ub95", "frames_all", "fp_all", "fp_all_unmerged", "fppi_all", "fppi_all_ub95",
             "median_ms_per_frame"]
@@ -547,8 +576,10 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
           "upper bound of the per-frame false-alarm rate from the intruder-free frames rendered. "
           "pd_sky / pd_terrain: AOT's geometric split (the silhouette against the attitude's horizon line); "
           "*_real_*: what is really behind the intruder (its lines of sight cast against the rendered terrain: "
-          "sky, skyline = split, terrain; vsaa.background). Declared candidates on one blob are merged "
-          "(best score kept) before scoring; fp_all_unmerged counts them all."), "",
+          "sky, skyline = split, terrain; vsaa.background); *_scr_ge2: those frames where the intruder's "
+          "signal-to-clutter ratio in the rendered frame is >= 2 (it stands out in the pixels; section below). "
+          "Declared candidates on one blob are merged (best score kept) before scoring; fp_all_unmerged counts "
+          "them all."), "",
           _md_table(table, cols), ""]
     if skipped:
         md += [f"Not measured (datasets not rendered): {', '.join(skipped)}.", ""]
@@ -558,6 +589,13 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
         cc = chain.groupby(["method", "role", "source"])[ccols].median().reset_index()
         md += ["## Chain: detection -> wingtips -> alpha -> EKF vs ground-truth tips (median over encounters)", "",
                _md_table(cc, list(cc.columns)), ""]
+    if len(scr_tab):
+        md += ["## The goal's populations by signal-to-clutter ratio (tuned point)", "",
+               ("SCR = |mean grey of the intruder's mask - mean grey of a ring 3-7 px around it| / the ring's "
+                "sigma (floored at 1 level), from the rendered frame and the truth's mask "
+                "(evaluation.detection.metrics.signal_to_clutter). Below ~1 the intruder is as bright as what "
+                "is behind it: invisible in the pixels whatever the detector. Each cell: Pd (n frames)."), "",
+               _scr_md(scr_tab), ""]
     if span_est_tabs:
         se = pd.concat(span_est_tabs, ignore_index=True)
         se = se[se["n_with_span"] > 0]

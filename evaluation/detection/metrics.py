@@ -30,7 +30,12 @@ Figures:
   truth relative motion);
 - **FPPI** and **FA per hour** on intruder-free frames (flyovers), with the one-sided 95 % upper
   confidence bound of the per-frame rate (Poisson, ``chi2.ppf(0.95, 2 (n + 1)) / (2 N)``): with zero false
-  alarms in N frames the bound is ~3/N, so it says how many frames a claimed rate needs.
+  alarms in N frames the bound is ~3/N, so it says how many frames a claimed rate needs;
+- **Pd by signal-to-clutter ratio** (:func:`signal_to_clutter`, the small-target literature's
+  ``SCR = |mu_target - mu_background| / sigma_background`` on the rendered grey, the truth's mask the
+  target, a ring around it the background): how visible the intruder is in the pixels at all. Against a
+  bright city an 8-12 px white Cessna can be as bright as the texture behind it (SCR < 1) -- invisible in
+  the frame, whatever the detector -- so Pd at a span says little without it.
 """
 
 from __future__ import annotations
@@ -51,12 +56,17 @@ __all__ = [
     "false_alarm_summary",
     "match_frames",
     "merge_duplicates",
+    "pd_by_scr_table",
+    "signal_to_clutter",
     "span_estimate_table",
     "truth_table",
 ]
 
 SPAN_BINS = (0.0, 2.0, 4.0, 8.0, 16.0, np.inf)
 RANGE_BINS = (0.0, 300.0, 700.0, 1000.0, 1500.0, 2000.0, 3000.0, np.inf)
+SCR_BINS = (0.0, 1.0, 2.0, 4.0, np.inf)   # round bins fixed before any figure (not a detector threshold)
+SCR_RING_PX = (2, 7)                      # background ring: pixels 3..7 px (Chebyshev) off the mask
+SCR_MIN_SD = 1.0                          # grey levels: the floor of the ring's sigma (a flat synthetic sky)
 BACKGROUND = {1: "sky", 0: "horizon", -1: "terrain"}
 REAL_BACKGROUNDS = ("sky", "skyline", "terrain")   # vsaa.background.BACKGROUND_LABELS
 
@@ -152,7 +162,51 @@ def _real_background(ds, real_background):
         return None, f"{type(exc).__name__}: {exc}"[:200]
 
 
-def truth_table(ds, *, real_background=True) -> pd.DataFrame:
+def signal_to_clutter(gray, mask, *, ring_px=SCR_RING_PX):
+    """Signal-to-clutter ratio of a target in a frame: ``|mean(target) - mean(ring)| / max(sd(ring), 1)``.
+
+    The target is the mask's pixels, the background the ring of pixels more than ``ring_px[0]`` and at most
+    ``ring_px[1]`` px (Chebyshev) from it, clipped to the frame; the first ``ring_px[0]`` px are left out
+    (the pixel filter blends the silhouette's edge into them). The sigma is floored at ``SCR_MIN_SD`` grey
+    levels so that a noiseless synthetic background gives a large finite ratio, not a division by zero.
+
+    Parameters
+    ----------
+    gray : (H, W) ndarray
+        The rendered frame's grey (0-255).
+    mask : (H, W) bool ndarray
+        The target's silhouette.
+    ring_px : (int, int)
+        Inner and outer distance of the background ring, px (0 <= inner < outer).
+
+    Returns
+    -------
+    dict
+        ``scr``, ``target_grey``, ``ring_grey``, ``ring_sd_grey`` (floats; NaN when the mask or the ring is
+        empty, with ``scr_reason`` saying which; ``""`` otherwise).
+    """
+    gray = np.asarray(gray, np.float64)
+    mask = np.asarray(mask, bool)
+    if gray.ndim != 2 or mask.shape != gray.shape:
+        raise ValueError(f"gray, mask: shapes {gray.shape} and {mask.shape} are not allowed; expected one (H, W)")
+    inner, outer = (int(x) for x in ring_px)
+    if not 0 <= inner < outer:
+        raise ValueError(f"ring_px: {ring_px!r} is not allowed; expected 0 <= inner < outer")
+    nan = {"scr": np.nan, "target_grey": np.nan, "ring_grey": np.nan, "ring_sd_grey": np.nan}
+    if not mask.any():
+        return {**nan, "scr_reason": "empty mask"}
+    import cv2
+    m8 = mask.astype(np.uint8)
+    near = cv2.dilate(m8, np.ones((2 * inner + 1,) * 2, np.uint8)) > 0 if inner else mask
+    ring = (cv2.dilate(m8, np.ones((2 * outer + 1,) * 2, np.uint8)) > 0) & ~near
+    if not ring.any():
+        return {**nan, "target_grey": float(gray[mask].mean()), "scr_reason": "no background ring (mask fills the frame)"}
+    mu_t, mu_b, sd_b = float(gray[mask].mean()), float(gray[ring].mean()), float(gray[ring].std())
+    return {"scr": abs(mu_t - mu_b) / max(sd_b, SCR_MIN_SD), "target_grey": mu_t, "ring_grey": mu_b,
+            "ring_sd_grey": sd_b, "scr_reason": ""}
+
+
+def truth_table(ds, *, real_background=True, contrast=True) -> pd.DataFrame:
     """Per-frame truth for scoring: visibility, mask box, range, span, extent, background, time to CPA.
 
     Parameters
@@ -161,13 +215,16 @@ def truth_table(ds, *, real_background=True) -> pd.DataFrame:
     real_background : bool or vsaa.background.BackgroundOptions
         Add the real background (lines of sight cast against the rendered terrain, cached per
         dataset); False leaves its columns empty.
+    contrast : bool
+        Add the intruder's signal-to-clutter ratio in the rendered frame (:func:`signal_to_clutter`;
+        reads the frames of visible intruders); False leaves its columns NaN.
 
     Returns
     -------
     pandas.DataFrame
         ``frame, t_s, has_intruder, visible, left, top, width, height, range_m, span_px, extent_px,
-        is_above_horizon, background, real_background, bg_sky_fraction, bg_ring_sky_fraction,
-        bg_terrain_m, bg_water_fraction, bg_reason, tcpa_s``. ``background`` is AOT's geometric
+        is_above_horizon, background, scr, target_grey, ring_grey, ring_sd_grey, real_background,
+        bg_sky_fraction, bg_ring_sky_fraction, bg_terrain_m, bg_water_fraction, bg_reason, tcpa_s``. ``background`` is AOT's geometric
         split (sky / horizon / terrain), ``real_background`` what is behind the intruder (sky /
         skyline / terrain; ``""`` where not visible or not computed, ``bg_reason`` says why).
     """
@@ -178,7 +235,8 @@ def truth_table(ds, *, real_background=True) -> pd.DataFrame:
         f = int(r.frame)
         row = {"frame": f, "t_s": float(r.t_s), "has_intruder": has, "visible": False, "left": np.nan,
                "top": np.nan, "width": np.nan, "height": np.nan, "range_m": np.nan, "span_px": np.nan,
-               "extent_px": np.nan, "is_above_horizon": np.nan, "background": ""}
+               "extent_px": np.nan, "is_above_horizon": np.nan, "background": "", "scr": np.nan,
+               "target_grey": np.nan, "ring_grey": np.nan, "ring_sd_grey": np.nan}
         if has:
             row["range_m"] = float(r.range_m)
             row["span_px"] = float(getattr(r, "span_px", np.nan))
@@ -193,6 +251,11 @@ def truth_table(ds, *, real_background=True) -> pd.DataFrame:
                     lab = _horizon_label(m, ds.K, ds.cam_from_world(f))
                     row["is_above_horizon"] = lab
                     row["background"] = BACKGROUND[lab]
+                    if contrast and ds.frame_path(f).is_file():
+                        from .base import as_gray
+                        c = signal_to_clutter(as_gray(ds.read_frame(f)), m)
+                        c.pop("scr_reason")
+                        row.update(c)
         rows.append(row)
     df = pd.DataFrame(rows)
     bg, why = _real_background(ds, real_background) if has else (None, "no intruder")
@@ -425,6 +488,41 @@ def pd_table(frames: pd.DataFrame, by: str = "span_px", bins=SPAN_BINS) -> pd.Da
             parts.append(r.groupby(["background", "bin"], observed=True)["matched"].agg(n="size", pd="mean")
                          .reset_index())
     return pd.concat(parts, ignore_index=True)
+
+
+def pd_by_scr_table(frames: pd.DataFrame, bins=SCR_BINS) -> pd.DataFrame:
+    """Pd of the goal's populations (issue 13) per signal-to-clutter bin.
+
+    Populations: ``sky_span_ge4`` / ``terrain_span_ge8`` (AOT's geometric split) and
+    ``real:sky_span_ge4`` / ``real:skyline_span_ge4`` / ``real:terrain_span_ge8`` (what is really behind
+    the intruder), visible frames with an ``scr`` only.
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``population, bin, n, pd`` (bins as ``[lo, hi)`` strings; empty bins left out).
+    """
+    need = {"visible", "span_px", "scr", "matched", "background"}
+    if not need <= set(frames.columns):
+        raise ValueError(f"frames: columns {sorted(need - set(frames.columns))} are missing")
+    v = frames[frames["visible"].astype(bool) & frames["scr"].notna()].copy()
+    rb = v["real_background"] if "real_background" in v.columns else pd.Series("", index=v.index)
+    pops = [("sky_span_ge4", (v["background"] == "sky") & (v["span_px"] >= 4)),
+            ("terrain_span_ge8", (v["background"] == "terrain") & (v["span_px"] >= 8)),
+            ("real:sky_span_ge4", (rb == "sky") & (v["span_px"] >= 4)),
+            ("real:skyline_span_ge4", (rb == "skyline") & (v["span_px"] >= 4)),
+            ("real:terrain_span_ge8", (rb == "terrain") & (v["span_px"] >= 8))]
+    parts = []
+    for name, sel in pops:
+        p = v[sel]
+        if p.empty:
+            continue
+        g = p.groupby(pd.cut(p["scr"], list(bins), right=False).astype(str), observed=True)["matched"]
+        t = g.agg(n="size", pd="mean").reset_index().rename(columns={"scr": "bin"})
+        t.insert(0, "population", name)
+        parts.append(t)
+    return (pd.concat(parts, ignore_index=True) if parts
+            else pd.DataFrame(columns=["population", "bin", "n", "pd"]))
 
 
 def span_estimate_table(truth: pd.DataFrame, classified: pd.DataFrame, threshold=None, bins=SPAN_BINS) -> pd.DataFrame:

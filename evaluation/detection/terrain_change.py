@@ -59,7 +59,7 @@ from .cmo_hmm import CmoHmmDetector, CmoHmmOptions
 from .kernels import or_below_line
 from .stabilised import ground_homography
 
-__all__ = ["TerrainChangeDetector", "TerrainChangeOptions", "median_var", "terrain_change_z"]
+__all__ = ["TerrainChangeDetector", "TerrainChangeOptions", "covers_whole_output", "median_var", "terrain_change_z"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -242,6 +242,43 @@ def median_var(old):
     return med, var
 
 
+def covers_whole_output(M, src_shape, dst_shape, margin_px: float = 0.25) -> bool:
+    """True when every output pixel of ``cv2.warpPerspective(src, M, ...)`` maps inside the source.
+
+    The nearest-neighbour warp of a frame of ones is then all ones, so it need not run. The inverse map of
+    the output's four corner pixels decides it: with a positive projective denominator at the four corners
+    (so on the whole rectangle) the output rectangle maps onto the convex quadrilateral they span, so every
+    output pixel lands within their extremes; those must lie ``margin_px`` inside the source's rounding
+    range ``[-0.5, W - 0.5)`` (OpenCV rounds the inverse-mapped coordinate to the nearest pixel), a margin
+    far above the ~1e-12 px by which OpenCV's own inverse and arithmetic can differ from these.
+
+    Parameters
+    ----------
+    M : (3, 3) ndarray
+        The forward map (source -> output pixels), as given to ``cv2.warpPerspective``.
+    src_shape, dst_shape : (int, int)
+        (rows, columns) of the source and the output.
+    margin_px : float
+
+    Returns
+    -------
+    bool
+        False whenever it cannot be sure (the warp then runs).
+    """
+    Hs, Ws = src_shape
+    Hd, Wd = dst_shape
+    try:
+        Minv = np.linalg.inv(np.asarray(M, np.float64))
+    except np.linalg.LinAlgError:
+        return False
+    c = np.array([[0.0, 0.0, 1.0], [Wd - 1.0, 0.0, 1.0], [0.0, Hd - 1.0, 1.0], [Wd - 1.0, Hd - 1.0, 1.0]]) @ Minv.T
+    if not np.all(np.isfinite(c)) or np.any(c[:, 2] <= 1e-9):
+        return False
+    x, y = c[:, 0] / c[:, 2], c[:, 1] / c[:, 2]
+    lo = -0.5 + margin_px
+    return bool(x.min() >= lo and x.max() <= Ws - 0.5 - margin_px and y.min() >= lo and y.max() <= Hs - 0.5 - margin_px)
+
+
 def terrain_change_z(gray, old_warped, valid, options: TerrainChangeOptions):
     """The noise-whitened bright-side change of a frame against its warped old frames.
 
@@ -362,6 +399,7 @@ class TerrainChangeDetector(CmoHmmDetector):
         valid = valid_full[top:bot].copy()
         shift = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, -float(top)], [0.0, 0.0, 1.0]])  # full -> band rows
         Hb = bot - top
+        r0 = float(rows[0] - top)       # the band's first row with a valid pixel
         R2 = np.asarray(ctx.R_cam_from_world, float)
         for k in o.lags:
             if k > n_back:
@@ -375,9 +413,12 @@ class TerrainChangeDetector(CmoHmmDetector):
             Hm = shift @ Hm
             olds.append(cv2.warpPerspective(prev, Hm, (W, Hb), flags=cv2.INTER_LINEAR,
                                             borderMode=cv2.BORDER_REPLICATE))
-            cover = cv2.warpPerspective(self._ones(H, W), Hm, (W, Hb), flags=cv2.INTER_NEAREST,
-                                        borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-            valid &= cover.view(bool)
+            # the coverage matters only where ``valid`` can be True, the band's rows from r0 down: where the
+            # old frame provably covers all of them, its warp of ones would change nothing
+            if not covers_whole_output(np.array([[1.0, 0, 0], [0, 1.0, -r0], [0, 0, 1.0]]) @ Hm, (H, W), (Hb - r0, W)):
+                cover = cv2.warpPerspective(self._ones(H, W), Hm, (W, Hb), flags=cv2.INTER_NEAREST,
+                                            borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+                valid &= cover.view(bool)
         if len(olds) < o.min_lags:
             return None
         if o.border_px > 0:
