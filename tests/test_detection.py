@@ -188,6 +188,10 @@ def test_match_frames_and_encounter_detection_rate():
     det = pd.concat([_dets(hits), _dets([15], u=300.0, v=200.0)], ignore_index=True)
     fr = match_frames(truth, det)
     assert fr["matched"].sum() == len(hits) and fr["n_fp"].sum() == 1 and fr.loc[15, "n_fp"] == 1
+    assert fr.loc[15, "n_fp_above"] == 1 and fr["n_fp_below"].sum() == 0
+    below = pd.concat([det, _dets([16], u=300.0, v=200.0).assign(above_horizon=-1)], ignore_index=True)
+    fb = match_frames(truth, below)
+    assert fb.loc[16, "n_fp_below"] == 1 and fb["n_fp_above"].sum() == 1 and fb["n_fp"].sum() == 2
     s = encounter_summary(fr)
     assert s["detected"] and s["first_detection_range_m"] == pytest.approx(2000 - 75 * 1.5)
     assert s["first_detection_tcpa_s"] == pytest.approx(2000 / 75 - 1.5)

@@ -61,6 +61,10 @@ def test_benchmark_outputs(bench):
     tuned = tune[tune["operating_point"] == "tuned"]
     assert (tuned["fp_intruder_free"] == 0).all()
     assert (tuned["fppi_ub95"] > 0.99).all()    # 3 frames bound nothing: chi2(0.95, 2) / 2 / 3
+    # false positives split by the side of the horizon line they were declared on
+    assert (table["fp_all_above"] + table["fp_all_below"] == table["fp_all"]).all()
+    fa = pd.read_csv(bench / "false_alarms.csv")
+    assert (fa["fp_above"] + fa["fp_below"] == fa["fp"]).all()
     judge = table[table["role"] == "judge"]
     assert judge["intruder_free_frames"].fillna(0).eq(0).all() and (judge["visible_frames"] == 3).all()
     enc = pd.read_csv(bench / "encounters.csv")

@@ -231,6 +231,9 @@ def _summary_row(method, role, point, thr, frames, enc, fa, ms):
            # AOT counts false alarms on every frame (an FP is a declared candidate off every aircraft): the
            # encounter frames add to the few intruder-free ones, a tighter bound on the same rate
            "frames_all": len(fr), "fp_all": int(fr["n_fp"].sum()),
+           # by the side of the horizon line the detector declared them on (the tuned thresholds' split)
+           "fp_all_above": int(fr["n_fp_above"].sum()) if "n_fp_above" in fr.columns else np.nan,
+           "fp_all_below": int(fr["n_fp_below"].sum()) if "n_fp_below" in fr.columns else np.nan,
            "fppi_all": float(fr["n_fp"].sum()) / len(fr) if len(fr) else np.nan,
            "fppi_all_ub95": fa_upper_bound(int(fr["n_fp"].sum()), len(fr)) if len(fr) else np.nan,
            # every selected candidate counted, duplicates on one aircraft included (before merging)
@@ -567,7 +570,8 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
             "n_sky_real_span_ge4", "pd_skyline_real_span_ge4", "n_skyline_real_span_ge4", "pd_terrain_real_span_ge8",
             "n_terrain_real_span_ge8", "pd_terrain_real_span_ge8_scr_ge2", "n_terrain_real_span_ge8_scr_ge2", "edr", "mean_first_detection_range_m",
             "mean_first_detection_tcpa_s", "intruder_free_frames", "fp_intruder_free", "fppi_ub95",
-            "fa_per_hour_ub95", "frames_all", "fp_all", "fp_all_unmerged", "fppi_all", "fppi_all_ub95",
+            "fa_per_hour_ub95", "frames_all", "fp_all", "fp_all_above", "fp_all_below", "fp_all_unmerged", "fppi_all",
+            "fppi_all_ub95",
             "median_ms_per_frame"]
     md = [f"# Detection benchmark: {suite.name}", "", suite.description, "",
           (f"Suite {suite.path}; attitude {opts.attitude}; tuned thresholds (one per side of the horizon line): "
@@ -579,7 +583,7 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
           "sky, skyline = split, terrain; vsaa.background); *_scr_ge2: those frames where the intruder's "
           "signal-to-clutter ratio in the rendered frame is >= 2 (it stands out in the pixels; section below). "
           "Declared candidates on one blob are merged (best score kept) before scoring; fp_all_unmerged counts "
-          "them all."), "",
+          "them all; fp_all_above / fp_all_below split them by the side of the horizon line they were declared on."), "",
           _md_table(table, cols), ""]
     if skipped:
         md += [f"Not measured (datasets not rendered): {', '.join(skipped)}.", ""]

@@ -377,8 +377,9 @@ def match_frames(truth: pd.DataFrame, det: pd.DataFrame, *, threshold: float | N
     Returns
     -------
     DataFrame: ``truth`` columns plus ``matched, n_fp, n_declared, match_score`` (duplicates merged
-    when ``options.merge_duplicates``) and ``n_fp_unmerged, n_declared_unmerged`` (every selected
-    candidate counted).
+    when ``options.merge_duplicates``), ``n_fp_above, n_fp_below`` (the false positives by the side of the
+    horizon line the detector put them on, ``above_horizon == 1`` or not: the split of the tuned
+    thresholds) and ``n_fp_unmerged, n_declared_unmerged`` (every selected candidate counted).
     """
     o = options or MetricOptions()
     c = classify_candidates(truth, det, o) if classified is None else classified
@@ -395,6 +396,10 @@ def match_frames(truth: pd.DataFrame, det: pd.DataFrame, *, threshold: float | N
     out["match_score"] = f.map(m).to_numpy(float)
     out["n_fp"] = f.map(n_fp).fillna(0).astype(int).to_numpy()
     out["n_declared"] = f.map(n_dec).fillna(0).astype(int).to_numpy()
+    fpc = c[c["cls"] == "fp"]
+    up = (fpc["above_horizon"] == 1) if "above_horizon" in fpc.columns else pd.Series(False, index=fpc.index)
+    out["n_fp_above"] = f.map(fpc[up].groupby("frame").size()).fillna(0).astype(int).to_numpy()
+    out["n_fp_below"] = out["n_fp"] - out["n_fp_above"]
     out["n_fp_unmerged"] = f.map(raw[raw["cls"] == "fp"].groupby("frame").size()).fillna(0).astype(int).to_numpy()
     out["n_declared_unmerged"] = f.map(raw.groupby("frame").size()).fillna(0).astype(int).to_numpy()
     return out
@@ -455,12 +460,15 @@ def fa_upper_bound(n_fp: int, n_frames: int, confidence: float = 0.95) -> float:
 
 
 def false_alarm_summary(frames: pd.DataFrame, frame_interval_s: float) -> dict:
-    """FPPI, FA per hour and the 95 % upper bound of the per-frame rate on intruder-free frames."""
+    """FPPI, FA per hour and the 95 % upper bound of the per-frame rate on intruder-free frames; the false
+    positives also by the side of the horizon line they were declared on (``fp_above``, ``fp_below``)."""
     n = len(frames)
     fp = int(frames["n_fp"].sum())
     hours = n * frame_interval_s / 3600.0
     ub = fa_upper_bound(fp, n)
-    return {"frames": n, "fp": fp, "fppi": fp / n if n else np.nan, "fppi_ub95": ub,
+    side = {k: int(frames[f"n_fp_{k}"].sum()) if f"n_fp_{k}" in frames.columns else np.nan for k in ("above", "below")}
+    return {"frames": n, "fp": fp, "fp_above": side["above"], "fp_below": side["below"],
+            "fppi": fp / n if n else np.nan, "fppi_ub95": ub,
             "fa_per_hour": fp / hours if hours > 0 else np.nan,
             "fa_per_hour_ub95": ub * n / hours if hours > 0 else np.nan,
             "frames_with_fp": int((frames["n_fp"] > 0).sum()), "hours": hours}
