@@ -79,7 +79,7 @@ def test_benchmark_outputs(bench):
     assert {"method", "role", "population", "bin", "n", "pd"} <= set(scr.columns)
     assert "signal-to-clutter" in (bench / "table.md").read_text()
     chain = pd.read_csv(bench / "chain.csv")
-    assert set(chain["source"]) == {"detections", "groundtruth_tips"}
+    assert set(chain["source"]) == {"detections", "groundtruth_tips", "groundtruth_tips_same_frames"}
     gt_chain = chain[chain["source"] == "groundtruth_tips"]
     assert (gt_chain["measured"] == 3).all() and gt_chain["median_range_err_pct"].notna().all()
     meta = json.loads((bench / "benchmark.json").read_text())

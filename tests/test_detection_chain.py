@@ -127,8 +127,11 @@ def test_chain_counts_every_detected_frame():
     limit = float(np.max(meas.z[ok, 2])) + 1.0
     _, strict = measurements_from_detections(ds, det, min_trusted_span_px=limit)
     assert [strict[i] for i in ok] == ["untrusted_span"] * len(ok)
-    auto, gtips = run_chain(ds, det, ChainOptions())
+    auto, gtips, same = run_chain(ds, det, ChainOptions())
     assert auto["source"] == "detections" and gtips["source"] == "groundtruth_tips"
+    # the ground-truth tips on the detection-fed chain's measured frames only
+    assert same["source"] == "groundtruth_tips_same_frames" and same["measured"] == auto["measured"]
+    assert gtips["measured"] >= same["measured"]
     assert auto["detected"] == len(ds.frames)
     counted = sum(v for k, v in auto.items() if k.startswith("n_") and k != "n_no_detection")
     assert counted == auto["detected"] and auto["measured"] == auto.get("n_ok", 0) == len(ok)

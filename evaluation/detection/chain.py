@@ -28,7 +28,7 @@ import functools
 import json
 import shlex
 import sys
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -402,9 +402,16 @@ def run_chain(ds, detections: pd.DataFrame, options: ChainOptions | None = None)
 
     Returns
     -------
-    list of two dicts (``source`` = ``detections`` / ``groundtruth_tips``) with the error figures of
-    :func:`_errors`, plus, for the detection-fed one, ``detected`` (frames with a declared detection) and
-    the extraction outcome counts ``n_<reason>`` (``measured`` = ``n_ok``).
+    list of three dicts with the error figures of :func:`_errors`, ``source``:
+
+    - ``detections``: the detection-fed chain, with ``detected`` (frames with a declared detection) and the
+      extraction outcome counts ``n_<reason>`` (``measured`` = ``n_ok``);
+    - ``groundtruth_tips``: the ground-truth tips (rounded to pixels) on every frame where both tips are
+      visible; ``median_range_err_pct_at_detected`` is its error at the detection-fed chain's measured
+      frames, a filter that has also seen every frame the detector missed;
+    - ``groundtruth_tips_same_frames``: the ground-truth tips on the detection-fed chain's measured frames
+      only, so that the two differ by the tips' quality alone, not by the detector's gaps (on a terrain
+      encounter measured 8 times the first has 56 frames to average over).
     """
     from evaluation.tracking.io import dataset_inputs, measurements_from_groundtruth
     from evaluation.tracking.track import run_tracker
@@ -420,7 +427,12 @@ def run_chain(ds, detections: pd.DataFrame, options: ChainOptions | None = None)
     auto, reasons = measurements_from_detections(ds, detections, options=o.window,
                                                  min_trusted_span_px=o.min_trusted_span_px)
     detected_at = None
-    for source, meas in (("detections", auto), ("groundtruth_tips", measurements_from_groundtruth(ds))):
+    gtm = measurements_from_groundtruth(ds)
+    if not np.array_equal(gtm.frame, auto.frame):   # both list the ground truth's frames in order
+        raise ValueError(f"dataset: {ds.root}: the measurement sources list different frames")
+    same = replace(gtm, z=np.where(np.isfinite(auto.z[:, :1]), gtm.z, np.nan),
+                   tips_uv=np.where(np.isfinite(auto.z[:, :1, None]), gtm.tips_uv, np.nan))
+    for source, meas in (("detections", auto), ("groundtruth_tips", gtm), ("groundtruth_tips_same_frames", same)):
         idx = np.array([pos[int(f)] for f in meas.frame])
         kw = _tracker_inputs(meas, inp, idx, ds, o.noise if source == "detections" else None)
         res = run_tracker(meas.t_s, meas.z, inp.R_cam_from_world[idx], ds.camera,
@@ -428,7 +440,7 @@ def run_chain(ds, detections: pd.DataFrame, options: ChainOptions | None = None)
         if source == "detections":   # frames with an initialised detection-fed track and a measurement
             detected_at = np.isfinite(res.range_m) & np.isfinite(meas.z[:, 0])
         row = {"source": source, **_errors(ds, meas, res, inp, idx,
-                                           at=detected_at if source == "groundtruth_tips" else None)}
+                                           at=detected_at if source != "detections" else None)}
         if source == "detections":
             row["detected"] = sum(r != "no_detection" for r in reasons)
             row["gated"] = sum(r == "gated" for r in res.reason)
