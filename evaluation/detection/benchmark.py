@@ -568,8 +568,8 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
     cols = ["method", "role", "operating_point", "threshold", "visible_frames", "pd_all", "pd_sky_span_ge4",
             "n_sky_span_ge4", "pd_terrain_span_ge8", "n_terrain_span_ge8", "pd_sky_real_span_ge4",
             "n_sky_real_span_ge4", "pd_skyline_real_span_ge4", "n_skyline_real_span_ge4", "pd_terrain_real_span_ge8",
-            "n_terrain_real_span_ge8", "pd_terrain_real_span_ge8_scr_ge2", "n_terrain_real_span_ge8_scr_ge2", "edr", "mean_first_detection_range_m",
-            "mean_first_detection_tcpa_s", "intruder_free_frames", "fp_intruder_free", "fppi_ub95",
+            "n_terrain_real_span_ge8", "pd_terrain_real_span_ge8_scr_ge2", "n_terrain_real_span_ge8_scr_ge2", "edr",
+            "mean_first_detection_range_m", "mean_first_detection_tcpa_s", "intruder_free_frames", "fp_intruder_free", "fppi_ub95",
             "fa_per_hour_ub95", "frames_all", "fp_all", "fp_all_above", "fp_all_below", "fp_all_unmerged", "fppi_all",
             "fppi_all_ub95",
             "median_ms_per_frame"]
@@ -598,7 +598,8 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
                ("SCR = |mean grey of the intruder's mask - mean grey of a ring 3-7 px around it| / the ring's "
                 "sigma (floored at 1 level), from the rendered frame and the truth's mask "
                 "(evaluation.detection.metrics.signal_to_clutter). Below ~1 the intruder is as bright as what "
-                "is behind it: invisible in the pixels whatever the detector. Each cell: Pd (n frames)."), "",
+                "is behind it: invisible in the pixels whatever the detector (a small-target measure: a near, "
+                "many-coloured aircraft can score low and still be plain to see). Each cell: Pd (n frames)."), "",
                _scr_md(scr_tab), ""]
     if span_est_tabs:
         se = pd.concat(span_est_tabs, ignore_index=True)
