@@ -3,26 +3,18 @@
 import copy
 import json
 import math
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pandas as pd
 import pytest
+from fixture_paths import need_fixture as _need
 
 from vsaa.camera import Camera
 from vsaa.conventions import BODY_FROM_CAM_FORWARD, RigidTransform
 from vsaa.dataset import Dataset
 from vsaa.export import aot_groundtruth, export_dataset, merge_aot_groundtruth, validate_aot_groundtruth
 from vsaa.export.aot import aot_img_name, flight_id_of, horizon_dip_deg, horizon_label
-
-FIX = Path(__file__).parent / "fixtures"
-
-
-def _need(name):
-    if not (FIX / name / "metadata.json").is_file():
-        pytest.skip(f"fixture {name} not rendered")
-    return FIX / name
 
 
 def _frames_as_the_metrics_read_them(doc):

@@ -1,27 +1,20 @@
 """COCO export read back by pycocotools: masks pixel for pixel, corner-convention boxes, one writer."""
 
 import json
-from pathlib import Path
 from types import SimpleNamespace
 
 import cv2
 import numpy as np
 import pandas as pd
 import pytest
+from fixture_paths import need_fixture as _need
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
 
 from vsaa.export import export_dataset
 from vsaa.export.coco import CocoInstance, coco_document, tips_bbox
 
-FIX = Path(__file__).parent / "fixtures"
 INTRUDER = ["encounter", "tiny-sweep"]
-
-
-def _need(name):
-    if not (FIX / name / "metadata.json").is_file():
-        pytest.skip(f"fixture {name} not rendered")
-    return FIX / name
 
 
 def _mask(root, f):

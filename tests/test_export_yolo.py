@@ -12,17 +12,10 @@ import numpy as np
 import pandas as pd
 import pytest
 import yaml
+from fixture_paths import need_fixture as _need
 
 from vsaa.export import export_dataset, validate_yolo_folder
 from vsaa.export.yolo import label_line
-
-FIX = Path(__file__).parent / "fixtures"
-
-
-def _need(name):
-    if not (FIX / name / "metadata.json").is_file():
-        pytest.skip(f"fixture {name} not rendered")
-    return FIX / name
 
 
 def _img2label(p: str) -> str:

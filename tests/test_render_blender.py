@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 import pytest
+from fixture_paths import need_fixture as _need
 
 pytest.importorskip("bpy")
 
@@ -17,14 +18,7 @@ from vsaa.scenario import load_scenario
 
 pytestmark = pytest.mark.render
 
-FIX = Path(__file__).parent / "fixtures"
 ROOT = Path(__file__).parent.parent
-
-
-def _need(name):
-    if not (FIX / name / "metadata.json").is_file():
-        pytest.skip(f"fixture {name} not rendered (python -m render.fixtures)")
-    return FIX / name
 
 
 def _same_files(a: Path, b: Path, n_frames: int, tables=("groundtruth.csv",)):

@@ -7,21 +7,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from fixture_paths import need_fixture as _need
 
 from render.check import check_calibration, check_dataset, check_files, check_wingtips
 from render.reproduce import recorded_cpu, same_cpu_family, tables_equivalent
 from render.writer import _csv_text
 
-FIX = Path(__file__).parent / "fixtures"
 ROOT = Path(__file__).parent.parent
 NAMES = {"calibration": "datasets/tiny-calibration.toml", "encounter": "datasets/tiny-encounter.toml",
          "flyover": "datasets/tiny-flyover.toml", "tiny-sweep": "datasets/tiny-sweep.toml"}
-
-
-def _need(name):
-    if not (FIX / name / "metadata.json").is_file():
-        pytest.skip(f"fixture {name} not rendered (python -m render.fixtures)")
-    return FIX / name
 
 
 # Flyover: SPEC §6.3 asks for a median below 0.1 CPAR. Measured on this fixture (FlightGear's Oahu at PHNL,

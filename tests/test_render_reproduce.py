@@ -7,18 +7,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from fixture_paths import need_fixture as _need
 
 from render import reproduce as rp
 from render.writer import check_dataset_identity, write_static_files
 
-FIX = Path(__file__).parent / "fixtures"
 ROOT = Path(__file__).parent.parent
-
-
-def _need(name):
-    if not (FIX / name / "metadata.json").is_file():
-        pytest.skip(f"fixture {name} not rendered (python -m render.fixtures)")
-    return FIX / name
 
 
 def _last_bits(text: str, rel: float = 4e-16) -> str:
