@@ -410,18 +410,20 @@ else:
     nbu.note("This report has no textbook-test ANEES (`vsaa track-benchmark --no-random-prior`).")
 
 # %% [markdown]
-# ### Pixel rounding is correlated frame to frame, and the wing is barely foreshortened on the suite
+# ### Pixel rounding is correlated frame to frame; where the wing is foreshortened
 # The filter's measurement noise is the rounding of the two tips to pixels. It is not white: over a random
 # lattice phase the errors of one coordinate at two frames correlate as the sawtooth's own
 # `rho = 1 - 6 f (1 - f)` of the fractional difference of its exact values, smoothed by the intruder's attitude
 # jitter (`evaluation.tracking.rounding`). Left: that correlation against the frames' separation, for a tip
 # creeping at 0.02 px per frame with and without 0.1 px of jitter. The tracker turns it into a variance factor
-# per measurement (the third pass of `evaluation/tracking/README.md`). Right: why the wing model cannot earn
-# much over the plain (broadside) one on the suite's oblique encounters: beyond ~300 m, where most of their steps
-# are, the true span at >= 5° elevation is within 1–3 % of the broadside model's
-# (`encounters.broadside_span_ratio`), under the wingspan prior's −2.4 % bias (11.0 m against the c172p mesh's
-# 11.27 m); only the last few steps, seen steeply from above or below inside 300 m, differ by 5–23 %. The booklet says nothing on either; thesis 1.2's statement is
-# about α near the horizon (tens of degrees of error below 1° of elevation), which α's own σ carries.
+# per measurement (the third pass of `evaluation/tracking/README.md`). Right: the true span at >= 5° elevation
+# over the broadside model's (`encounters.broadside_span_ratio`), the most the wing model can gain over the plain
+# one. On the 'oblique' encounters the wing's image is tilted (α 30–35°) but the wing is within 1–3 % of
+# broadside beyond ~300 m, under the wingspan prior's −2.4 % bias (11.0 m against the c172p mesh's 11.27 m): seen
+# from above or below, not from the side. The two 'foreshortened' encounters (eighth pass: a slower intruder
+# crossing at 115–120°, seen from its side) sit at 16–20 % short, where the wing model earns its keep (the
+# wing-vs-plain table above). The booklet says nothing on either; thesis 1.2's statement is about α near the
+# horizon (tens of degrees of error below 1° of elevation), which α's own σ carries.
 
 # %%
 from evaluation.tracking.encounters import broadside_span_ratio, encounter_truth, load_suite
@@ -438,7 +440,7 @@ axes[0].axhline(0, c="k", lw=0.6)
 axes[0].legend(fontsize=7)
 _, suite_entries = load_suite(nbu.resolve("datasets/suite"))
 for entry in suite_entries:
-    if not any(t in entry.tags for t in ("oblique", "converging", "crossing")):
+    if not any(t in entry.tags for t in ("oblique", "foreshortened", "converging", "crossing")):
         continue
     tr = encounter_truth(entry.scenario)
     ratio = broadside_span_ratio(tr)

@@ -16,6 +16,7 @@ from evaluation.detection.hmm_bank import (
     median_mad_u8,
 )
 from evaluation.detection.kernels import (
+    and_coverage,
     change_integral,
     integral_padded,
     masked_change,
@@ -183,6 +184,35 @@ def test_masked_change_terrain_score_and_horizon_mask_are_the_numpy_expressions(
     vv = np.arange(H, dtype=np.float32) * np.float32(-0.99) + np.float32(17.2)
     m = struct.copy()
     np.testing.assert_array_equal(or_below_line(m, uu, vv), struct | (uu[None, :] + vv[:, None] <= 0))
+
+
+def test_and_coverage_is_the_nearest_warp_of_ones():
+    """Bit for bit OpenCV's nearest-neighbour warp of a frame of ones (ANDed into the mask) on random
+    homographies (shifts, shears, strong perspective, partly uncovered outputs, bands of any height), or a
+    decline (None) where a pixel lands too near an edge to decide by arithmetic; and it declines a
+    denominator of exactly 0 at a pixel (OpenCV maps that pixel to the source's corner)."""
+    rng = np.random.default_rng(11)
+    H, W = 120, 188
+    ones = np.ones((H, W), np.uint8)
+    checked = partial = 0
+    for _ in range(600):
+        Hb = int(rng.integers(1, H + 1))
+        s = float(rng.choice([0.3, 3.0, 12.0, 40.0]))
+        p = float(rng.choice([3e-5, 1e-3, 1e-2]))
+        M = np.eye(3) + np.array([[rng.normal(0, 0.02), rng.normal(0, 0.05), rng.normal(0, s)],
+                                  [rng.normal(0, 0.05), rng.normal(0, 0.02), rng.normal(0, s)],
+                                  [rng.normal(0, p), rng.normal(0, p), 0.0]])
+        valid = rng.random((Hb, W)) > 0.1
+        cover = cv2.warpPerspective(ones, M, (W, Hb), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                                    borderValue=0)
+        got = and_coverage(M, (H, W), valid)
+        if got is not None:
+            np.testing.assert_array_equal(got, valid & cover.view(bool))
+            checked += 1
+            partial += not cover.all()
+    assert checked > 590 and partial > 300, (checked, partial)
+    Minv = np.array([[1.0, 0, 0], [0, 1.0, 0], [0.01, 0, -0.5]])      # w = 0 at column 50
+    assert and_coverage(np.linalg.inv(Minv), (H, W), np.ones((H, W), bool)) is None
 
 
 @pytest.mark.parametrize("density", [0.001, 0.01, 0.2])

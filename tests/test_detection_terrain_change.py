@@ -15,6 +15,7 @@ from evaluation.detection.terrain_change import (
     covers_whole_output,
     median_var,
     terrain_change_z,
+    terrain_change_z_reference,
 )
 
 FIXTURES = Path(__file__).parent / "fixtures"
@@ -77,6 +78,26 @@ def test_median_var_is_numpys_median_and_variance():
         _median_var(np.ascontiguousarray(x), m2, v2)
         np.testing.assert_array_equal(m1, m2)
         np.testing.assert_array_equal(v1, v2)
+
+
+@pytest.mark.parametrize("shape", [(60, 97), (40, 20)])
+def test_compiled_change_z_is_the_numpy_reference(shape):
+    """Bit for bit the whole-frame NumPy expressions (terrain_change_z_reference): default options, each
+    stage off, one old frame (no spread), one core, and a frame narrower than twice the flank distance."""
+    rng = np.random.default_rng(shape[1])
+    H, W = shape
+    gray = np.round(rng.uniform(0, 255, shape)).astype(np.float32)
+    old = (gray[None] + rng.normal(0, 15, (5, H, W))).astype(np.float32)
+    valid = np.zeros(shape, bool)
+    valid[8:, 3:W - 2] = True
+    valid &= rng.random(shape) > 0.05
+    for o in (TerrainChangeOptions(), TerrainChangeOptions(flank_k=0.0, clip_sigma=0.0),
+              TerrainChangeOptions(spread_k=0.0, tolerance_px=0), TerrainChangeOptions(cores=((1, 3),), flank_gap_px=30)):
+        for n in (5, 1):
+            want = terrain_change_z_reference(gray, old[:n], valid, o)
+            got = terrain_change_z(gray, old[:n], valid, o)
+            np.testing.assert_array_equal(got.view(np.uint32), want.view(np.uint32))
+    np.testing.assert_array_equal(terrain_change_z(gray, old, np.zeros(shape, bool), TerrainChangeOptions()), 0)
 
 
 def test_finds_the_target_against_moving_textured_ground_and_nothing_else():

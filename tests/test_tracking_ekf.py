@@ -378,3 +378,55 @@ def test_aspect_frames_adds_the_aspect_noise_to_the_centroid():
     np.testing.assert_allclose(S[4.0][:2, :2] - S[0.0][:2, :2], 4.0 * C, rtol=0.05, atol=1e-6)
     with pytest.raises(ValueError, match="aspect_frames"):
         ekf.update(z, R, size_model="broadside", aspect_frames=-1.0)
+
+
+def test_aspect_size_msd_is_the_foreshortening_spread_over_the_heading():
+    """The wing model's base share of the size noise (issue 14, eighth pass): against a Monte Carlo over
+    headings drawn from the state's own heading distribution, and the closed form for a uniform heading."""
+    from evaluation.tracking.ekf import aspect_size_msd_px2, broadside_direction_world, heading_sigma_rad
+
+    cam = preset("wvga_70")
+    R = _R_cw(0.0, 0.0, 0.0)
+    v_own = np.array([40.0, 0.0, 0.0])
+    p = R.T @ np.array([-150.0, -60.0, 900.0])      # 9.5 deg left, 3.8 deg up
+    x = np.r_[p, -55.0, -25.0, 0.0]                 # intruder ground velocity (-15, -25): crossing
+    base = broadside_direction_world(p)
+    s0 = measurement_function(x, R, cam, 11.0, wing_dir_world=base)[2]
+    rng = np.random.default_rng(5)
+    for sv in (2.0, 6.0):                          # heading sigma ~4 and ~12 deg
+        P = np.diag([25.0, 25.0, 25.0, sv**2, sv**2, 1.0])
+        sp = heading_sigma_rad(x, P, v_own)
+        msd = aspect_size_msd_px2(x, R, cam, 11.0, v_own, P, base_dir_world=base)
+        psi = np.arctan2(-25.0, -15.0) + sp * rng.standard_normal(20000)
+        s = np.array([measurement_function(x, R, cam, 11.0, wing_dir_world=np.array([-np.sin(a), np.cos(a), 0]))[2]
+                      for a in psi[:3000]])
+        assert msd == pytest.approx(np.mean((s - s0) ** 2), rel=0.08)
+        assert msd > 0.05 * s0**2                   # the wing is seen ~50 deg off broadside: it matters
+    # heading unknown (zero ground speed or sigma beyond 60 deg): uniform over [0, 180) deg; on the axis at zero
+    # elevation E[(|cos| - 1)^2] = 3/2 - 4/pi of the broadside size squared
+    x_axis = np.r_[R.T @ np.array([0.0, 0.0, 2000.0]), -40.0, 0.0, 0.0]
+    s_ax = measurement_function(x_axis, R, cam, 11.0)[2]
+    msd_u = aspect_size_msd_px2(x_axis, R, cam, 11.0, v_own, np.eye(6), n_nodes=180)
+    assert msd_u == pytest.approx((1.5 - 4 / np.pi) * s_ax**2, rel=0.01)
+
+
+def test_aspect_size_noise_widens_the_wing_models_size_noise_only_while_the_heading_is_unknown():
+    cam = preset("wvga_70")
+    R = _R_cw(0.0, 0.0, 0.0)
+    v_own = np.array([40.0, 0.0, 0.0])
+    p = R.T @ np.array([-150.0, -60.0, 900.0])
+    z = measurement_function(np.r_[p, 0, 0, 0], R, cam, 11.0)
+    S = {}
+    for on in (False, True):
+        for sv in (40.0, 0.5):                      # the prior's unknown heading; a heading known to < 1 deg
+            ekf = IntruderEKF(cam, TrackerOptions(wingspan_m=11.0, aspect_size_noise=on))
+            ekf.initialise(z, R)
+            ekf.x[3:6] = [-55.0, -25.0, 0.0]
+            ekf.P[3:5, 3:5] = np.eye(2) * sv**2
+            ekf.P[3:5, :3] = ekf.P[:3, 3:5] = 0.0
+            ekf.update(z, R, size_model="wing", own_vel_ned_mps=v_own, wing_base="broadside")
+            S[on, sv] = ekf.S[2, 2]
+    assert S[True, 40.0] > 2.0 * S[False, 40.0]     # unknown heading: the base's foreshortening is noise
+    assert S[True, 0.5] == pytest.approx(S[False, 0.5], rel=1e-2)   # known heading: (1 - lam)^2 ~ 0
+    with pytest.raises(ValueError, match="aspect_size_noise"):
+        TrackerOptions(aspect_size_noise="yes")

@@ -15,6 +15,8 @@ NumPy results bit for bit (the tests compare them with the NumPy expressions the
 - :func:`masked_change` -- the same change from a dilated and an eroded previous frame (small frames);
 - :func:`terrain_score` -- the clutter-normalised terrain score merged with the sky score;
 - :func:`or_below_line` -- the pixels below the horizon line added to a mask;
+- :func:`and_coverage` -- a mask less the output pixels a warped frame does not cover (what the
+  nearest-neighbour warp of a frame of ones gives, by arithmetic, a row at a time);
 - :func:`sparse_local_maxima` -- the peaks of a masked score map among its few pixels above a threshold
   (what ``cv2.dilate`` + comparison gives, without the whole-frame passes).
 
@@ -27,7 +29,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-__all__ = ["change_integral", "integral_padded", "masked_change", "or_below_line", "ring_geometry", "ring_response", "sparse_local_maxima",
+__all__ = ["and_coverage", "change_integral", "integral_padded", "masked_change", "or_below_line", "ring_geometry", "ring_response", "sparse_local_maxima",
            "terrain_score"]
 
 
@@ -595,3 +597,122 @@ def residual_sizes_integer(gray, vs, us, *, background_px: int = 15, half: int =
     _residual_sizes(np.ascontiguousarray(gray, np.float32), np.asarray(vs, np.intp), np.asarray(us, np.intp),
                     int(background_px), int(half), out)
     return out
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _edge_margins(Minv, u, v, src_h, src_w):
+    """The output pixel (u, v)'s inverse-mapped point's margins inside the four edges of the source's
+    rounding range ``(-0.5, W - 0.5) x (-0.5, H - 0.5)`` (positive inside), in units of ``|w|`` (the
+    projective denominator, returned too): multiplied through by it, no division."""
+    w = Minv[2, 0] * u + Minv[2, 1] * v + Minv[2, 2]
+    aw = abs(w)
+    s = 1.0 if w > 0 else -1.0
+    nx = s * (Minv[0, 0] * u + Minv[0, 1] * v + Minv[0, 2])
+    ny = s * (Minv[1, 0] * u + Minv[1, 1] * v + Minv[1, 2])
+    return nx + 0.5 * aw, (src_w - 0.5) * aw - nx, ny + 0.5 * aw, (src_h - 0.5) * aw - ny, aw
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _pixel_cover(Minv, u, v, src_h, src_w, eps):
+    """(covered, near) of one output pixel: its point inside the rounding range; within ``eps`` px of an
+    edge of it, or a near-zero denominator (then rounding could decide otherwise)."""
+    dl, dr, dt, db, aw = _edge_margins(Minv, u, v, src_h, src_w)
+    near = min(min(abs(dl), abs(dr)), min(abs(dt), abs(db))) < eps * aw or aw < 1e-9
+    return min(min(dl, dr), min(dt, db)) > 0, near
+
+
+@nb.njit(cache=True, nogil=True)
+def _row_run(Minv, v, W, src_h, src_w, eps):
+    """The covered columns [a, b] of output row ``v``, or (-1, -1) when not proved (none covered, or the
+    denominator changing sign along the row: the row is then decided pixel by pixel).
+
+    Along a row whose denominator keeps its sign every edge margin is affine in ``u``, so the covered set
+    is one run, bounded by the margins' roots. The run's ends and their outer neighbours are then
+    checked pixel by pixel (:func:`_pixel_cover`: covered, not covered, none near): affine margins that
+    clear ``eps`` there clear it on the whole run and beyond it, so every pixel is decided."""
+    w0 = Minv[2, 0] * 0.0 + Minv[2, 1] * v + Minv[2, 2]
+    w1 = Minv[2, 0] * (W - 1.0) + Minv[2, 1] * v + Minv[2, 2]
+    if (w0 > 0) != (w1 > 0) or min(abs(w0), abs(w1)) < 1e-9:
+        return -1, -1                        # the denominator changes sign (or nearly) along the row
+    lo_u, hi_u = -1.0, W * 1.0
+    e0 = _edge_margins(Minv, 0.0, v, src_h, src_w)
+    e1 = _edge_margins(Minv, 1.0, v, src_h, src_w)
+    for k in range(4):                       # margin k = beta + alpha u > 0
+        beta, alpha = e0[k], e1[k] - e0[k]
+        if alpha > 0:
+            lo_u = max(lo_u, -beta / alpha)
+        elif alpha < 0:
+            hi_u = min(hi_u, -beta / alpha)
+        elif beta <= 0:
+            return -1, -1                    # no column covered (or all near an edge): pixel by pixel
+    if not (lo_u < hi_u):
+        return -1, -1
+    a = max(int(np.floor(lo_u)) + 1, 0)
+    b = min(int(np.ceil(hi_u)) - 1, W - 1)
+    if a > b:
+        return -1, -1
+    for u, want in ((a, True), (b, True), (a - 1, False), (b + 1, False)):
+        if 0 <= u < W:
+            cov, near = _pixel_cover(Minv, float(u), v, src_h, src_w, eps)
+            if near or cov != want:
+                return -1, -1
+    return a, b
+
+
+@nb.njit(cache=True, nogil=True)
+def _and_coverage(Minv, src_h, src_w, valid, eps, out):
+    """``out = valid & covered`` (:func:`and_coverage`); False (``out`` then incomplete) where a pixel is
+    near an edge. A row is one run where :func:`_row_run` proves it, else decided pixel by pixel."""
+    H, W = valid.shape
+    for v in range(H):
+        ok, o = valid[v], out[v]
+        fv = float(v)
+        a, b = _row_run(Minv, fv, W, src_h, src_w, eps)
+        if a >= 0:
+            for u in range(W):
+                o[u] = ok[u] and a <= u <= b
+            continue
+        for u in range(W):
+            cov, near = _pixel_cover(Minv, float(u), fv, src_h, src_w, eps)
+            if near:
+                return False
+            o[u] = ok[u] and cov
+    return True
+
+
+def and_coverage(M, src_shape, valid, eps_px: float = 1e-6):
+    """``valid`` less the pixels a warped frame does not cover: ``valid & warpPerspective(ones, M,
+    INTER_NEAREST, BORDER_CONSTANT 0)``, computed without the warp.
+
+    OpenCV's nearest-neighbour warp maps each output pixel through the inverse of ``M`` in double
+    precision and rounds to the nearest source pixel; the pixel is covered when that lands inside the
+    source, i.e. when the unrounded point lies inside ``(-0.5, W - 0.5) x (-0.5, H - 0.5)``. This
+    evaluates the same map (the inverse by ``cv2.invert``, as the warp inverts it), a row at a time as one
+    run of covered columns (:func:`_row_run`), ~10x faster than the warp of ones. Where a point falls
+    within ``eps_px`` of that range's edge (far above double rounding, so OpenCV's own arithmetic cannot
+    land on the other side of it) or the map's denominator is near 0, it declines and returns None: the
+    warp then decides (tests/test_detection_kernels.py compares both on random homographies).
+
+    Parameters
+    ----------
+    M : (3, 3) ndarray
+        The forward map (source -> output pixels), as given to ``cv2.warpPerspective``.
+    src_shape : (int, int)
+        (rows, columns) of the source.
+    valid : (H, W) bool ndarray
+        The output's pixels still valid (H, W its size).
+    eps_px : float
+
+    Returns
+    -------
+    (H, W) bool ndarray or None
+    """
+    import cv2
+
+    ok, Minv = cv2.invert(np.asarray(M, np.float64))
+    if not ok or not np.all(np.isfinite(Minv)):
+        return None
+    valid = np.ascontiguousarray(valid, bool)
+    out = np.empty_like(valid)
+    Hs, Ws = src_shape
+    return out if _and_coverage(Minv, float(Hs), float(Ws), valid, float(eps_px), out) else None

@@ -41,6 +41,7 @@ from .base import (
     rotation_homography,
 )
 from .kernels import (
+    and_coverage,
     change_integral,
     integral_padded,
     or_below_line,
@@ -512,8 +513,12 @@ class SztakiDetector(Detector):
                     if not np.array_equal(Hm, np.eye(3)):   # the identity warp is an exact copy: skip it
                         prev = cv2.warpPerspective(prev, Hm, (W, H), flags=cv2.INTER_LINEAR,
                                                    borderMode=cv2.BORDER_REPLICATE)
-                        valid = cv2.warpPerspective(valid, Hm, (W, H), flags=cv2.INTER_NEAREST,
-                                                    borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+                        # the pixels the previous frame covers: its nearest-neighbour warp of ones, by
+                        # arithmetic where that decides every pixel (the same mask, ~10x faster)
+                        cover = and_coverage(Hm, (H, W), valid.view(bool))
+                        valid = (cover.view(np.uint8) if cover is not None else
+                                 cv2.warpPerspective(valid, Hm, (W, H), flags=cv2.INTER_NEAREST,
+                                                     borderMode=cv2.BORDER_CONSTANT, borderValue=0))
                 # change against the previous frame's neighbourhood range [min, max] (+-change_px): what
                 # residual misregistration and parallax move by a few pixels is not a change
                 hmax = max(int(c[0]) for c in o.cores)

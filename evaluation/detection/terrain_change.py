@@ -56,10 +56,11 @@ import numpy as np
 
 from .base import Candidate, FrameContext, horizon_line, horizon_side, local_maxima, residual_sizes
 from .cmo_hmm import CmoHmmDetector, CmoHmmOptions
-from .kernels import or_below_line
+from .kernels import and_coverage, or_below_line
 from .stabilised import ground_homography
 
-__all__ = ["TerrainChangeDetector", "TerrainChangeOptions", "covers_whole_output", "median_var", "terrain_change_z"]
+__all__ = ["TerrainChangeDetector", "TerrainChangeOptions", "covers_whole_output", "median_var", "terrain_change_z",
+           "terrain_change_z_reference"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -279,8 +280,169 @@ def covers_whole_output(M, src_shape, dst_shape, margin_px: float = 0.25) -> boo
     return bool(x.min() >= lo and x.max() <= Ws - 0.5 - margin_px and y.min() >= lo and y.max() <= Hs - 0.5 - margin_px)
 
 
+# The compiled passes of terrain_change_z: each is the chain of NumPy expressions of
+# terrain_change_z_reference named in its docstring, the same float32 operations in the same order.
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _np_max(a, b):
+    """``np.maximum(a, b)`` of two scalars: a NaN in either propagates."""
+    return a if (np.isnan(a) or a >= b) else b
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _np_min(a, b):
+    """``np.minimum(a, b)`` of two scalars: a NaN in either propagates."""
+    return a if (np.isnan(a) or a <= b) else b
+
+
+@nb.njit(cache=True, nogil=True)
+def _change_moments(gray, B, valid, D, m, Dm, DmD):
+    """``D = gray - B``, ``m = valid.astype(float32)``, ``Dm = D * m``, ``DmD = Dm * D`` (the box filters' inputs)."""
+    H, W = gray.shape
+    one, zero = np.float32(1.0), np.float32(0.0)
+    for v in range(H):
+        g, b, ok, d_, m_, dm_, dmd_ = gray[v], B[v], valid[v], D[v], m[v], Dm[v], DmD[v]
+        for u in range(W):
+            d = g[u] - b[u]
+            w = one if ok[u] else zero
+            dm = d * w
+            d_[u] = d
+            m_[u] = w
+            dm_[u] = dm
+            dmd_[u] = dm * d
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")  # x / 0 is inf, as in NumPy (no check)
+def _whiten(D, bm, bDm, bDmD, spread, spread_k, use_spread, clip_sigma, use_clip, mu, sd, Dc):
+    """From the box-filtered ``m``, ``Dm``, ``DmD`` (``bm``, ``bDm``, ``bDmD``): ``cnt = maximum(bm, 1e-3)``,
+    ``mu = bDm / cnt``, ``sd = sqrt(maximum(bDmD / cnt - mu * mu, 1))``, raised to ``spread_k * sqrt(spread)``
+    (if ``use_spread``), and the change clipped to ``Dc = clip(D - mu, -c, c) + mu``, ``c = clip_sigma * sd``
+    (if ``use_clip``; else ``Dc = D``)."""
+    H, W = D.shape
+    floor, one = np.float32(1e-3), np.float32(1.0)
+    for v in range(H):
+        d_, c_, s1, s2, sp, mu_, sd_, dc_ = D[v], bm[v], bDm[v], bDmD[v], spread[v], mu[v], sd[v], Dc[v]
+        for u in range(W):
+            cnt = _np_max(c_[u], floor)
+            m = s1[u] / cnt
+            s = np.sqrt(_np_max(s2[u] / cnt - m * m, one))
+            if use_spread:
+                s = _np_max(s, spread_k * np.sqrt(sp[u]))
+            d = d_[u]
+            if use_clip:
+                c = clip_sigma * s
+                d = _np_min(_np_max(d - m, -c), c) + m
+            mu_[u] = m
+            sd_[u] = s
+            dc_[u] = d
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _core_px(c, left, right, m, s, gap, flank_k, scale):
+    """One pixel of :func:`_core_z` before the maximum over the cores."""
+    if gap > 0:
+        c = c - flank_k * _np_max(_np_max(left, right) - m, np.float32(0.0))
+    return (c - m) * (scale / s)
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _core_out(best, zk, ok, first, last):
+    """The value :func:`_core_z` stores: the maximum over the cores so far, 0 outside ``valid`` at the last."""
+    x = zk if first else _np_max(best, zk)
+    if last and not ok:
+        return np.float32(0.0)
+    return x
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")  # x / 0 is inf, as in NumPy (no check)
+def _core_z(core, mu, sd, valid, gap, flank_k, scale, first, last, best):
+    """One core's ``z`` into ``best`` (its maximum over the cores so far): ``core`` less
+    ``flank_k * maximum(flank - mu, 0)`` (``flank`` the larger of ``core`` ``gap`` px left and right, the edge
+    column beyond the frame; ``gap`` 0: no flank test), then ``(core - mu) * (scale / sd)``. ``first``:
+    ``best`` is set, not maximised; ``last``: the pixels outside ``valid`` are set to 0.
+
+    Every pixel is computed (branch-free rows vectorise; the values outside ``valid`` are dropped at the
+    last core), in three runs per row: the columns whose left neighbour is the edge column, those with both
+    neighbours inside, those whose right neighbour is the edge column."""
+    H, W = core.shape
+    g = min(gap, W)
+    for v in range(H):
+        c_, mu_, sd_, ok, b_ = core[v], mu[v], sd[v], valid[v], best[v]
+        first_col, last_col = c_[0], c_[W - 1]
+        for u in range(g):                      # left neighbour beyond the frame: the edge column
+            right = c_[u + gap] if u + gap < W else last_col
+            zk = _core_px(c_[u], first_col, right, mu_[u], sd_[u], gap, flank_k, scale)
+            b_[u] = _core_out(b_[u], zk, ok[u], first, last)
+        n_mid = W - 2 * g
+        if n_mid > 0:                           # both neighbours inside; slices keep the indices from 0
+            cl, cc, cr = c_[:n_mid], c_[g:g + n_mid], c_[2 * g:]
+            mm, ss, oo, bb = mu_[g:g + n_mid], sd_[g:g + n_mid], ok[g:g + n_mid], b_[g:g + n_mid]
+            for i in range(n_mid):
+                zk = _core_px(cc[i], cl[i], cr[i], mm[i], ss[i], gap, flank_k, scale)
+                bb[i] = _core_out(bb[i], zk, oo[i], first, last)
+        for u in range(max(g, W - g), W):       # right neighbour beyond the frame
+            zk = _core_px(c_[u], c_[u - gap], last_col, mu_[u], sd_[u], gap, flank_k, scale)
+            b_[u] = _core_out(b_[u], zk, ok[u], first, last)
+
+
 def terrain_change_z(gray, old_warped, valid, options: TerrainChangeOptions):
     """The noise-whitened bright-side change of a frame against its warped old frames.
+
+    The box filters are OpenCV's; the per-pixel arithmetic between them runs in three compiled passes
+    (:func:`_change_moments`, :func:`_whiten`, :func:`_core_z`) with the float32 operations of
+    :func:`terrain_change_z_reference` in the same order: the same bits, one pass each instead of ~30
+    whole-frame NumPy temporaries.
+
+    Parameters
+    ----------
+    gray : (H, W) float32 ndarray
+        The current frame, grey 0-255.
+    old_warped : (N, H, W) float32 ndarray
+        The old frames, already warped onto the current one (ground-stabilised), N >= 1.
+    valid : (H, W) bool ndarray
+        Where to score (below the horizon, covered by every old frame, away from borders).
+    options : TerrainChangeOptions
+
+    Returns
+    -------
+    (H, W) float32 ndarray
+        ``z`` in noise units (0 outside ``valid``).
+    """
+    o = options
+    gray = np.ascontiguousarray(gray, np.float32)
+    old = np.asarray(old_warped, np.float32)
+    if old.ndim != 3 or old.shape[1:] != gray.shape:
+        raise ValueError(f"old_warped: shape {old.shape} does not match the frame {gray.shape}; expected (N, H, W)")
+    valid = np.ascontiguousarray(valid, bool)
+    if not valid.any():
+        return np.zeros(gray.shape, np.float32)
+    B, old_var = median_var(old)
+    if o.tolerance_px > 0:
+        r = int(o.tolerance_px)
+        B = cv2.dilate(B, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
+    D, m, Dm, DmD = (np.empty_like(gray) for _ in range(4))
+    _change_moments(gray, B, valid, D, m, Dm, DmD)
+    # local mean and sd of the change over the valid pixels only (normalised convolution): next to the
+    # horizon margin and the warp's border the invalid pixels would bias them
+    n = (int(o.noise_px), int(o.noise_px))
+    use_spread = o.spread_k > 0 and len(old) > 1
+    spread = cv2.blur(old_var, (int(o.spread_px), int(o.spread_px))) if use_spread else old_var
+    mu, sd, Dc = (np.empty_like(gray) for _ in range(3))
+    _whiten(D, cv2.blur(m, n), cv2.blur(Dm, n), cv2.blur(DmD, n), spread, np.float32(o.spread_k), use_spread,
+            np.float32(o.clip_sigma), o.clip_sigma > 0, mu, sd, Dc)
+    z = np.empty_like(gray)
+    for i, (h, w) in enumerate(o.cores):
+        # the flank test (compactness) is in _core_z: see terrain_change_z_reference for its reasons
+        gap = int(w) + int(o.flank_gap_px) if o.flank_k > 0 else 0
+        _core_z(cv2.boxFilter(Dc, -1, (int(w), int(h))), mu, sd, valid, gap, np.float32(o.flank_k),
+                np.float32(np.sqrt(int(h) * int(w))), i == 0, i == len(o.cores) - 1, z)
+    return z
+
+
+def terrain_change_z_reference(gray, old_warped, valid, options: TerrainChangeOptions):
+    """:func:`terrain_change_z` in whole-frame NumPy operations (the reference its compiled passes equal bit
+    for bit; tests/test_detection_terrain_change.py).
 
     Parameters
     ----------
@@ -385,7 +547,6 @@ class TerrainChangeDetector(CmoHmmDetector):
         H, W = gray.shape
         hist = [h for h in self._history if h[0].shape == gray.shape]
         n_back = len(hist)
-        olds = []
         valid_full, _ = self._below_valid(gray.shape, ctx)
         rows = np.flatnonzero(valid_full.any(axis=1))
         if not len(rows):
@@ -401,9 +562,11 @@ class TerrainChangeDetector(CmoHmmDetector):
         Hb = bot - top
         r0 = float(rows[0] - top)       # the band's first row with a valid pixel
         R2 = np.asarray(ctx.R_cam_from_world, float)
-        for k in o.lags:
-            if k > n_back:
-                continue
+        lags = [k for k in o.lags if k <= n_back]
+        if len(lags) < o.min_lags:
+            return None
+        olds = np.empty((len(lags), Hb, W), np.float32)   # the warps write into it (no stacking copy)
+        for i, k in enumerate(lags):
             prev, R1, t1 = hist[n_back - k]
             Hm = None
             if ctx.t_cam_from_world is not None and t1 is not None:
@@ -411,16 +574,12 @@ class TerrainChangeDetector(CmoHmmDetector):
             if Hm is None:
                 Hm = ctx.K @ (R2 @ R1.T) @ np.linalg.inv(ctx.K)
             Hm = shift @ Hm
-            olds.append(cv2.warpPerspective(prev, Hm, (W, Hb), flags=cv2.INTER_LINEAR,
-                                            borderMode=cv2.BORDER_REPLICATE))
+            cv2.warpPerspective(prev, Hm, (W, Hb), dst=olds[i], flags=cv2.INTER_LINEAR,
+                                borderMode=cv2.BORDER_REPLICATE)
             # the coverage matters only where ``valid`` can be True, the band's rows from r0 down: where the
             # old frame provably covers all of them, its warp of ones would change nothing
             if not covers_whole_output(np.array([[1.0, 0, 0], [0, 1.0, -r0], [0, 0, 1.0]]) @ Hm, (H, W), (Hb - r0, W)):
-                cover = cv2.warpPerspective(self._ones(H, W), Hm, (W, Hb), flags=cv2.INTER_NEAREST,
-                                            borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-                valid &= cover.view(bool)
-        if len(olds) < o.min_lags:
-            return None
+                valid = self._and_covered(valid, Hm, (H, W))
         if o.border_px > 0:
             b = int(o.border_px)
             valid = cv2.erode(valid.view(np.uint8), np.ones((2 * b + 1, 2 * b + 1), np.uint8),
@@ -428,8 +587,18 @@ class TerrainChangeDetector(CmoHmmDetector):
         if not valid.any():
             return None
         z = np.zeros((H, W), np.float32)
-        z[top:bot] = terrain_change_z(gray[top:bot], np.stack(olds), valid, o)
+        z[top:bot] = terrain_change_z(gray[top:bot], olds, valid, o)
         return z
+
+    def _and_covered(self, valid, Hm, src_shape):
+        """``valid`` and the output pixels of the warp by ``Hm`` that the old frame covers: the nearest-neighbour
+        warp of ones, by arithmetic (:func:`and_coverage`) or, where that declines, by the warp itself."""
+        out = and_coverage(Hm, src_shape, valid)
+        if out is None:
+            cover = cv2.warpPerspective(self._ones(*src_shape), Hm, valid.shape[::-1], flags=cv2.INTER_NEAREST,
+                                        borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            out = valid & cover.view(bool)
+        return out
 
     def _ones(self, H, W):
         """A cached (H, W) uint8 frame of ones: the coverage warps' source."""

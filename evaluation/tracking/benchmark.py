@@ -98,10 +98,38 @@ def tune_thresholds(steps: pd.DataFrame, runs: pd.DataFrame, lead_s: float) -> p
     return df
 
 
+FORESHORTENED_RATIO = 0.9
+"""A step's wing is *foreshortened* where its true span is at most this fraction of the broadside model's
+(``broadside_ratio``, :func:`.encounters.broadside_span_ratio`): 10 % short, four times the wingspan prior's
+-2.4 % bias, so what the wing model can gain there is not hidden under that bias (tracking README)."""
+
+
+def _oblique_and_foreshortened(d: pd.DataFrame):
+    """The steps at >= 5 deg elevation with |alpha| >= 20 deg, and those whose wing is foreshortened."""
+    high = d[np.abs(d.elevation_deg) >= 5]
+    obl = high[np.abs(high.alpha_true_deg) >= 20]
+    short = high[high.broadside_ratio <= FORESHORTENED_RATIO] if "broadside_ratio" in high else high.iloc[:0]
+    return obl, short
+
+
+def _median_abs_err(d: pd.DataFrame) -> float:
+    return float(np.nanmedian(np.abs(d.range_err_pct))) if len(d) else np.nan
+
+
 def wing_vs_plain(steps: pd.DataFrame) -> pd.DataFrame:
     """Issue 14's test of the wing model, per encounter: median |range error| of ``gt_tips_wing`` against
-    ``gt_tips`` over all steps (never worse by more than the wing model's own median 1-sigma, in % of range)
-    and over the steps where the wing is seen obliquely (|alpha| >= 20 deg) at >= 5 deg elevation (better)."""
+    ``gt_tips``
+
+    - over all steps (never worse by more than the wing model's own median 1-sigma, in % of range);
+    - over the steps at >= 5 deg elevation where the image of the wing is tilted, |alpha| >= 20 deg (the
+      issue's "seen obliquely", literally: ``oblique_*``);
+    - over the steps at >= 5 deg elevation where the wing is foreshortened, ``broadside_ratio`` <=
+      :data:`FORESHORTENED_RATIO` (``foreshortened_*``): what the wing model exists to correct. A tilted image
+      is not a foreshortened wing: seen from above or below, a broadside wing's image tilts by tens of degrees
+      at full length (the suite's 'oblique' encounters: alpha 30-35 deg, ratio ~0.98).
+
+    ``wing_better_when_*``: the wing model's median error there is below the plain one's (None without such
+    steps)."""
     rows = []
     for enc, st in steps.groupby("encounter", sort=False):
         w = st[st.source == "gt_tips_wing"]
@@ -110,18 +138,22 @@ def wing_vs_plain(steps: pd.DataFrame) -> pd.DataFrame:
             continue
         sig = float(np.nanmedian(100 * w.range_sigma_m / w.true_range_m))
         ew, ep = float(np.nanmedian(np.abs(w.range_err_pct))), float(np.nanmedian(np.abs(p.range_err_pct)))
-        obl = lambda d: d[(np.abs(d.elevation_deg) >= 5) & (np.abs(d.alpha_true_deg) >= 20)]
-        wo, po = obl(w), obl(p)
+        (wo, ws), (po, ps) = _oblique_and_foreshortened(w), _oblique_and_foreshortened(p)
+        high_p = p[np.abs(p.elevation_deg) >= 5]
         rows.append({"encounter": enc, "role": st.role.iloc[0],
                      "plain_median_abs_range_err_pct": ep, "wing_median_abs_range_err_pct": ew,
                      "wing_median_sigma_pct": sig, "wing_within_own_1sigma": bool(ew <= ep + sig),
-                     "oblique_steps": len(wo),
-                     "plain_oblique_err_pct": float(np.nanmedian(np.abs(po.range_err_pct))) if len(po) else np.nan,
-                     "wing_oblique_err_pct": float(np.nanmedian(np.abs(wo.range_err_pct))) if len(wo) else np.nan})
+                     "broadside_ratio_median_el_ge5": (float(np.nanmedian(high_p.broadside_ratio))
+                                                       if "broadside_ratio" in p and len(high_p) else np.nan),
+                     "oblique_steps": len(wo), "plain_oblique_err_pct": _median_abs_err(po),
+                     "wing_oblique_err_pct": _median_abs_err(wo),
+                     "foreshortened_steps": len(ws), "plain_foreshortened_err_pct": _median_abs_err(ps),
+                     "wing_foreshortened_err_pct": _median_abs_err(ws)})
     df = pd.DataFrame(rows)
     if len(df):
-        df["wing_better_when_oblique"] = np.where(df.oblique_steps > 0,
-                                                  df.wing_oblique_err_pct < df.plain_oblique_err_pct, None)
+        for kind in ("oblique", "foreshortened"):
+            df[f"wing_better_when_{kind}"] = np.where(df[f"{kind}_steps"] > 0,
+                                                      df[f"wing_{kind}_err_pct"] < df[f"plain_{kind}_err_pct"], None)
     return df
 
 

@@ -136,6 +136,9 @@ def register(subparsers, parents):
     p.add_argument("--no-aspect-noise", action="store_true",
                    help="leave out the plain size model's centroid aspect noise (the tip midpoint's offset for a "
                         "wing of unknown direction, ~1 px inside 100 m; default: on)")
+    p.add_argument("--no-aspect-size-noise", action="store_true",
+                   help="leave out the wing size model's foreshortening noise (its base share carries the wing's "
+                        "unknown foreshortening as size noise while the heading is not known; default: on)")
     p.add_argument("--relinearise-threshold", type=float, default=1.0, metavar="D2",
                    help="with the wingspan a state: iterate the update where the plain EKF step's linearisation "
                         "error exceeds this squared Mahalanobis distance (default 1; inf = never, the fourth "
@@ -351,7 +354,8 @@ def run_track_benchmark(args) -> int:
     kw = {"runs": 2 if args.quick else args.runs, "risk_samples": 100 if args.quick else args.risk_samples,
           "extend_to_cpa": not args.no_extend, "seed": 0 if args.seed is None else int(args.seed),
           "wingspan_m": args.wingspan_m, "rounding_model": args.rounding_model,
-          "aspect_noise": not args.no_aspect_noise, "relinearise_threshold": args.relinearise_threshold,
+          "aspect_noise": not args.no_aspect_noise, "aspect_size_noise": not args.no_aspect_size_noise,
+          "relinearise_threshold": args.relinearise_threshold,
           "auto_noise": args.auto_noise}
     if args.sources:
         kw["sources"] = tuple(args.sources)
@@ -381,6 +385,8 @@ def run_track_benchmark(args) -> int:
         cmd += " --no-random-prior"
     if args.no_aspect_noise:
         cmd += " --no-aspect-noise"
+    if args.no_aspect_size_noise:
+        cmd += " --no-aspect-size-noise"
     if args.auto_noise != "chain":
         cmd += f" --auto-noise {args.auto_noise}"
     if args.relinearise_threshold != 1.0:

@@ -46,6 +46,7 @@ __all__ = [
     "UpdateResult",
     "alpha_function",
     "alpha_jacobian",
+    "aspect_size_msd_px2",
     "blended_size_measurement",
     "broadside_direction_world",
     "camera_yaw_rad",
@@ -116,6 +117,12 @@ class TrackerOptions:
         the weight ``exp(-sigma_psi^2 / (2 s^2))`` with ``sigma_psi`` the heading's standard deviation in
         ``P`` and ``s`` this value (default 12 deg): a heading that is not known yet (a fresh track, no
         informative alpha) gives the plain model ``fx b / range``, a known one the foreshortened wing.
+    aspect_size_noise : bool
+        The ``"wing"`` size model's base share carries the wing's unknown foreshortening as size noise,
+        ``(1 - lam)^2`` :func:`aspect_size_msd_px2` (default True; False takes the base as exact, as the
+        ``range`` / ``broadside`` models themselves do). Issue 14, eighth pass: without it a track whose
+        heading is learnt late reads a wing seen from the side as a far intruder, with a confident covariance
+        (the foreshortened crossing's textbook ANEES 15.1 against 8.0 with it).
     iterated_wingspan : bool
         With the wingspan a state (``wingspan_sigma_m > 0``, ``wingspan_consider=False``): False (default) uses
         the plain EKF update; True the damped iterated update as for 6 states. On the suite's straight head-on
@@ -151,6 +158,7 @@ class TrackerOptions:
     alpha_gate_nis: float = 9.0
     alpha_init_max_sigma_deg: float = 20.0
     heading_blend_sigma_deg: float = 12.0
+    aspect_size_noise: bool = True
     iterated_wingspan: bool = False
     relinearise_threshold: float = 1.0
     intruder_velocity_prior_ned_mps: tuple = (0.0, 0.0, 0.0)
@@ -170,6 +178,9 @@ class TrackerOptions:
         if not (isinstance(v, (tuple, list)) and len(v) == 3 and all(isinstance(c, (int, float)) and np.isfinite(c)
                                                                     for c in v)):
             raise ValueError(f"intruder_velocity_prior_ned_mps: {v!r} is not allowed; expected 3 finite numbers (m/s)")
+        for name in ("wingspan_consider", "aspect_size_noise", "iterated_wingspan"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"{name}: {getattr(self, name)!r} is not allowed; expected True or False")  # noqa: TRY004
         rt = self.relinearise_threshold
         if not (isinstance(rt, (int, float)) and not np.isnan(rt) and rt > 0):
             raise ValueError(f"relinearise_threshold: {rt!r} is not allowed; expected a number > 0 (inf = never)")
@@ -477,6 +488,59 @@ def aspect_centroid_cov_px2(x, R_cam_from_world, camera: Camera, wingspan_m: flo
                  + np.stack([fx * Xm[:, 0] / Xm[:, 2], fy * Xm[:, 1] / Xm[:, 2]], 1)) + np.array([cx, cy])
     d = mid - c0
     return d.T @ d / len(psi)
+
+
+def aspect_size_msd_px2(x, R_cam_from_world, camera: Camera, wingspan_m: float, own_vel_ned_mps, P, *,
+                        base_dir_world=None, n_nodes: int = 9) -> float:
+    """Mean square of the projected wing length about the base model's size over the heading's uncertainty, px^2.
+
+    The ``"wing"`` size model blends its base (``fx b / range`` or the broadside wing) with the wing along the
+    state's heading, ``(1 - lam) h_base + lam h_wing``; the heading's share of the error is the size noise
+    ``(lam ds/dpsi sigma_psi)^2`` (:meth:`IntruderEKF.update`). The base's share is not noise-free: a wing seen
+    from the side is shorter than the broadside one by up to its whole length, and while the heading is not
+    known the base cannot say by how much. This is ``E[(s(psi) - s_base)^2]`` for a wings-level wing with the
+    heading ``psi ~ N(psi_hat, sigma_psi^2)`` from ``P`` (Gauss-Hermite, ``n_nodes``), or uniform on [0, 180)
+    deg when ``sigma_psi`` exceeds 60 deg or the heading is undefined; the update adds ``(1 - lam)^2`` of it
+    (``TrackerOptions.aspect_size_noise``). For a wing on the optical axis at zero elevation and a uniform
+    heading it is ``(1 - 2 (2/pi) + 1/2) s^2`` = (0.48 s)^2: the size then bounds the range from above only.
+
+    Parameters
+    ----------
+    x : (6,) or (7,) ndarray
+    R_cam_from_world : (3, 3) ndarray
+    camera : Camera
+    wingspan_m : float
+        Used when ``x`` has 6 entries.
+    own_vel_ned_mps : (3,) ndarray
+        The own ground velocity (the heading is that of ``v + v_own``).
+    P : (n, n) ndarray
+        The state covariance (its velocity block gives ``sigma_psi``).
+    base_dir_world : (3,) ndarray or None
+        The base model's wing direction (:func:`broadside_direction_world`); None = ``fx b / range``.
+    n_nodes : int
+
+    Returns
+    -------
+    float
+    """
+    x = np.asarray(x, dtype=np.float64)
+    R = np.asarray(R_cam_from_world, dtype=np.float64)
+    s0 = measurement_function(x, R, camera, wingspan_m, wing_dir_world=base_dir_world)[2]
+    vi = x[3:6] + np.asarray(own_vel_ned_mps, dtype=np.float64)
+    sp = heading_sigma_rad(x, P, own_vel_ned_mps)
+    if not np.isfinite(sp) or sp > np.radians(60.0):
+        psi = (np.arange(int(n_nodes)) + 0.5) * (np.pi / int(n_nodes))
+        wts = np.full(len(psi), 1.0 / len(psi))
+    else:
+        t, wts = np.polynomial.hermite_e.hermegauss(int(n_nodes))
+        psi = np.arctan2(vi[1], vi[0]) + sp * t
+        wts = wts / wts.sum()
+    s = np.array([measurement_function(x, R, camera, wingspan_m,
+                                       wing_dir_world=np.array([-np.sin(a), np.cos(a), 0.0]))[2] for a in psi])
+    ok = np.isfinite(s)
+    if not ok.any() or not np.isfinite(s0):
+        return 0.0
+    return float(np.sum(wts[ok] * (s[ok] - s0) ** 2) / np.sum(wts[ok]))
 
 
 def size_heading_derivative(x, R_cam_from_world, camera: Camera, wingspan_m: float, own_vel_ned_mps) -> float:
@@ -801,6 +865,12 @@ class IntruderEKF:
                 ds = size_heading_derivative(self.x, Rc, self.camera, b0, v_own)
                 Rm = Rm.copy()
                 Rm[2, 2] += (lam * ds * heading_sigma_rad(self.x, self.P, v_own)) ** 2
+            if self.options.aspect_size_noise and lam < 1:  # the base's unknown foreshortening
+                Rc = _check_R("R_cam_from_world", R_cam_from_world)
+                base = broadside_direction_world(self.x[:3]) if wing_base == "broadside" else None
+                Rm = Rm.copy()
+                Rm[2, 2] += (1.0 - lam) ** 2 * aspect_size_msd_px2(self.x, Rc, self.camera, b0, v_own, self.P,
+                                                                   base_dir_world=base)
 
             def model(xx, R_cw):
                 base = broadside_direction_world(xx[:3]) if wing_base == "broadside" else None

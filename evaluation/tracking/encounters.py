@@ -196,6 +196,11 @@ class EncounterEvalOptions:
         midpoint's offset from the model's centroid, ~1 px inside 100 m, a slowly varying bias; see
         :func:`~.track.run_tracker` ``aspect_noise``); the wing model its base's share. Default True (issue
         14, fifth pass: the converging NMAC's horizontal cross-range was +5 sigma off inside 150 m without it).
+    aspect_size_noise : bool
+        The wing model's base share of the size carries the wing's unknown foreshortening while the heading is
+        not known (``TrackerOptions.aspect_size_noise``, :func:`~.ekf.aspect_size_msd_px2`). Default True,
+        chosen on the tune encounters (issue 14, eighth pass; `vsaa track-benchmark --no-aspect-size-noise`
+        to compare).
     attitude_tau_s : float
         Correlation time of the intruder's attitude jitter assumed by the 'tips' model (default 0.5 s, the
         scenario model's ``jitter_tau_s``).
@@ -247,6 +252,7 @@ class EncounterEvalOptions:
     rounding_model: str = "tips"
     attitude_tau_s: float = 0.5
     aspect_noise: bool = True
+    aspect_size_noise: bool = True
     sources: tuple = SOURCES
     auto_noise: str = "chain"
     seed: int = 0
@@ -557,6 +563,7 @@ def _tracker_options(o: EncounterEvalOptions, truth: EncounterTruth, z) -> tuple
                           intruder_velocity_prior_ned_mps=v_prior,
                           wingspan_sigma_m=o.wingspan_sigma_m, wingspan_consider=o.wingspan_model == "consider",
                           iterated_wingspan=o.iterated_wingspan, relinearise_threshold=o.relinearise_threshold,
+                          aspect_size_noise=bool(o.aspect_size_noise),
                           intruder_speed_sigma_mps=o.intruder_speed_sigma_mps,
                           accel_psd_m2ps3=q,
                           sigma_uv_px=sig_uv, sigma_size_px=sig_sr)
@@ -639,7 +646,8 @@ def _steps_frame(truth, z, src, run, rng_m, rng_sd, tcpa, miss, p, nees, nis, ex
         "alpha_true_deg": truth.alpha_true_deg, "measured": np.isfinite(z[:, 0]),
         "range_m": rng_m, "range_sigma_m": rng_sd, "range_err_pct": 100 * (rng_m - tr) / tr,
         "tcpa_s": tcpa, "ttc_err_s": tcpa - ttc_true, "miss_m": miss, "true_miss_m": truth.miss_m,
-        "true_miss_now_m": miss_true_now, "miss_err_m": miss - truth.miss_m, "p_nmac": p, "nees": nees, "nis": nis})
+        "true_miss_now_m": miss_true_now, "miss_err_m": miss - truth.miss_m, "p_nmac": p, "nees": nees, "nis": nis,
+        "broadside_ratio": broadside_span_ratio(truth)})
     for k, v in (extra or {}).items():
         df[k] = v
     return df
