@@ -3,9 +3,10 @@
 All detectors run in the same process on the same frames, one after the other and interleaved over
 ``--repeat`` rounds (so a noisy shared machine slows them alike), on ONE core: OpenCV with one thread,
 and the BLAS / OpenMP / numba thread pools pinned to one thread before NumPy loads. Frames: the rendered
-wvga_70 datasets given with ``--dataset`` (repeatable; default the suite's straight head-on encounter,
-where the camera barely turns between frames, and its sinusoid crossing, where the ego-motion warp runs
-on every frame -- when they are rendered under reports/suite/datasets), else synthetic 752x480 frames
+wvga_70 datasets given with ``--dataset`` (repeatable; default the FlightGear suite's straight head-on above the horizon, its straight
+head-on below it and its crossing below with an own zigzag, where the terrain part and the ego-motion warp
+run on every frame -- when they are rendered under reports/suite-fg/datasets; else the older suite's
+straight head-on and sinusoid crossing under reports/suite/datasets), else synthetic 752x480 frames
 (sky gradient over textured terrain, sensor noise, a small aircraft-like blob). Each detector first runs
 once over the frames untimed (numba loads its compiled kernels on the first call). Reported per
 dataset and method: median and p90 ms per frame, the ratio to the baseline measured in the same run,
@@ -43,8 +44,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-DEFAULT_DATASETS = (ROOT / "reports" / "suite" / "datasets" / "headon-above-straight-wvga",
-                    ROOT / "reports" / "suite" / "datasets" / "crossing-above-sinusoid-wvga")
+# the FlightGear suite's renders first (`vsaa benchmark datasets/suite --out reports/suite-fg`): a sky encounter
+# and the two terrain-backed ones the terrain part runs on; else the older DEM-world suite's
+DEFAULT_DATASETS = {
+    "suite-fg": tuple(ROOT / "reports" / "suite-fg" / "datasets" / n for n in (
+        "headon-above-straight-wvga", "headon-below-straight-wvga", "crossing-below-zigzag-wvga")),
+    "suite": tuple(ROOT / "reports" / "suite" / "datasets" / n for n in (
+        "headon-above-straight-wvga", "crossing-above-sinusoid-wvga")),
+}
 GOAL_MS = 10.0
 REFERENCE = "sztaki_confirmed_reference"
 
@@ -138,7 +145,10 @@ def main(argv=None) -> int:
                 raise SystemExit(f"--dataset: {d} is not a rendered dataset")
             sources.append(dataset_frames(Path(d), a.frames))
     else:
-        sources = [dataset_frames(d, a.frames) for d in DEFAULT_DATASETS if (d / "metadata.json").is_file()]
+        for group in DEFAULT_DATASETS.values():
+            sources = [dataset_frames(d, a.frames) for d in group if (d / "metadata.json").is_file()]
+            if sources:
+                break
         if not sources:
             sources = [synthetic_frames(a.frames)]
     methods = [m.strip() for m in a.methods.split(",") if m.strip()]

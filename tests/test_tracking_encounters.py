@@ -193,7 +193,7 @@ def test_track_benchmark_command(tmp_path, capsys):
     out = tmp_path / "rep"
     rc = main(["track-benchmark", str(SUITE), "--quick", "--only", "nmac-headon-straight-wvga",
                "nearmiss-headon-straight-wvga", "--sources", "gt_tips", "bauer", "auto_tips", "--out", str(out),
-               "--wingspan-m", "11.27", "--rounding-model", "centroid", "-q"])
+               "--wingspan-m", "11.27", "--rounding-model", "centroid", "--no-aspect-size-noise", "-q"])
     assert rc == 0
     md = (out / "tracking.md").read_text()
     assert "confusion" in md.lower() and "12.5" in md and "booklet" in md.lower()
@@ -203,6 +203,7 @@ def test_track_benchmark_command(tmp_path, capsys):
     assert any("auto_tips" in n for n in meta["notes"])  # no rendered frames: said, not faked
     assert meta["options"]["wingspan_m"] == 11.27 and meta["options"]["rounding_model"] == "centroid"
     assert "--wingspan-m 11.27 --rounding-model centroid" in meta["command"]
+    assert meta["options"]["aspect_size_noise"] is False and "--no-aspect-size-noise" in meta["command"]
     for f in ("encounters.csv", "range_bins.csv", "runs.csv", "tuning.csv", "fig_error_vs_range.png"):
         assert (out / f).is_file(), f
     assert main(["track-benchmark", str(SUITE), "--only", "nope", "--out", str(out)]) == 2
