@@ -386,6 +386,26 @@ def _core_z(core, mu, sd, valid, gap, flank_k, scale, first, last, best):
             b_[u] = _core_out(b_[u], zk, ok[u], first, last)
 
 
+def _change_inputs(gray, old_warped, valid):
+    """``gray`` (H, W) and ``old_warped`` (N, H, W) as contiguous float32, ``valid`` as contiguous bool; a
+    ``ValueError`` naming ``old_warped`` when its shape does not match the frame."""
+    gray = np.ascontiguousarray(gray, np.float32)
+    old = np.asarray(old_warped, np.float32)
+    if old.ndim != 3 or old.shape[1:] != gray.shape:
+        raise ValueError(f"old_warped: shape {old.shape} does not match the frame {gray.shape}; expected (N, H, W)")
+    return gray, old, np.ascontiguousarray(valid, bool)
+
+
+def _background(old, o: TerrainChangeOptions):
+    """The old frames' median (dilated by ``tolerance_px``: misregistration by a pixel or two is no change)
+    and their variance."""
+    B, old_var = median_var(old)
+    if o.tolerance_px > 0:
+        r = int(o.tolerance_px)
+        B = cv2.dilate(B, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
+    return B, old_var
+
+
 def terrain_change_z(gray, old_warped, valid, options: TerrainChangeOptions):
     """The noise-whitened bright-side change of a frame against its warped old frames.
 
@@ -410,17 +430,10 @@ def terrain_change_z(gray, old_warped, valid, options: TerrainChangeOptions):
         ``z`` in noise units (0 outside ``valid``).
     """
     o = options
-    gray = np.ascontiguousarray(gray, np.float32)
-    old = np.asarray(old_warped, np.float32)
-    if old.ndim != 3 or old.shape[1:] != gray.shape:
-        raise ValueError(f"old_warped: shape {old.shape} does not match the frame {gray.shape}; expected (N, H, W)")
-    valid = np.ascontiguousarray(valid, bool)
+    gray, old, valid = _change_inputs(gray, old_warped, valid)
     if not valid.any():
         return np.zeros(gray.shape, np.float32)
-    B, old_var = median_var(old)
-    if o.tolerance_px > 0:
-        r = int(o.tolerance_px)
-        B = cv2.dilate(B, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
+    B, old_var = _background(old, o)
     D, m, Dm, DmD = (np.empty_like(gray) for _ in range(4))
     _change_moments(gray, B, valid, D, m, Dm, DmD)
     # local mean and sd of the change over the valid pixels only (normalised convolution): next to the
@@ -442,36 +455,13 @@ def terrain_change_z(gray, old_warped, valid, options: TerrainChangeOptions):
 
 def terrain_change_z_reference(gray, old_warped, valid, options: TerrainChangeOptions):
     """:func:`terrain_change_z` in whole-frame NumPy operations (the reference its compiled passes equal bit
-    for bit; tests/test_detection_terrain_change.py).
-
-    Parameters
-    ----------
-    gray : (H, W) float32 ndarray
-        The current frame, grey 0-255.
-    old_warped : (N, H, W) float32 ndarray
-        The old frames, already warped onto the current one (ground-stabilised), N >= 1.
-    valid : (H, W) bool ndarray
-        Where to score (below the horizon, covered by every old frame, away from borders).
-    options : TerrainChangeOptions
-
-    Returns
-    -------
-    (H, W) float32 ndarray
-        ``z`` in noise units (0 outside ``valid``).
-    """
+    for bit; tests/test_detection_terrain_change.py). Parameters and result as :func:`terrain_change_z`."""
     o = options
-    gray = np.asarray(gray, np.float32)
-    old = np.asarray(old_warped, np.float32)
-    if old.ndim != 3 or old.shape[1:] != gray.shape:
-        raise ValueError(f"old_warped: shape {old.shape} does not match the frame {gray.shape}; expected (N, H, W)")
-    valid = np.asarray(valid, bool)
+    gray, old, valid = _change_inputs(gray, old_warped, valid)
     z = np.zeros(gray.shape, np.float32)
     if not valid.any():
         return z
-    B, old_var = median_var(old)
-    if o.tolerance_px > 0:
-        r = int(o.tolerance_px)
-        B = cv2.dilate(B, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
+    B, old_var = _background(old, o)
     D = gray - B
     # local mean and sd of the change over the valid pixels only (normalised convolution): next to the
     # horizon margin and the warp's border the invalid pixels would bias them
