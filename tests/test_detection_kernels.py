@@ -5,6 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from random_homography import near_identity_homography
 
 from evaluation.detection.base import local_maxima, residual_sizes
 from evaluation.detection.cmo_hmm import cmo_filter, cmo_filter_reference, transition_kernels
@@ -199,9 +200,7 @@ def test_and_coverage_is_the_nearest_warp_of_ones():
         Hb = int(rng.integers(1, H + 1))
         s = float(rng.choice([0.3, 3.0, 12.0, 40.0]))
         p = float(rng.choice([3e-5, 1e-3, 1e-2]))
-        M = np.eye(3) + np.array([[rng.normal(0, 0.02), rng.normal(0, 0.05), rng.normal(0, s)],
-                                  [rng.normal(0, 0.05), rng.normal(0, 0.02), rng.normal(0, s)],
-                                  [rng.normal(0, p), rng.normal(0, p), 0.0]])
+        M = near_identity_homography(rng, s, 0.02, 0.05, p)
         valid = rng.random((Hb, W)) > 0.1
         cover = cv2.warpPerspective(ones, M, (W, Hb), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
                                     borderValue=0)

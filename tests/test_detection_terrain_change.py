@@ -5,6 +5,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from random_homography import near_identity_homography
 
 from evaluation.detection.base import FrameContext, horizon_line
 from evaluation.detection.registry import make_detector
@@ -256,9 +257,7 @@ def test_coverage_shortcut_only_where_the_warp_of_ones_is_all_ones():
         Hb = int(rng.integers(20, H + 1))
         top = int(rng.integers(0, H - Hb + 1))
         s = float(rng.choice([0.3, 1.0, 3.0, 12.0]))
-        M = np.eye(3) + np.array([[rng.normal(0, 0.002), rng.normal(0, 0.002), rng.normal(0, s)],
-                                  [rng.normal(0, 0.002), rng.normal(0, 0.002), rng.normal(0, s)],
-                                  [rng.normal(0, 3e-6), rng.normal(0, 3e-6), 0.0]])
+        M = near_identity_homography(rng, s, 0.002, 0.002, 3e-6)
         M = np.array([[1.0, 0, 0], [0, 1.0, -top], [0, 0, 1.0]]) @ M
         w = cv2.warpPerspective(ones, M, (W, Hb), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
                                 borderValue=0)
