@@ -588,10 +588,12 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
     if skipped:
         md += [f"Not measured (datasets not rendered): {', '.join(skipped)}.", ""]
     if len(chain) and "median_range_err_pct" in chain.columns:
-        ccols = [c for c in ("median_range_err_pct", "median_range_err_pct_at_detected", "median_tcpa_err_s",
-                             "median_miss_err_m", "measured", "frames") if c in chain.columns]
+        ccols = [c for c in ("median_range_err_pct", "median_range_err_pct_at_detected", "range_within_2sigma",
+                             "median_tcpa_err_s", "median_miss_err_m", "measured", "frames") if c in chain.columns]
         cc = chain.groupby(["method", "role", "source"])[ccols].median().reset_index()
         md += ["## Chain: detection -> wingtips -> alpha -> EKF vs ground-truth tips (median over encounters)", "",
+               ("range_within_2sigma: the share of an encounter's updated frames whose range estimate lies within "
+                "2 sigma of the truth (the filter is honest about its range: ~0.95 when it is)."), "",
                _md_table(cc, list(cc.columns)), ""]
     if len(scr_tab):
         md += ["## The goal's populations by signal-to-clutter ratio (tuned point)", "",
