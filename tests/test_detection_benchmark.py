@@ -235,3 +235,17 @@ def test_suite_scene_override_keeps_the_geometry(tmp_path):
     p.write_text(f'name = "x"\n[[scenario]]\nfile = "{enc}"\nrole = "tune"\nsamples = 0\n')
     with pytest.raises(ValueError, match="samples"):
         load_suite(p)
+
+
+def test_suite_holds_a_held_out_false_alarm_set():
+    """The judge false-alarm bound the README reports (0 of 108 intruder-free frames, 0.028 per frame) needs
+    the rendered judge flyovers: the held-out east flyover (100 frames of scenery no threshold saw) and the
+    sinusoid (8), all in the FlightGear world."""
+    from vsaa.scenario import plan_frames
+    real = load_suite(ROOT / "datasets" / "suite")
+    fly = [i for i in real.items if i.kind == "flyover" and i.role == "judge" and i.render]
+    assert {i.name for i in fly} >= {"flyover-straight-east-wvga", "flyover-sinusoid-wvga"}
+    frames = {i.name: len(plan_frames(real.scenario(i)).groundtruth) for i in fly}
+    assert sum(frames.values()) >= 108 and frames["flyover-straight-east-wvga"] == 100, frames
+    assert all(real.scenario(i).scene.terrain == "flightgear" for i in fly)
+    assert all(real.scenario(i).render.samples == 16 for i in fly)   # terrain behind: 16 spp, as the others
