@@ -81,7 +81,9 @@ def test_benchmark_outputs(bench):
     chain = pd.read_csv(bench / "chain.csv")
     assert set(chain["source"]) == {"detections", "groundtruth_tips", "groundtruth_tips_same_frames"}
     gt_chain = chain[chain["source"] == "groundtruth_tips"]
-    assert (gt_chain["measured"] == 3).all() and gt_chain["median_range_err_pct"].notna().all()
+    # three frames are fewer than the tracking benchmark's filter needs (5): the chain says so, no figures
+    assert (gt_chain["measured"] == 3).all() and (~gt_chain["tracked"].astype(bool)).all()
+    assert gt_chain["median_range_err_pct"].isna().all() and (gt_chain["initialised"] == 0).all()
     meta = json.loads((bench / "benchmark.json").read_text())
     assert meta["datasets_rendered"] == 3 and set(meta["tuned_thresholds"]) == {"baseline", "sztaki", "cmo_hmm"}
     assert "Pd >= 0.9" in (bench / "table.md").read_text()
@@ -153,6 +155,13 @@ def test_detect_wingtips_and_track_from_detections(bench, tmp_path):
     assert bad.returncode == 2 and "nope" in bad.stderr
     bad = vsaa("detect", ds, "--method", "sztaki", "--out", tmp_path / "x.txt", check=False)
     assert bad.returncode == 2 and "--out" in bad.stderr
+    # an output that cannot be written is refused before any frame is detected (no progress bar started)
+    (tmp_path / "afile").write_text("")
+    bad = vsaa("detect", ds, "--method", "sztaki", "--out", tmp_path / "afile" / "d.csv", check=False)
+    assert bad.returncode == 2 and "--out" in bad.stderr and "is a file" in bad.stderr and "detect sztaki" not in bad.stderr
+    (tmp_path / "folder.csv").mkdir()
+    bad = vsaa("detect", ds, "--method", "sztaki", "--out", tmp_path / "folder.csv", check=False)
+    assert bad.returncode == 2 and "is a folder" in bad.stderr
 
 
 def test_suite_file_validation(tmp_path):

@@ -108,19 +108,23 @@ def test_measured_noise_keeps_the_tracker_from_gating_good_spans(seed):
     assert out["chain_noise"][0] == 0 and out["chain_noise"][1] < 20, out
 
 
+def _centred_detections(ds):
+    """One declared detection per frame at the true tips' midpoint, 0.8 times the true span."""
+    gt = ds.groundtruth.set_index("frame")
+    rows = [(int(f), 0, (gt.loc[int(f)].left_u + gt.loc[int(f)].right_u) / 2,
+             (gt.loc[int(f)].left_v + gt.loc[int(f)].right_v) / 2, 0.8 * gt.loc[int(f)].span_px, 5.0, 1, 1)
+            for f in ds.frames]
+    return pd.DataFrame(rows, columns=["frame", "candidate_id", "u", "v", "size_px", "score", "above_horizon",
+                                       "detected"])
+
+
 def test_chain_counts_every_detected_frame():
     """On the FlightGear encounter fixture: every frame with a declared detection ends as a measurement
     or a named miss (``untrusted_span`` below the trust limit), and the counts add up."""
     from vsaa.dataset import Dataset
 
     ds = Dataset.open(FIX / "encounter")
-    gt = ds.groundtruth.set_index("frame")
-    rows = []
-    for f in ds.frames:
-        g = gt.loc[int(f)]
-        rows.append((int(f), 0, (g.left_u + g.right_u) / 2, (g.left_v + g.right_v) / 2, 0.8 * g.span_px, 5.0, 1, 1))
-    det = pd.DataFrame(rows, columns=["frame", "candidate_id", "u", "v", "size_px", "score", "above_horizon",
-                                      "detected"])
+    det = _centred_detections(ds)
     meas, reasons = measurements_from_detections(ds, det)
     ok = [i for i, r in enumerate(reasons) if r == "ok"]
     assert ok, reasons
@@ -266,3 +270,83 @@ def test_calibrate_write(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(chain, "write_chain_noise", lambda n, path, **kw: written.append(path))
     assert chain.main(["calibrate", str(out), "--write"]) == 0
     assert written == [chain.CHAIN_NOISE_FILE]
+
+
+# --- the chain flies the tracking benchmark's filter (2026-12-24) ------------------------------------
+
+
+def test_chain_runs_the_tracking_benchmarks_filter():
+    """Every source of the chain is the tracking benchmark's run of its kind on the same measurements: the
+    ground-truth tips as ``gt_tips_wing`` (the rounding model), the window's tips as ``auto_det`` told the
+    chain's noise; the default filter is the tracking benchmark's tune choice."""
+    from evaluation.detection.chain import default_chain_tracker
+    from evaluation.tracking.encounters import (
+        TUNED_SETTINGS,
+        dataset_truth,
+        evaluate_run,
+        tuned_options,
+    )
+    from evaluation.tracking.io import measurements_from_groundtruth
+    from vsaa.dataset import Dataset
+
+    assert {k: getattr(default_chain_tracker(), k) for k in TUNED_SETTINGS} == TUNED_SETTINGS
+    assert ChainOptions().tracker == default_chain_tracker()
+    ds = Dataset.open(FIX / "encounter")
+    det = _centred_detections(ds)
+    tracker = tuned_options(runs=1, min_measurements=2, risk_samples=20)
+    noise = ChainNoise(sigma_size_floor_px=3.0)
+    auto, gtips, same = run_chain(ds, det, ChainOptions(tracker=tracker, noise=noise))
+    _, truth, keep = dataset_truth(ds, tracker)
+    gtm = measurements_from_groundtruth(ds)
+    ref = evaluate_run(truth, "gt_tips_wing", 0, tracker, z=gtm.z[keep], tips=gtm.tips_uv[keep])
+    init = np.isfinite(ref["range_m"].to_numpy())
+    assert init.any() and gtips["initialised"] == int(init.sum())
+    assert gtips["median_range_err_pct_all"] == pytest.approx(float(np.median(np.abs(ref["range_err_pct"][init]))))
+    meas, _ = measurements_from_detections(ds, det)
+    ref_auto = evaluate_run(truth, "auto_det", 0, tracker, z=meas.z[keep], tips=meas.tips_uv[keep], chain_noise=noise)
+    ok = np.isfinite(ref_auto["range_m"].to_numpy())
+    assert auto["initialised"] == int(ok.sum())
+    assert auto["median_range_err_pct_all"] == pytest.approx(float(np.median(np.abs(ref_auto["range_err_pct"][ok]))))
+    # the noise handed over is the one the filter flies: another one gives another track
+    other = evaluate_run(truth, "auto_det", 0, tracker, z=meas.z[keep], tips=meas.tips_uv[keep],
+                         chain_noise=ChainNoise(sigma_size_floor_px=0.3))
+    assert not np.allclose(other["range_sigma_m"][ok], ref_auto["range_sigma_m"][ok])
+    assert same["measured"] == auto["measured"] and auto["tracked"] and gtips["tracked"]
+
+
+def test_chain_says_not_tracked_and_keeps_the_old_filter_to_compare():
+    """Fewer measured frames than the filter's minimum: the row says not tracked (NaN figures, counts kept);
+    ``tracker=None`` runs ``run_tracker``'s own defaults on every frame, as the chain did before."""
+    from evaluation.tracking.encounters import tuned_options
+    from vsaa.dataset import Dataset
+
+    ds = Dataset.open(FIX / "encounter")
+    det = _centred_detections(ds)
+    auto, gtips, _ = run_chain(ds, det, ChainOptions(tracker=tuned_options(runs=1, min_measurements=50)))
+    assert not auto["tracked"] and not gtips["tracked"] and np.isnan(gtips["median_range_err_pct"])
+    assert auto["detected"] == len(ds.frames) and auto["initialised"] == 0
+    old = run_chain(ds, det, ChainOptions(tracker=None))
+    assert old[1]["initialised"] > 0 and "tracked" not in old[1]
+    with pytest.raises(TypeError, match="tracker"):
+        ChainOptions(tracker={"runs": 1})
+
+
+def test_chain_needs_the_rendered_scenario(tmp_path):
+    """The closest approach comes from the scenario in the dataset's metadata: without it the chain stops
+    with an error naming the dataset, before any figure is computed."""
+    import json
+    import shutil
+
+    from vsaa.dataset import Dataset
+
+    dst = tmp_path / "encounter"
+    shutil.copytree(FIX / "encounter", dst)
+    meta = json.loads((dst / "metadata.json").read_text())
+    meta.pop("scenario")
+    (dst / "metadata.json").write_text(json.dumps(meta))
+    try:
+        ds = Dataset.open(dst)
+    except ValueError:   # the dataset's own checks may already refuse it: also a clear stop
+        pytest.skip("metadata without a scenario is refused by Dataset.open")
+    with pytest.raises(ValueError, match="dataset: .*no scenario"):
+        run_chain(ds, _centred_detections(ds), ChainOptions())

@@ -591,9 +591,16 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
         ccols = [c for c in ("median_range_err_pct", "median_range_err_pct_at_detected", "range_within_2sigma",
                              "median_tcpa_err_s", "median_miss_err_m", "measured", "frames") if c in chain.columns]
         cc = chain.groupby(["method", "role", "source"])[ccols].median().reset_index()
+        if "tracked" in chain.columns:   # encounters each source tracked (>= the filter's minimum of measured frames)
+            tr = chain.groupby(["method", "role", "source"])["tracked"].agg(lambda x: f"{int(x.astype(bool).sum())}/{len(x)}")
+            cc = cc.merge(tr.rename("tracked").reset_index(), on=["method", "role", "source"])
         md += ["## Chain: detection -> wingtips -> alpha -> EKF vs ground-truth tips (median over encounters)", "",
-               ("range_within_2sigma: the share of an encounter's updated frames whose range estimate lies within "
-                "2 sigma of the truth (the filter is honest about its range: ~0.95 when it is)."), "",
+               ("The filter is `vsaa track-benchmark`'s tune choice (`ChainOptions.tracker`: wing size model, wingspan "
+                "state, the rounded tips' noise model for the ground-truth tips, the chain's measured noise for the "
+                "detection-fed ones); frames from 1 s before CPA on are not scored, and an encounter with fewer than 5 "
+                "measured frames is not tracked (tracked: encounters tracked / encounters; the medians are over the "
+                "tracked ones). range_within_2sigma: the share of an encounter's updated frames whose range estimate "
+                "lies within 2 sigma of the truth (the filter is honest about its range: ~0.95 when it is)."), "",
                _md_table(cc, list(cc.columns)), ""]
     if len(scr_tab):
         md += ["## The goal's populations by signal-to-clutter ratio (tuned point)", "",

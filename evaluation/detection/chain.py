@@ -5,7 +5,10 @@ window (:mod:`evaluation.direction.window`: local background, adaptive threshold
 without a declared detection, or whose window gives no trustworthy tips, is a *missed measurement* (NaN,
 with its reason), never a guess. :func:`run_chain` runs the tracker on those measurements and, beside
 it, on the ground-truth tips (rounded to pixels), and reports range, time-to-CPA and miss-distance
-errors against the ground truth for both.
+errors against the ground truth for both. The tracker is the one `vsaa track-benchmark` chose on its tune
+encounters (:attr:`ChainOptions.tracker`, :func:`evaluation.tracking.encounters.tuned_options`: the wing
+size model with alpha, the wingspan as a state, the rounded tips' own noise model for the ground-truth
+tips), so that the two benchmarks report one filter.
 
 The window's tips are not the ground truth's: below ~24 px of span their span is off by ~3-4 px rms
 (the outer wing of a white aircraft fades into the render noise; sometimes a fragment, sometimes a
@@ -37,7 +40,7 @@ import pandas as pd
 from .io import best_detections
 
 __all__ = ["CHAIN_NOISE_FILE", "ChainNoise", "ChainOptions", "calibrate_noise", "calibrated_chain_noise",
-           "load_chain_noise", "measurement_errors", "measurements_from_detections", "run_chain",
+           "default_chain_tracker", "load_chain_noise", "measurement_errors", "measurements_from_detections", "run_chain",
            "write_chain_noise"]
 
 #: The committed calibration of :class:`ChainNoise` (read by :func:`load_chain_noise`, written by
@@ -284,11 +287,21 @@ class ChainOptions:
         moved their median range errors from 10.0 / 21.3 % to 8.1 / 30.4, 6.6 / 27.0, 6.8 / 20.0 % (the
         NMAC head-on / the head-on above) while dropping 13-65 % of the measured frames: no consistent
         gain, so none by default.
+    tracker : evaluation.tracking.encounters.EncounterEvalOptions or None
+        The filter all three sources fly (default :func:`default_chain_tracker`: the tracking benchmark's
+        tune choice, one run, the wing size model with alpha): the ground-truth tips with the rounding model
+        that filter was made consistent with (the tips' rounding correlation, the size's attitude noise),
+        the detection-fed tips with ``noise``. Frames from ``stop_before_cpa_s`` before CPA on are not
+        scored, and a source with fewer than ``min_measurements`` measured frames is not tracked (its
+        figures NaN), as in `vsaa track-benchmark`. None: ``run_tracker``'s own defaults (the consider
+        wingspan, 0.5 px white noise for the ground-truth tips; the chain as it was before 2026-12-24,
+        kept to compare: its ground-truth-tips chain is overconfident, ``range_within_2sigma`` 0.2-0.6).
     """
 
     window: object = None
     noise: ChainNoise | None = field(default_factory=calibrated_chain_noise)
     min_trusted_span_px: float = 0.0
+    tracker: object = field(default_factory=lambda: default_chain_tracker())
 
     def __post_init__(self):
         from evaluation.direction.window import WindowOptions
@@ -299,6 +312,18 @@ class ChainOptions:
             raise TypeError(f"noise: expected ChainNoise or None, got {type(self.noise).__name__}")
         if not (np.isfinite(self.min_trusted_span_px) and self.min_trusted_span_px >= 0):
             raise ValueError(f"min_trusted_span_px: {self.min_trusted_span_px!r}; expected a finite number >= 0")
+        from evaluation.tracking.encounters import EncounterEvalOptions
+
+        if self.tracker is not None and not isinstance(self.tracker, EncounterEvalOptions):
+            raise TypeError(f"tracker: expected EncounterEvalOptions or None, got {type(self.tracker).__name__}")
+
+
+def default_chain_tracker():
+    """The chain's filter: :func:`evaluation.tracking.encounters.tuned_options` for one run (the images are
+    fixed), from the deployed prior, risk not sampled beyond what the steps table needs."""
+    from evaluation.tracking.encounters import tuned_options
+
+    return tuned_options(runs=1, prior_draw="fixed", risk_samples=50, sources=("gt_tips_wing", "auto_det"))
 
 
 def measurements_from_detections(ds, detections: pd.DataFrame, *, options=None, min_trusted_span_px: float = 0.0):
@@ -432,6 +457,8 @@ def run_chain(ds, detections: pd.DataFrame, options: ChainOptions | None = None)
         raise ValueError(f"dataset: {ds.root}: the measurement sources list different frames")
     same = replace(gtm, z=np.where(np.isfinite(auto.z[:, :1]), gtm.z, np.nan),
                    tips_uv=np.where(np.isfinite(auto.z[:, :1, None]), gtm.tips_uv, np.nan))
+    if o.tracker is not None:
+        return _run_chain_tuned(ds, o, auto, reasons, gtm, same)
     for source, meas in (("detections", auto), ("groundtruth_tips", gtm), ("groundtruth_tips_same_frames", same)):
         idx = np.array([pos[int(f)] for f in meas.frame])
         kw = _tracker_inputs(meas, inp, idx, ds, o.noise if source == "detections" else None)
@@ -446,6 +473,53 @@ def run_chain(ds, detections: pd.DataFrame, options: ChainOptions | None = None)
             row["gated"] = sum(r == "gated" for r in res.reason)
             for r in sorted(set(reasons)):
                 row[f"n_{r}"] = reasons.count(r)
+        out.append(row)
+    return out
+
+
+def _errors_from_steps(st: pd.DataFrame, at=None) -> dict:
+    """:func:`_errors`' figures from a tracking benchmark steps table (one run): the time to CPA and the miss
+    distance against the encounter's own (``ttc_true_s``, ``true_miss_m``), as `vsaa track-benchmark` scores them."""
+    rng = st["range_m"].to_numpy(float)
+    init = np.isfinite(rng)
+    upd = init & st["measured"].to_numpy(bool)
+    rerr = np.abs(st["range_err_pct"].to_numpy(float))
+    terr = np.abs(st["ttc_err_s"].to_numpy(float))
+    merr = np.abs(st["miss_err_m"].to_numpy(float))
+    med = (lambda a: float(np.nanmedian(a)) if np.isfinite(a).any() else np.nan)
+    with np.errstate(invalid="ignore"):
+        within = np.abs(rng - st["true_range_m"].to_numpy(float)) <= 2 * st["range_sigma_m"].to_numpy(float)
+    extra = {}
+    if at is not None:
+        extra["median_range_err_pct_at_detected"] = med(rerr[init & at]) if (init & at).any() else np.nan
+    return {**extra, "frames": len(st), "measured": int(st["measured"].sum()),
+            "initialised": int(init.sum()),
+            "median_range_err_pct": med(rerr[upd]), "median_range_err_pct_all": med(rerr[init]),
+            "range_within_2sigma": float(within[upd].mean()) if upd.any() else np.nan,
+            "median_tcpa_err_s": med(terr[init]), "median_miss_err_m": med(merr[init]),
+            "final_range_err_pct": float(rerr[init][-1]) if init.any() else np.nan}
+
+
+def _run_chain_tuned(ds, o: ChainOptions, auto, reasons, gtm, same) -> list[dict]:
+    """:func:`run_chain` with the tracking benchmark's filter (``o.tracker``; see :class:`ChainOptions`)."""
+    from evaluation.tracking.encounters import dataset_truth, evaluate_run
+
+    _, truth, keep = dataset_truth(ds, o.tracker)
+    out, detected_at = [], None
+    for source, meas in (("detections", auto), ("groundtruth_tips", gtm), ("groundtruth_tips_same_frames", same)):
+        kind = "auto_det" if source == "detections" else "gt_tips_wing"
+        st = evaluate_run(truth, kind, 0, o.tracker, z=meas.z[keep], tips=meas.tips_uv[keep], source_label=source,
+                          chain_noise=o.noise if source == "detections" else None)
+        if source == "detections":
+            detected_at = np.isfinite(st["range_m"].to_numpy(float)) & st["measured"].to_numpy(bool)
+        row = {"source": source, **_errors_from_steps(st, at=detected_at if source != "detections" else None)}
+        row["tracked"] = bool(np.isfinite(st["range_m"].to_numpy(float)).any())
+        if source == "detections":
+            kept = [r for r, k in zip(reasons, keep) if k]
+            row["detected"] = sum(r != "no_detection" for r in kept)
+            row["gated"] = int((st["status"] == "gated").sum()) if "status" in st else 0
+            for r in sorted(set(kept)):
+                row[f"n_{r}"] = kept.count(r)
         out.append(row)
     return out
 

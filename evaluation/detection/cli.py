@@ -76,7 +76,7 @@ def register(subparsers, parents):
 
 
 def run_detect(args) -> int:
-    from vsaa.dataset import Dataset
+    from vsaa.dataset import Dataset, check_output_file
 
     from .io import detect_dataset, write_detections
 
@@ -84,6 +84,9 @@ def run_detect(args) -> int:
         raise ValueError("--out: required for `vsaa detect` (the detections CSV)")
     if not str(args.out).lower().endswith(".csv"):
         raise ValueError(f"--out: {args.out!r} is not allowed; expected a .csv file name")
+    # refused before the frames are read, not after minutes of detection
+    check_output_file(args.out)
+    check_output_file(Path(args.out).with_suffix(".json"), "--out (its .json sidecar)")
     ds = Dataset.open(args.dataset)
     table, info = detect_dataset(ds, args.method, options=_method_options(args.options), attitude=args.attitude,
                                  progress=not (args.no_progress or args.quiet))

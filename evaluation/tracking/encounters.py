@@ -60,15 +60,19 @@ log = logging.getLogger("vsaa.track")
 __all__ = [
     "RANGE_BINS_M",
     "SOURCES",
+    "TUNED_SETTINGS",
     "EncounterEvalOptions",
     "EncounterTruth",
     "SuiteEntry",
     "alerts_from_p",
     "broadside_span_ratio",
+    "dataset_truth",
     "encounter_truth",
     "evaluate_encounter",
+    "evaluate_run",
     "load_suite",
     "outcome",
+    "tuned_options",
 ]
 
 NMAC_H_M = 500 * FT_M
@@ -301,6 +305,21 @@ class EncounterEvalOptions:
 
     def to_dict(self) -> dict:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
+
+
+# The filter settings `vsaa track-benchmark` chose on the tune encounters where the code's defaults differ
+# (tracking README, fourth pass: the wingspan as a state, the size's attitude noise; the sixth pass's floor
+# 0.0025 m^2/s^3 is the default already). `make track-benchmark` offers them among its candidates.
+TUNED_SETTINGS = {"wingspan_model": "state", "size_noise_model": "attitude"}
+
+
+def tuned_options(**overrides) -> EncounterEvalOptions:
+    """:class:`EncounterEvalOptions` with the tracking benchmark's tune choice (:data:`TUNED_SETTINGS`), then
+    ``overrides`` (its fields; an unknown one raises ``TypeError`` naming it, a bad value ``ValueError``).
+
+    The detection benchmark's chain (``evaluation.detection.chain.ChainOptions.tracker``) flies this tracker, so
+    that its figures and the tracking benchmark's are of one filter."""
+    return EncounterEvalOptions(**{**TUNED_SETTINGS, **overrides})
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -654,8 +673,12 @@ def _steps_frame(truth, z, src, run, rng_m, rng_sd, tcpa, miss, p, nees, nis, ex
 
 
 def evaluate_run(truth: EncounterTruth, source: str, run: int, o: EncounterEvalOptions, *, z=None, tips=None,
-                 source_label: str | None = None):
-    """One source on one run: the per-step table (see :func:`evaluate_encounter`)."""
+                 source_label: str | None = None, chain_noise=None):
+    """One source on one run: the per-step table (see :func:`evaluate_encounter`).
+
+    ``chain_noise`` (an ``evaluation.detection.chain.ChainNoise``): the noise an automatic source (``auto_*``)
+    is told, instead of the committed calibration that ``o.auto_noise = 'chain'`` loads (ignored for the
+    ground-truth sources)."""
     label = source_label or source
     if z is None:
         z, tips = tips_measurements(truth.tips_uv)
@@ -670,7 +693,9 @@ def evaluate_run(truth: EncounterTruth, source: str, run: int, o: EncounterEvalO
         nan = np.full(n, np.nan)
         return _steps_frame(truth, z, label, run, rng_m, nan, tcpa, miss, p, nan, nan)
     size_model = "wing" if source in ("gt_tips_wing", "auto_tips", "auto_det") else o.plain_size_model
-    noise = _chain_noise() if source.startswith("auto_") and o.auto_noise == "chain" else None
+    noise = None
+    if source.startswith("auto_"):
+        noise = chain_noise if chain_noise is not None else (_chain_noise() if o.auto_noise == "chain" else None)
     out, alpha_sig = _run_ekf(truth, z, tips if size_model == "wing" else None, o, size_model=size_model, risk=risk,
                               chain_noise=noise)
     init = out.initialised
@@ -769,16 +794,37 @@ def _dataset_scenario(ds, fallback: Scenario) -> Scenario:
     return parse_scenario(data, source=f"{ds.root}/metadata.json")
 
 
-def _dataset_truth(dataset_dir, scenario, o: EncounterEvalOptions):
-    """Truth of a rendered dataset's frames (its own groundtruth.csv; CPA from the rendered scenario model)."""
+def dataset_truth(dataset, o: EncounterEvalOptions, scenario: Scenario | None = None):
+    """Truth of a rendered encounter dataset's frames, as the tracking benchmark scores them.
+
+    Parameters
+    ----------
+    dataset : vsaa.dataset.Dataset or path
+        A rendered encounter (its own ``groundtruth.csv``; the closest approach from the scenario model it was
+        rendered from, ``metadata.json``).
+    o : EncounterEvalOptions
+        ``stop_before_cpa_s``: frames later than that before CPA are dropped (as for every source).
+    scenario : Scenario or None
+        Used when the metadata holds no scenario (None: then a ``ValueError`` naming the dataset).
+
+    Returns
+    -------
+    ds : vsaa.dataset.Dataset
+    truth : EncounterTruth
+        Over the kept frames.
+    keep : (F,) bool ndarray
+        Which of the dataset's frames (ground-truth order) are kept.
+    """
     from vsaa.dataset import Dataset
 
     from .io import dataset_inputs
 
-    ds = Dataset.open(dataset_dir)
+    ds = dataset if isinstance(dataset, Dataset) else Dataset.open(dataset)
     inp = dataset_inputs(ds)
     if inp.x_true is None:
-        raise ValueError(f"{dataset_dir}: the dataset has no intruder ground truth")
+        raise ValueError(f"dataset: {ds.root}: the dataset has no intruder ground truth")
+    if scenario is None and not isinstance(ds.metadata.get("scenario"), dict):
+        raise ValueError(f"dataset: {ds.root}: metadata.json holds no scenario (the closest approach comes from it)")
     full = encounter_truth(_dataset_scenario(ds, scenario), extend_to_cpa=False)
     gt = ds.groundtruth.sort_values("frame").reset_index(drop=True)
     tips = gt[["left_u", "left_v", "right_u", "right_v"]].to_numpy(dtype=np.float64, copy=True).reshape(-1, 2, 2)
@@ -846,7 +892,7 @@ def evaluate_encounter(entry: SuiteEntry, o: EncounterEvalOptions, *, dataset_di
         else:
             from .io import measurements_from_frames
             try:  # a dataset still being rendered (frames missing) says so instead of stopping the suite
-                ds, truth, keep = _dataset_truth(dataset_dir, entry.scenario, o)
+                ds, truth, keep = dataset_truth(dataset_dir, o, entry.scenario)
                 m = measurements_from_frames(ds)
             except (ValueError, OSError, KeyError) as exc:
                 notes.append(f"auto_tips: the rendered dataset could not be read ({exc})")
@@ -862,7 +908,7 @@ def evaluate_encounter(entry: SuiteEntry, o: EncounterEvalOptions, *, dataset_di
             notes.append("auto_det: detections given but no rendered dataset (its ground truth) beside them")
         else:
             try:
-                ds, truth, keep = _dataset_truth(dataset_dir, entry.scenario, o)
+                ds, truth, keep = dataset_truth(dataset_dir, o, entry.scenario)
             except (ValueError, OSError, KeyError) as exc:
                 notes.append(f"auto_det: the rendered dataset could not be read ({exc})")
                 detections = {}
