@@ -350,3 +350,62 @@ def test_chain_needs_the_rendered_scenario(tmp_path):
         pytest.skip("metadata without a scenario is refused by Dataset.open")
     with pytest.raises(ValueError, match="dataset: .*no scenario"):
         run_chain(ds, _centred_detections(ds), ChainOptions())
+
+
+def test_mirror_reading_chosen_by_the_last_spans():
+    """Where the window mirrored a faded wing, 'history' keeps the reading nearer (in log) the median of the
+    last spans; with too short a history it keeps the window's; a bad choice is refused by name."""
+    from evaluation.detection.chain import MIRROR_HISTORY_MIN_SPANS, choose_mirror_reading
+
+    assert choose_mirror_reading(14.0, 7.2, [6.8, 7.0, 7.1])          # the whole aircraft about a wrong root
+    assert not choose_mirror_reading(11.0, 5.6, [10.5, 10.8, 11.2])   # a wing that really faded
+    assert not choose_mirror_reading(14.0, 7.2, [7.0] * (MIRROR_HISTORY_MIN_SPANS - 1))
+    assert not choose_mirror_reading(14.0, 7.2, [np.nan] * 5)
+    from vsaa.dataset import Dataset
+
+    ds = Dataset.open(FIX / "encounter")
+    with pytest.raises(ValueError, match="mirror: 'both'"):
+        measurements_from_detections(ds, _centred_detections(ds), mirror="both")
+    with pytest.raises(ValueError, match="mirror"):
+        ChainOptions(mirror="never")
+    # on frames the window does not mirror both choices are the same measurements
+    from evaluation.detection.io import best_detections
+    from evaluation.direction.window import extract_wingtips_in_window
+
+    det = _centred_detections(ds)
+    a, _ = measurements_from_detections(ds, det, mirror="window")
+    b, _ = measurements_from_detections(ds, det, mirror="history")
+    best = best_detections(det)
+    plain = [i for i, f in enumerate(a.frame) if np.isnan(extract_wingtips_in_window(
+        ds.read_frame(int(f)), best[int(f)][:2], best[int(f)][2]).unmirrored_left_uv).all()]
+    assert plain and np.array_equal(a.z[plain], b.z[plain], equal_nan=True)
+
+
+def test_mirror_comparison_reports_both_choices_tune_and_judge_apart(tmp_path, monkeypatch, capsys):
+    """``python -m evaluation.detection.chain mirror``'s figures: per measured frame and per encounter for both
+    choices, the window's frames it did not mirror read alike, and the summary keeps tune and judge apart. The
+    command writes them into the benchmark folder (its declarations stubbed with the fixture's, as above)."""
+    from evaluation.detection import chain as chain_mod
+    from evaluation.detection import suite
+    from evaluation.detection.chain import MIRROR_CHOICES, mirror_comparison, mirror_summary
+    from vsaa.dataset import Dataset
+
+    ds = Dataset.open(FIX / "encounter")
+    det = _centred_detections(ds)
+    frames, chain = mirror_comparison({"a": ("tune", ds, det), "b": ("judge", ds, det),
+                                       "none": ("tune", ds, det.assign(detected=0))})
+    assert set(frames["mirror"]) == set(MIRROR_CHOICES) and set(chain["scenario"]) == {"a", "b"}
+    w = frames[(frames["scenario"] == "a") & (frames["mirror"] == "window")].set_index("frame")
+    h = frames[(frames["scenario"] == "a") & (frames["mirror"] == "history")].set_index("frame")
+    plain = w.index[~w["mirrored"]]
+    assert len(plain) and np.allclose(w.loc[plain, "span_meas_px"], h.loc[plain, "span_meas_px"])
+    assert np.allclose(w["log_span_ratio"], np.log(w["span_meas_px"] / w["span_true_px"]))
+    text = mirror_summary(frames, chain)
+    assert "| tune | window |" in text and "| judge | history |" in text and "| a | tune |" in text
+    with pytest.raises(ValueError, match="decl: no encounter"):
+        mirror_comparison({"none": ("tune", ds, det.assign(detected=0))})
+    monkeypatch.setattr(suite, "load_suite", lambda path: None)
+    monkeypatch.setattr(chain_mod, "_tuned_declarations", lambda out, s, method: {"a": ("tune", ds, det)})
+    assert chain_mod.main(["mirror", str(tmp_path)]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mirror.md", "mirror_chain.csv", "mirror_frames.csv"]
+    assert capsys.readouterr().out == (tmp_path / "mirror.md").read_text() and "| a | tune |" in text

@@ -118,6 +118,13 @@ def test_faint_cessna_against_haze(faint):
             assert _tip_error_px(r, row) < 2.5
     assert not any(old_ok)
     assert 2 in new_ok            # the 11 px frame: one wing is lost in the haze, mirrored about the root
+    # the blob's own ends stay beside the mirrored tips: the one visible wing, about half the span
+    r = extract_wingtips_in_window(faint.read_frame(2), _centre(gt.loc[2]), float(gt.loc[2].span_px))
+    un = np.hypot(*(r.unmirrored_right_uv - r.unmirrored_left_uv))
+    assert 5.0 <= un < 0.75 * r.span_px
+    # the mirrored tips share the blob's line: one end is kept, the other is the root's mirror image of it
+    kept = min(np.linalg.norm(r.left_uv - r.unmirrored_left_uv), np.linalg.norm(r.right_uv - r.unmirrored_right_uv))
+    assert kept < 1e-9
 
 
 def test_no_tips_on_empty_sky(faint):

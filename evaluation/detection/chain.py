@@ -40,8 +40,8 @@ import pandas as pd
 from .io import best_detections
 
 __all__ = ["CHAIN_NOISE_FILE", "ChainNoise", "ChainOptions", "calibrate_noise", "calibrated_chain_noise",
-           "default_chain_tracker", "load_chain_noise", "measurement_errors", "measurements_from_detections", "run_chain",
-           "write_chain_noise"]
+           "choose_mirror_reading", "default_chain_tracker", "load_chain_noise", "measurement_errors",
+           "measurements_from_detections", "mirror_comparison", "mirror_summary", "run_chain", "write_chain_noise"]
 
 #: The committed calibration of :class:`ChainNoise` (read by :func:`load_chain_noise`, written by
 #: ``python -m evaluation.detection.chain calibrate OUT --write``).
@@ -296,12 +296,15 @@ class ChainOptions:
         figures NaN), as in `vsaa track-benchmark`. None: ``run_tracker``'s own defaults (the consider
         wingspan, 0.5 px white noise for the ground-truth tips; the chain as it was before 2026-12-24,
         kept to compare: its ground-truth-tips chain is overconfident, ``range_within_2sigma`` 0.2-0.6).
+    mirror : {'window', 'history'}
+        :func:`measurements_from_detections`' choice where the window mirrored a faded wing (default 'window').
     """
 
     window: object = None
     noise: ChainNoise | None = field(default_factory=calibrated_chain_noise)
     min_trusted_span_px: float = 0.0
     tracker: object = field(default_factory=lambda: default_chain_tracker())
+    mirror: str = "window"
 
     def __post_init__(self):
         from evaluation.direction.window import WindowOptions
@@ -316,6 +319,8 @@ class ChainOptions:
 
         if self.tracker is not None and not isinstance(self.tracker, EncounterEvalOptions):
             raise TypeError(f"tracker: expected EncounterEvalOptions or None, got {type(self.tracker).__name__}")
+        if self.mirror not in MIRROR_CHOICES:
+            raise ValueError(f"mirror: {self.mirror!r} is not allowed; expected one of {', '.join(MIRROR_CHOICES)}")
 
 
 def default_chain_tracker():
@@ -326,7 +331,46 @@ def default_chain_tracker():
     return tuned_options(runs=1, prior_draw="fixed", risk_samples=50, sources=("gt_tips_wing", "auto_det"))
 
 
-def measurements_from_detections(ds, detections: pd.DataFrame, *, options=None, min_trusted_span_px: float = 0.0):
+#: The mirror choice by history (:func:`measurements_from_detections`, ``mirror="history"``, not the default):
+#: at most this many of the last measured spans, none older than this, and at least this many of them (chosen
+#: on the tune encounters' per-frame span errors; detection README, "A mirrored wing checked against the last
+#: spans").
+MIRROR_HISTORY_SPANS, MIRROR_HISTORY_MAX_AGE_S, MIRROR_HISTORY_MIN_SPANS = 5, 2.0, 2
+MIRROR_CHOICES = ("history", "window")
+
+
+def choose_mirror_reading(span_px: float, unmirrored_span_px: float, recent_spans_px) -> bool:
+    """Whether the unmirrored reading of an asymmetric blob is the one to keep.
+
+    The window mirrors a wing it takes for faded about the blob's brightest pixel. When that pixel is not the
+    root (a dark tail, engine or canopy pixel at one end of the whole aircraft), the mirrored span is up to twice
+    the truth; when the wing really faded, the blob's own ends are half of it. One frame cannot tell them apart,
+    the track's last spans can: the reading nearer (in log) to their median is kept.
+
+    Parameters
+    ----------
+    span_px, unmirrored_span_px : float
+        The window's (mirrored) span and the blob's own.
+    recent_spans_px : sequence of float
+        The spans measured on the last frames (at most :data:`MIRROR_HISTORY_SPANS`, none older than
+        :data:`MIRROR_HISTORY_MAX_AGE_S`; the caller selects them).
+
+    Returns
+    -------
+    bool
+        True: keep the unmirrored reading. False (the window's choice) with fewer than
+        :data:`MIRROR_HISTORY_MIN_SPANS` recent spans.
+    """
+    recent = np.asarray(recent_spans_px, dtype=np.float64)
+    recent = recent[np.isfinite(recent) & (recent > 0)]
+    if len(recent) < MIRROR_HISTORY_MIN_SPANS or not (span_px > 0 and unmirrored_span_px > 0):
+        return False
+    m = float(np.median(np.log(recent)))
+    return abs(np.log(unmirrored_span_px) - m) < abs(np.log(span_px) - m)
+
+
+def measurements_from_detections(ds, detections: pd.DataFrame, *, options=None, min_trusted_span_px: float = 0.0,
+                                 mirror: str = "window"):
     """Wingtip measurements inside each frame's best declared detection window.
 
     The tips come from :func:`evaluation.direction.window.extract_wingtips_in_window` (local background,
@@ -340,6 +384,15 @@ def measurements_from_detections(ds, detections: pd.DataFrame, *, options=None, 
     options : evaluation.direction.window.WindowOptions or None
     min_trusted_span_px : float
         Tips closer than this are a missed measurement with reason ``untrusted_span`` (default 0: none).
+    mirror : {'window', 'history'}
+        Where the window mirrored a faded wing: 'window' (default) keeps the mirrored reading; 'history' the
+        one nearer the last measured spans (:func:`choose_mirror_reading`; causal: only earlier frames). On the
+        tune encounters 'history' cuts the spans read more than 1.3x too long from 20 % to 7 % and the median
+        over encounters of the chain's median range error from 9.4 to 6.8 %, but it follows whichever bias the
+        last spans carry: on the NMAC head-on, whose unmirrored spans read half the truth at 13-17 px, it
+        undoes right mirrorings and the error goes from 9.4 to 32 % (the tune mean 9.8 -> 11.7 %). Not the
+        default (detection README, "A mirrored wing checked against the last spans"; ``python -m
+        evaluation.detection.chain mirror``).
 
     Returns
     -------
@@ -354,10 +407,13 @@ def measurements_from_detections(ds, detections: pd.DataFrame, *, options=None, 
     from evaluation.direction.window import WindowOptions, extract_wingtips_in_window
     from evaluation.tracking.io import Measurements
 
+    if mirror not in MIRROR_CHOICES:
+        raise ValueError(f"mirror: {mirror!r} is not allowed; expected one of {', '.join(MIRROR_CHOICES)}")
     o = options or WindowOptions()
     best = best_detections(detections)
     gt = ds.groundtruth.sort_values("frame").reset_index(drop=True)
     frames = gt["frame"].to_numpy(np.int64)
+    t_s = gt["t_s"].to_numpy(np.float64)
     z = np.full((len(frames), 3), np.nan)
     tips = np.full((len(frames), 2, 2), np.nan)
     reasons = []
@@ -370,14 +426,20 @@ def measurements_from_detections(ds, detections: pd.DataFrame, *, options=None, 
         if not res.ok:
             reasons.append(res.reason)
             continue
-        if not res.span_px >= min_trusted_span_px:
+        left, right, span = np.asarray(res.left_uv), np.asarray(res.right_uv), res.span_px
+        ul, ur = np.asarray(res.unmirrored_left_uv), np.asarray(res.unmirrored_right_uv)
+        if mirror == "history" and np.all(np.isfinite(ul)) and np.all(np.isfinite(ur)):
+            past = [k for k in range(i) if np.isfinite(z[k, 2]) and t_s[i] - t_s[k] <= MIRROR_HISTORY_MAX_AGE_S]
+            if choose_mirror_reading(span, float(np.hypot(*(ur - ul))), z[past[-MIRROR_HISTORY_SPANS:], 2]):
+                left, right, span = ul, ur, float(np.hypot(*(ur - ul)))
+        if not span >= min_trusted_span_px:
             reasons.append("untrusted_span")
             continue
-        c = (np.asarray(res.left_uv) + np.asarray(res.right_uv)) / 2
-        z[i] = [c[0], c[1], res.span_px]
-        tips[i] = [res.left_uv, res.right_uv]
+        c = (left + right) / 2
+        z[i] = [c[0], c[1], span]
+        tips[i] = [left, right]
         reasons.append("ok")
-    return Measurements(frames, gt["t_s"].to_numpy(np.float64), z, None, "detections+wingtips", tips), reasons
+    return Measurements(frames, t_s, z, None, "detections+wingtips", tips), reasons
 
 
 def _errors(ds, meas, res, inp, idx, at=None) -> dict:
@@ -450,7 +512,7 @@ def run_chain(ds, detections: pd.DataFrame, options: ChainOptions | None = None)
     pos = {int(f): i for i, f in enumerate(inp.frame)}
     out = []
     auto, reasons = measurements_from_detections(ds, detections, options=o.window,
-                                                 min_trusted_span_px=o.min_trusted_span_px)
+                                                 min_trusted_span_px=o.min_trusted_span_px, mirror=o.mirror)
     detected_at = None
     gtm = measurements_from_groundtruth(ds)
     if not np.array_equal(gtm.frame, auto.frame):   # both list the ground truth's frames in order
@@ -637,12 +699,99 @@ def _tuned_declarations(out: Path, suite, method: str) -> dict:
     return res
 
 
+def mirror_comparison(decl: dict) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The two mirror choices of :func:`measurements_from_detections` side by side, per encounter.
+
+    Parameters
+    ----------
+    decl : dict
+        name -> (role, dataset, detections declared at the tuned point), as :func:`_tuned_declarations` gives.
+
+    Returns
+    -------
+    frames : DataFrame
+        Per measured frame and choice: ``scenario, role, mirror, frame, span_meas_px, span_true_px,
+        log_span_ratio`` (the window's frames where it mirrored have ``mirrored`` True).
+    chain : DataFrame
+        Per encounter and choice, :func:`run_chain`'s detection-fed row (``median_range_err_pct``, ``tracked``,
+        ...) with ``gt_same_frames_err_pct``, the ground-truth-tips chain on the same frames.
+    """
+    from evaluation.direction.window import WindowOptions, extract_wingtips_in_window
+
+    frames, chain = [], []
+    for name, (role, ds, d) in decl.items():
+        if not d["detected"].any():
+            continue
+        gt = ds.groundtruth.sort_values("frame").set_index("frame")
+        best = best_detections(d)
+        mirrored = {int(f) for f, b in best.items()
+                    if np.isfinite(extract_wingtips_in_window(ds.read_frame(int(f)), b[:2], max(float(b[2]), 1.0),
+                                                              WindowOptions()).unmirrored_left_uv).all()}
+        for choice in MIRROR_CHOICES:
+            meas, _ = measurements_from_detections(ds, d, mirror=choice)
+            ok = np.isfinite(meas.z[:, 2])
+            f = meas.frame[ok]
+            true = np.hypot(gt.loc[f, "right_u"] - gt.loc[f, "left_u"], gt.loc[f, "right_v"] - gt.loc[f, "left_v"])
+            frames.append(pd.DataFrame({"scenario": name, "role": role, "mirror": choice, "frame": f,
+                                        "mirrored": [int(x) in mirrored for x in f], "span_meas_px": meas.z[ok, 2],
+                                        "span_true_px": true.to_numpy(np.float64),
+                                        "log_span_ratio": np.log(meas.z[ok, 2] / true.to_numpy(np.float64))}))
+            rows = {r["source"]: r for r in run_chain(ds, d, ChainOptions(mirror=choice))}
+            det = rows["detections"]
+            chain.append({"scenario": name, "role": role, "mirror": choice, **det,
+                          "gt_same_frames_err_pct": rows["groundtruth_tips_same_frames"]["median_range_err_pct"]})
+    if not frames:
+        raise ValueError("decl: no encounter has a declared detection")
+    return pd.concat(frames, ignore_index=True), pd.DataFrame(chain)
+
+
+def mirror_summary(frames: pd.DataFrame, chain: pd.DataFrame) -> str:
+    """:func:`mirror_comparison`'s figures as a markdown table, tune and judge apart (tune decides)."""
+    note = ("Encounters with a declared detection at the tuned point; tune decides, judge is reported. The chain "
+            "figures are medians over the tracked encounters of each one's median range error.")
+    head = ("| role | mirror | frames measured | mirrored by the window | rms log span ratio | spans > 1.3x | "
+            "spans < 1/1.3x | chain median range error % (median over tracked) | ratio to gt tips, same frames | "
+            "tracked |")
+    lines = [note, "", head, "|---|---|---|---|---|---|---|---|---|---|"]
+    for role in ("tune", "judge"):
+        for choice in MIRROR_CHOICES:
+            fr = frames[(frames["role"] == role) & (frames["mirror"] == choice)]
+            ch = chain[(chain["role"] == role) & (chain["mirror"] == choice)]
+            if not len(fr):
+                continue
+            lr = fr["log_span_ratio"].to_numpy(float)
+            tr = ch[ch["tracked"].astype(bool)]
+            e, g = tr["median_range_err_pct"].median(), tr["gt_same_frames_err_pct"].median()
+            lines.append(f"| {role} | {choice} | {len(fr)} | {int(fr['mirrored'].sum())} | "
+                         f"{np.sqrt(np.mean(lr ** 2)):.3f} | {np.mean(lr > np.log(1.3)):.1%} | "
+                         f"{np.mean(lr < -np.log(1.3)):.1%} | {e:.2f} | {e / g:.2f} | {len(tr)}/{len(ch)} |")
+    per = ("| scenario | role | frames measured | mirrored by the window | chain median range error %: window | "
+           "history | gt tips, same frames (window's) |")
+    lines += ["", per, "|---|---|---|---|---|---|---|"]
+    nfr = frames[frames["mirror"] == "window"].groupby("scenario")["mirrored"].agg(["size", "sum"])
+    by = chain.set_index(["scenario", "mirror"])
+    for name, role in (chain[["scenario", "role"]].drop_duplicates()
+                       .sort_values(["role", "scenario"], ascending=[False, True]).itertuples(index=False)):
+        cells = []
+        for choice in MIRROR_CHOICES[::-1]:   # window, then history
+            r = by.loc[(name, choice)]
+            cells.append(f"{r['median_range_err_pct']:.2f}" if bool(r["tracked"]) else "not tracked")
+        g = by.loc[(name, "window")]
+        cells.append(f"{g['gt_same_frames_err_pct']:.2f}" if bool(g["tracked"]) else "-")
+        n, k = (nfr.loc[name, "size"], nfr.loc[name, "sum"]) if name in nfr.index else (0, 0)
+        lines.append(f"| {name} | {role} | {n} | {k} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv=None) -> int:
     """``python -m evaluation.detection.chain calibrate OUT [--suite S] [--method M] [--write [PATH]]``: the
     noise of the automatic measurements measured on the tune encounters of a benchmark folder (JSON on
     stdout; the per-frame errors of every encounter, judge included for reporting only, to
     ``OUT/chain_errors.csv``). ``--write`` also writes the noise with its provenance to PATH (default: the
-    committed :data:`CHAIN_NOISE_FILE`, which the chain's users read), atomically."""
+    committed :data:`CHAIN_NOISE_FILE`, which the chain's users read), atomically.
+
+    ``python -m evaluation.detection.chain mirror OUT [--suite S] [--method M]``: :func:`mirror_comparison` on
+    the same declarations; ``OUT/mirror.md`` (also on stdout), ``OUT/mirror_frames.csv``, ``OUT/mirror_chain.csv``."""
     from datetime import UTC, datetime
 
     from .suite import load_suite
@@ -656,9 +805,22 @@ def main(argv=None) -> int:
     c.add_argument("--write", nargs="?", type=Path, const=CHAIN_NOISE_FILE, default=None, metavar="PATH",
                    help="also write the measured noise with its provenance to PATH (default: the committed "
                         "evaluation/detection/chain_noise.json, which the chain and `vsaa track` read)")
+    m = sub.add_parser("mirror", help="the window's mirror choice against the last spans' ('history'), "
+                                      "per frame and through the chain, tune and judge apart")
+    m.add_argument("out", type=Path, help="a `vsaa benchmark` --out folder (datasets/, detections/)")
+    m.add_argument("--suite", type=Path, default=Path("datasets/suite"))
+    m.add_argument("--method", default="sztaki_confirmed")
     argv = list(sys.argv[1:] if argv is None else argv)
     a = ap.parse_args(argv)
     decl = _tuned_declarations(a.out, load_suite(a.suite), a.method)
+    if a.cmd == "mirror":
+        frames, chain = mirror_comparison(decl)
+        frames.to_csv(a.out / "mirror_frames.csv", index=False)
+        chain.to_csv(a.out / "mirror_chain.csv", index=False)
+        text = mirror_summary(frames, chain)
+        (a.out / "mirror.md").write_text(text)
+        sys.stdout.write(text)
+        return 0
     errs = []
     for name, (role, ds, d) in decl.items():
         if d["detected"].any():

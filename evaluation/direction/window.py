@@ -380,6 +380,7 @@ def _window_blob(img, c, size, half, o: WindowOptions, upper: bool = True) -> Wi
             left, right = la, lb
             axis = 0 if abs(lb[0] - la[0]) >= abs(lb[1] - la[1]) else 1
             blob_ends = False
+    unmirrored = None
     if o.symmetric_wings:
         # a far aircraft projects affinely: the wing root (the fuselage, the blob's brightest pixel) is the
         # midpoint of the two tips. A white wing against bright haze can vanish on one side (no contrast);
@@ -393,7 +394,8 @@ def _window_blob(img, c, size, half, o: WindowOptions, upper: bool = True) -> Wi
             e = d / n
             a, b = float((root - left) @ e), float((right - root) @ e)
             if 0 <= min(a, b) < o.asymmetry_ratio * max(a, b):
-                # mirror the far (visible) end about the root
+                # mirror the far (visible) end about the root; the blob's own ends stay the other reading
+                unmirrored = (left.copy(), right.copy())
                 if b >= a:
                     left = 2 * root - right
                 else:
@@ -415,7 +417,14 @@ def _window_blob(img, c, size, half, o: WindowOptions, upper: bool = True) -> Wi
         ls, rs = left.copy(), right.copy()
     off = np.array([u0, v0], float)
     cen = np.array([np.average(usf, weights=wts), np.average(vsf, weights=wts)]) + off
+    alt = {}
+    if unmirrored is not None:
+        # the other reading counts only where it passes the same checks as a span of its own
+        a_span = float(np.hypot(*(unmirrored[1] - unmirrored[0])))
+        a_ratio = max(a_span, 1.0) / max(size, 1.0)
+        if a_span >= o.min_span_px and a_ratio >= 1.0 / o.max_size_ratio and not (upper and a_ratio > o.max_size_ratio):
+            alt = {"unmirrored_left_uv": unmirrored[0] + off, "unmirrored_right_uv": unmirrored[1] + off}
     return WingtipResult(ok=True, reason="ok", left_uv=left + off, right_uv=right + off,
                          left_subpix_uv=ls + off, right_subpix_uv=rs + off, centroid_uv=cen, span_px=span,
                          area_px=len(us), bbox=(int(us.min() + u0), int(vs.min() + v0), int(us.max() + u0),
-                                                int(vs.max() + v0)), background=kind)
+                                                int(vs.max() + v0)), background=kind, **alt)

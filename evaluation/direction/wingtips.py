@@ -132,6 +132,10 @@ class WingtipResult:
     bbox : tuple (u0, v0, u1, v1), inclusive pixel indices of the blob, or None
     background : str
         ``"sky"`` or ``"terrain"``: which background model the window used.
+    unmirrored_left_uv, unmirrored_right_uv : (2,) ndarray
+        Where the window mirrored a faded wing about the root (:func:`evaluation.direction.window.
+        extract_wingtips_in_window`), the ends it had before: the other reading of an asymmetric blob (the
+        whole aircraft with a wrong root), itself a valid span; NaN where nothing was mirrored.
     """
 
     ok: bool
@@ -145,6 +149,8 @@ class WingtipResult:
     area_px: int = 0
     bbox: tuple | None = None
     background: str = ""
+    unmirrored_left_uv: np.ndarray = field(default_factory=lambda: _NAN2.copy())
+    unmirrored_right_uv: np.ndarray = field(default_factory=lambda: _NAN2.copy())
 
 
 def _as_image(image):
