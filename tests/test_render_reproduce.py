@@ -51,6 +51,11 @@ def test_tables_equivalent_allows_last_bits_only():
     assert "columns differ" in rp.tables_equivalent(text, text.replace("range_m", "range_km", 1))[1]
     flipped = text.replace("True,True,True", "True,False,True", 1)
     assert flipped != text and "visible" in rp.tables_equivalent(text, flipped)[1]
+    # a float column whose values all print as integers reads back as int64: still compared as numbers
+    ints = "frame,elevation_deg\n0,5\n1,5\n"
+    assert rp.tables_equivalent("frame,elevation_deg\n0,4.999999999999999\n1,5.0\n", ints)[0]
+    assert "elevation_deg" in rp.tables_equivalent("frame,elevation_deg\n0,4.9\n1,5.0\n", ints)[1]
+    assert "frame" in rp.tables_equivalent(ints, "frame,elevation_deg\n0,5\n2,5\n")[1]   # integers stay exact
 
 
 def test_coco_equivalent():
