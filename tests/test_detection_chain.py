@@ -409,3 +409,25 @@ def test_mirror_comparison_reports_both_choices_tune_and_judge_apart(tmp_path, m
     assert chain_mod.main(["mirror", str(tmp_path)]) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mirror.md", "mirror_chain.csv", "mirror_frames.csv"]
     assert capsys.readouterr().out == (tmp_path / "mirror.md").read_text() and "| a | tune |" in text
+
+
+def test_chain_commands_refuse_bad_input_in_one_line(tmp_path, monkeypatch, capsys):
+    """A folder without the method's detections, or a --write path below a file: exit 2 and one line that names
+    it (no traceback), as `vsaa` does; nothing is written there."""
+    from evaluation.detection import chain, suite
+
+    for cmd in ("mirror", "calibrate"):
+        assert chain.main([cmd, str(tmp_path / "nope"), "--method", "sense"]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and f"chain {cmd}: error: out: " in err and "sense detections" in err
+    assert not any(tmp_path.iterdir())
+    det = pd.DataFrame({"detected": [True]})   # the declarations stubbed, as in test_calibrate_write
+    monkeypatch.setattr(suite, "load_suite", lambda path: None)
+    monkeypatch.setattr(chain, "_tuned_declarations", lambda out, s, method: {"enc-tune": ("tune", None, det)})
+    monkeypatch.setattr(chain, "measurement_errors", lambda ds, d: _synthetic_errors(n=200))
+    (tmp_path / "bench").mkdir()
+    (tmp_path / "a-file").write_text("kept")
+    assert chain.main(["calibrate", str(tmp_path / "bench"), "--write", str(tmp_path / "a-file" / "noise.json")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "chain calibrate: error: " in err and "a-file" in err
+    assert (tmp_path / "a-file").read_text() == "kept"

@@ -792,8 +792,6 @@ def main(argv=None) -> int:
 
     ``python -m evaluation.detection.chain mirror OUT [--suite S] [--method M]``: :func:`mirror_comparison` on
     the same declarations; ``OUT/mirror.md`` (also on stdout), ``OUT/mirror_frames.csv``, ``OUT/mirror_chain.csv``."""
-    from datetime import UTC, datetime
-
     from .suite import load_suite
 
     ap = argparse.ArgumentParser(prog="python -m evaluation.detection.chain")
@@ -812,6 +810,20 @@ def main(argv=None) -> int:
     m.add_argument("--method", default="sztaki_confirmed")
     argv = list(sys.argv[1:] if argv is None else argv)
     a = ap.parse_args(argv)
+    try:
+        return _main(a, argv, load_suite)
+    except ValueError as exc:   # bad input: one line naming it, as `vsaa` does
+        print(f"python -m evaluation.detection.chain {a.cmd}: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+    except OSError as exc:   # an unwritable OUT or --write PATH: name the path, no traceback
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"python -m evaluation.detection.chain {a.cmd}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2
+
+
+def _main(a, argv, load_suite) -> int:
+    from datetime import UTC, datetime
+
     decl = _tuned_declarations(a.out, load_suite(a.suite), a.method)
     if a.cmd == "mirror":
         frames, chain = mirror_comparison(decl)
