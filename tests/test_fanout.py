@@ -52,3 +52,33 @@ def test_track_study_on_two_local_workers_equals_serial(tmp_path):
     a = pd.read_csv(tmp_path / "serial" / "tracking_summary.csv")
     b = pd.read_csv(tmp_path / "dask" / "tracking_summary.csv")
     pd.testing.assert_frame_equal(a, b)
+
+
+def test_local_cluster_keeps_dasks_info_logs_out_of_vsaa_logging(tmp_path):
+    """vsaa logs at INFO by default: a two-worker run must not print Dask's own INFO records (worker start and
+    stop, and the traceback Dask logs at INFO when a closing worker's comm drops); -vv (DEBUG) shows them."""
+    import subprocess
+
+    script = tmp_path / "run.py"
+    script.write_text(
+        "import logging, sys\n"
+        f"sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
+        "import fanout_tasks\n"
+        "from vsaa.fanout import FanoutOptions, run_tasks\n"
+        "if __name__ == '__main__':\n"
+        "    logging.basicConfig(level=getattr(logging, sys.argv[1]), format='%(levelname)s %(name)s: %(message)s')\n"
+        "    print(run_tasks(fanout_tasks.square, range(4), FanoutOptions(workers=2, progress=False)))\n")
+    for level, shown in (("INFO", False), ("DEBUG", True)):
+        r = subprocess.run([sys.executable, str(script), level], check=False, capture_output=True, text=True,
+                           timeout=120)
+        assert r.returncode == 0, r.stderr
+        assert r.stdout.strip() == "[0, 1, 4, 9]"
+        assert ("distributed." in r.stderr) is shown, r.stderr[-2000:]
+    # in this process too: the levels are back as they were after the run
+    import logging
+
+    import distributed  # noqa: F401  (sets its loggers' levels on import)
+
+    before = logging.getLogger("distributed").level
+    run_tasks(fanout_tasks.square, range(2), FanoutOptions(workers=2, progress=False))
+    assert logging.getLogger("distributed").level == before

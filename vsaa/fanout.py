@@ -13,6 +13,7 @@ worker left. Results come back in task order. Progress: one tqdm bar for the who
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import uuid
 from collections.abc import Callable, Sequence
@@ -103,7 +104,33 @@ def _with_retries(fn, task, retries):
             log.warning("task %r failed (attempt %d of %d); retrying", task, attempt + 1, retries + 1)
 
 
+@contextlib.contextmanager
+def _dask_logs_at_warning():
+    """Dask's own INFO records (worker start and stop, and a traceback it logs at INFO when a closing worker's
+    comm drops) off for the run, unless vsaa logs at DEBUG (-vv). ``LocalCluster(silence_logs=)`` quiets only
+    Dask's own handlers; the records still reach the root logger's, which vsaa sets to INFO."""
+    import distributed  # noqa: F401  (its import sets its loggers' levels from its config: set ours after)
+
+    if logging.getLogger().isEnabledFor(logging.DEBUG):
+        yield
+        return
+    loggers = [logging.getLogger(n) for n in ("distributed", "bokeh", "tornado")]
+    old = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(max(logging.WARNING, lg.getEffectiveLevel()))
+    try:
+        yield
+    finally:
+        for lg, lvl in zip(loggers, old):
+            lg.setLevel(lvl)
+
+
 def _run_dask(fn, tasks, weights, opts: FanoutOptions, bar) -> list:
+    with _dask_logs_at_warning():
+        return _run_dask_quiet(fn, tasks, weights, opts, bar)
+
+
+def _run_dask_quiet(fn, tasks, weights, opts: FanoutOptions, bar) -> list:
     from distributed import Client, LocalCluster, as_completed
 
     cluster = None
