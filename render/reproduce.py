@@ -187,9 +187,11 @@ def tables_equivalent(text_a: str, text_b: str) -> tuple[bool, str]:
         return False, f"columns differ: {list(a.columns)} vs {list(b.columns)}"
     if len(a) != len(b):
         return False, f"rows differ: {len(a)} vs {len(b)}"
+    def num(s):
+        return pd.api.types.is_numeric_dtype(s) and not pd.api.types.is_bool_dtype(s)
+
     for c in a.columns:
         x, y = a[c], b[c]
-        num = (lambda s: pd.api.types.is_numeric_dtype(s) and not pd.api.types.is_bool_dtype(s))
         # a float column whose values all print as integers ("5" for 4.999999999999999) reads back as int64
         if num(x) and num(y) and (pd.api.types.is_float_dtype(x) or pd.api.types.is_float_dtype(y)):
             xv, yv = x.to_numpy(float), y.to_numpy(float)

@@ -404,27 +404,40 @@ def measurements_from_detections(ds, detections: pd.DataFrame, *, options=None, 
         ``cluttered``, ``several_blobs``, ``touches_border``, ``unresolved``, ``size_mismatch``, ...) or
         ``untrusted_span``.
     """
-    from evaluation.direction.window import WindowOptions, extract_wingtips_in_window
-    from evaluation.tracking.io import Measurements
-
     if mirror not in MIRROR_CHOICES:
         raise ValueError(f"mirror: {mirror!r} is not allowed; expected one of {', '.join(MIRROR_CHOICES)}")
+    return _measurements_from_windows(_window_results(ds, detections, options), min_trusted_span_px, mirror)
+
+
+def _window_results(ds, detections: pd.DataFrame, options=None):
+    """Per ground-truth frame (in order): the window's :class:`WingtipResult` inside the best declared
+    detection, or the reason ``"no_detection"``; with the frames and their times. One extraction per frame,
+    which every mirror choice then reads (:func:`_measurements_from_windows`)."""
+    from evaluation.direction.window import WindowOptions, extract_wingtips_in_window
+
     o = options or WindowOptions()
     best = best_detections(detections)
     gt = ds.groundtruth.sort_values("frame").reset_index(drop=True)
     frames = gt["frame"].to_numpy(np.int64)
-    t_s = gt["t_s"].to_numpy(np.float64)
+    results = []
+    for f in frames:
+        d = best.get(int(f))
+        results.append("no_detection" if d is None else
+                       extract_wingtips_in_window(ds.read_frame(int(f)), d[:2], max(float(d[2]), 1.0), o))
+    return frames, gt["t_s"].to_numpy(np.float64), results
+
+
+def _measurements_from_windows(windows, min_trusted_span_px: float, mirror: str):
+    """:func:`measurements_from_detections` from :func:`_window_results`' output."""
+    from evaluation.tracking.io import Measurements
+
+    frames, t_s, results = windows
     z = np.full((len(frames), 3), np.nan)
     tips = np.full((len(frames), 2, 2), np.nan)
     reasons = []
-    for i, f in enumerate(frames):
-        d = best.get(int(f))
-        if d is None:
-            reasons.append("no_detection")
-            continue
-        res = extract_wingtips_in_window(ds.read_frame(int(f)), d[:2], max(float(d[2]), 1.0), o)
-        if not res.ok:
-            reasons.append(res.reason)
+    for i, res in enumerate(results):
+        if isinstance(res, str) or not res.ok:
+            reasons.append(res if isinstance(res, str) else res.reason)
             continue
         left, right, span = np.asarray(res.left_uv), np.asarray(res.right_uv), res.span_px
         ul, ur = np.asarray(res.unmirrored_left_uv), np.asarray(res.unmirrored_right_uv)
@@ -500,8 +513,7 @@ def run_chain(ds, detections: pd.DataFrame, options: ChainOptions | None = None)
       only, so that the two differ by the tips' quality alone, not by the detector's gaps (on a terrain
       encounter measured 8 times the first has 56 frames to average over).
     """
-    from evaluation.tracking.io import dataset_inputs, measurements_from_groundtruth
-    from evaluation.tracking.track import run_tracker
+    from evaluation.tracking.io import dataset_inputs
 
     o = options or ChainOptions()
     if not isinstance(o, ChainOptions):
@@ -509,10 +521,18 @@ def run_chain(ds, detections: pd.DataFrame, options: ChainOptions | None = None)
     inp = dataset_inputs(ds)
     if inp.x_true is None:
         raise ValueError(f"dataset: {ds.root} has no intruder ground truth (a flyover?)")
-    pos = {int(f): i for i, f in enumerate(inp.frame)}
-    out = []
     auto, reasons = measurements_from_detections(ds, detections, options=o.window,
                                                  min_trusted_span_px=o.min_trusted_span_px, mirror=o.mirror)
+    return _chain_rows(ds, o, inp, auto, reasons)
+
+
+def _chain_rows(ds, o: ChainOptions, inp, auto, reasons) -> list[dict]:
+    """:func:`run_chain` from the detection-fed measurements (``inp``: the dataset's tracker inputs)."""
+    from evaluation.tracking.io import measurements_from_groundtruth
+    from evaluation.tracking.track import run_tracker
+
+    pos = {int(f): i for i, f in enumerate(inp.frame)}
+    out = []
     detected_at = None
     gtm = measurements_from_groundtruth(ds)
     if not np.array_equal(gtm.frame, auto.frame):   # both list the ground truth's frames in order
@@ -716,27 +736,30 @@ def mirror_comparison(decl: dict) -> tuple[pd.DataFrame, pd.DataFrame]:
         Per encounter and choice, :func:`run_chain`'s detection-fed row (``median_range_err_pct``, ``tracked``,
         ...) with ``gt_same_frames_err_pct``, the ground-truth-tips chain on the same frames.
     """
-    from evaluation.direction.window import WindowOptions, extract_wingtips_in_window
+    from evaluation.tracking.io import dataset_inputs
 
     frames, chain = [], []
     for name, (role, ds, d) in decl.items():
         if not d["detected"].any():
             continue
         gt = ds.groundtruth.sort_values("frame").set_index("frame")
-        best = best_detections(d)
-        mirrored = {int(f) for f, b in best.items()
-                    if np.isfinite(extract_wingtips_in_window(ds.read_frame(int(f)), b[:2], max(float(b[2]), 1.0),
-                                                              WindowOptions()).unmirrored_left_uv).all()}
+        inp = dataset_inputs(ds)
+        if inp.x_true is None:
+            raise ValueError(f"decl: {name}: {ds.root} has no intruder ground truth (a flyover?)")
+        windows = _window_results(ds, d)      # extracted once; both choices read the same windows
+        mirrored = np.array([not isinstance(r, str) and r.ok and bool(np.isfinite(r.unmirrored_left_uv).all())
+                             for r in windows[2]])
         for choice in MIRROR_CHOICES:
-            meas, _ = measurements_from_detections(ds, d, mirror=choice)
+            o = ChainOptions(mirror=choice)
+            meas, reasons = _measurements_from_windows(windows, o.min_trusted_span_px, choice)
             ok = np.isfinite(meas.z[:, 2])
             f = meas.frame[ok]
             true = np.hypot(gt.loc[f, "right_u"] - gt.loc[f, "left_u"], gt.loc[f, "right_v"] - gt.loc[f, "left_v"])
             frames.append(pd.DataFrame({"scenario": name, "role": role, "mirror": choice, "frame": f,
-                                        "mirrored": [int(x) in mirrored for x in f], "span_meas_px": meas.z[ok, 2],
+                                        "mirrored": mirrored[ok], "span_meas_px": meas.z[ok, 2],
                                         "span_true_px": true.to_numpy(np.float64),
                                         "log_span_ratio": np.log(meas.z[ok, 2] / true.to_numpy(np.float64))}))
-            rows = {r["source"]: r for r in run_chain(ds, d, ChainOptions(mirror=choice))}
+            rows = {r["source"]: r for r in _chain_rows(ds, o, inp, meas, reasons)}
             det = rows["detections"]
             chain.append({"scenario": name, "role": role, "mirror": choice, **det,
                           "gt_same_frames_err_pct": rows["groundtruth_tips_same_frames"]["median_range_err_pct"]})
