@@ -17,7 +17,7 @@ DATASET     ?=
 ANNOTATOR   ?= $(USER)
 OUT         ?=
 
-.PHONY: help venv assets test test-fast demo dataset fixtures check label label-export label-report bench bench-label notebooks reproduce clean lint chromium track track-study track-benchmark bench-eval direction-study bench-rotation rotation-study reproduce check-sweep-1km bench-render bench-sampling bench-startup bench-scale bench-fg bench-realism bench-detect detect-benchmark detect-terrain detect-background detect-chain detect-mirror
+.PHONY: help venv assets test test-fast demo dataset fixtures check label label-export label-report bench bench-label notebooks reproduce clean lint chromium track track-study track-benchmark bench-eval direction-study bench-rotation rotation-study reproduce check-sweep-1km bench-render bench-sampling bench-startup bench-scale bench-fg bench-realism bench-detect detect-benchmark detect-terrain detect-background detect-chain detect-mirror detect-benchmark-hd
 
 help: ## Show this help
 	@echo "Visual sense-and-avoid workbench. Targets:"
@@ -96,7 +96,8 @@ TRACK_BENCH_DIR ?= $(firstword $(wildcard reports/suite-fg reports/suite))
 TRACK_WORKERS ?= 4
 reports/tracking-suite/tracking.md: $(STAMP) $(wildcard datasets/suite/*.toml)
 	OPENBLAS_NUM_THREADS=1 $(VSAA) track-benchmark datasets/suite --runs 6 --noise-scales 1 \
-	  --wingspan-models consider state --size-noise-models attitude --accel-psd-floor 0.0025 0.005 0.01 \
+	  --wingspan-models consider state --size-noise-models attitude \
+	  --accel-psd-floor 0.00001 0.00003 0.0001 0.0004 0.001 0.0025 \
 	  $(if $(TRACK_BENCH_DIR),--bench-dir $(TRACK_BENCH_DIR)) --workers $(TRACK_WORKERS) --out reports/tracking-suite
 
 track-benchmark: reports/tracking-suite/tracking.md ## Encounter-level tracking + alerts on the suite (issue 14) -> reports/tracking-suite
@@ -196,5 +197,11 @@ detect-mirror: $(STAMP) ## The window's mirror choice vs the last spans' ('histo
 	$(PY) -m evaluation.detection.chain mirror reports/suite-fg --method sense
 
 detect-benchmark: reports/suite-fg/table.md ## Alias: the encounter-suite detection benchmark -> reports/suite-fg (table in evaluation/detection/README.md)
+
+# the suite's 1920x1080 / 50 deg part, rendered on its own (suite.toml keeps it out of its render budget)
+reports/suite-hd/table.md: $(STAMP) datasets/suite/suite-hd.toml datasets/suite/headon-above-straight-hd.toml datasets/suite/flyover-straight-hd.toml ## Detection benchmark at 1920x1080 / 50 deg (renders what is missing, ~30 min)
+	$(VSAA) benchmark datasets/suite/suite-hd.toml --out reports/suite-hd --methods baseline,sztaki_confirmed,terrain_change,sense --workers 1
+
+detect-benchmark-hd: reports/suite-hd/table.md ## Alias: the suite's 1920x1080 part -> reports/suite-hd (evaluation/detection/README.md)
 
 bench: bench-rotation bench-eval bench-label bench-render bench-sampling bench-startup bench-scale bench-fg bench-detect ## All benchmarks (ratios against baselines measured in the same run)

@@ -207,6 +207,27 @@ def test_render_false_entries_are_not_rendered(bench, tmp_path):
     assert "Not measured" in (out / "table.md").read_text()
 
 
+def test_a_suite_without_tune_scenarios_has_no_tuned_point(bench, tmp_path):
+    """A judge-only suite (as suite-hd.toml): no threshold is chosen on nothing; every figure, the chain
+    included, is at each detector's declared operating point, and table.md says so."""
+    from evaluation.detection.benchmark import BenchmarkOptions, run_benchmark
+    out = tmp_path / "out"
+    (out / "datasets").mkdir(parents=True)
+    for name in ("tiny-converging-judge", "tiny-flyover-fa"):
+        (out / "datasets" / name).symlink_to(bench / "datasets" / name)
+    suite = tmp_path / "suite.toml"
+    suite.write_text('name = "judge-only"\n[render]\nframe_count = 3\n' + "\n".join(
+        f'[[scenario]]\nfile = "{ROOT / "datasets" / "suite" / f}"\nrole = "judge"\n'
+        for f in ("tiny-encounter-judge.toml", "tiny-flyover.toml")))
+    res = run_benchmark(suite, out, BenchmarkOptions(methods=("baseline", "sztaki"), render=False, plots=False))
+    table = pd.read_csv(out / "table.csv")
+    assert set(table["operating_point"]) == {"declared"} and len(table) == 2 * 2
+    assert res["summary"]["tuned_thresholds"] == {"baseline": None, "sztaki": None}
+    assert "No tune scenario" in (out / "table.md").read_text()
+    assert set(pd.read_csv(out / "encounters.csv")["operating_point"]) == {"declared"}
+    assert (out / "chain.csv").is_file() and (out / "pd_by_span.csv").is_file()
+
+
 def test_suite_scene_override_keeps_the_geometry(tmp_path):
     """The real suite's [scene] moves issue 14's DEM-world files into FlightGear; the flight geometry (what
     `vsaa track-benchmark` reads from the files) is the same."""

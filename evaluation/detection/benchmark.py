@@ -299,7 +299,7 @@ def _soc(items, truths, dets, opts, role, tuned=None):
     return pd.DataFrame(rows)
 
 
-def _plots(out: Path, frames_by_method: dict, soc: dict):
+def _plots(out: Path, frames_by_method: dict, soc: dict, point: str = "tuned"):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -333,7 +333,7 @@ def _plots(out: Path, frames_by_method: dict, soc: dict):
             ax.set_ylim(-0.05, 1.05)
             ax.grid(alpha=0.3)
         for ax in grid[:, 0]:
-            ax.set_ylabel("P(detection), tuned threshold, judge+tune")
+            ax.set_ylabel(f"P(detection), {point} threshold, judge+tune")
         with_lines = [ax for ax in axes if ax.get_lines()]
         if with_lines:
             with_lines[-1].legend(fontsize=7)
@@ -484,9 +484,11 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
                                              for it in items]))) * 1000
         tune = [it for it in items if it.role == "tune"]
         n_tune = sum(len(truths[it.name]) for it in tune)
-        thr = _tuned_thresholds([dets[it.name] for it in tune], n_tune, opts.target_fppi)
+        # no tune frame, no threshold to choose: the suite is scored at each detector's own operating point
+        # (a threshold "chosen" on nothing would be 0 and declare every candidate)
+        thr = _tuned_thresholds([dets[it.name] for it in tune], n_tune, opts.target_fppi) if n_tune else None
         thresholds[m] = thr
-        for point, t in (("declared", None), ("tuned", thr)):
+        for point, t in (("declared", None), ("tuned", thr)) if thr is not None else (("declared", None),):
             frames, enc, fa = _score_method(items, truths, dets, opts, t)
             for role in ("tune", "judge"):
                 thr_txt = "" if t is None else f"above {t['above']:.4g} / below {t['below']:.4g}"
@@ -497,7 +499,7 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
             fa.insert(1, "operating_point", point)
             enc_all.append(enc)
             fa_all.append(fa)
-            if point == "tuned":
+            if point == "tuned" or thr is None:   # the tables below: at the tuned point, else the declared one
                 frames_tuned[m] = frames
                 frames.to_csv(out / "metrics" / f"frames_{m}_tuned.csv", index=False)
                 for role in ("tune", "judge"):
@@ -563,7 +565,7 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
         chain.to_csv(out / "chain.csv", index=False)
     files = []
     if opts.plots:
-        files = _plots(out, frames_tuned, soc)
+        files = _plots(out, frames_tuned, soc, "tuned" if any(it.role == "tune" for it in items) else "declared")
     files += _run_evaluations(suite, items, out)
     cols = ["method", "role", "operating_point", "threshold", "visible_frames", "pd_all", "pd_sky_span_ge4",
             "n_sky_span_ge4", "pd_terrain_span_ge8", "n_terrain_span_ge8", "pd_sky_real_span_ge4",
@@ -587,6 +589,9 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
           _md_table(table, cols), ""]
     if skipped:
         md += [f"Not measured (datasets not rendered): {', '.join(skipped)}.", ""]
+    if not any(it.role == "tune" for it in items):
+        md += [("No tune scenario was measured: there is no tuned threshold, and every figure below (the chain, the "
+                "SCR and span tables, the plots) is at each detector's declared operating point."), ""]
     if len(chain) and "median_range_err_pct" in chain.columns:
         ccols = [c for c in ("median_range_err_pct", "median_range_err_pct_at_detected", "range_within_2sigma",
                              "median_tcpa_err_s", "median_miss_err_m", "measured", "frames") if c in chain.columns]
