@@ -170,3 +170,30 @@ def test_bad_accel_psd_floor_on_the_command_line_names_the_option(tmp_path, caps
                  "--accel-psd-floor", "0", "--out", str(tmp_path / "r"), "-q"]) == 2
     assert "--accel-psd-floor" in capsys.readouterr().err
     assert not (tmp_path / "r" / "tracking.md").exists()
+
+
+def test_judge_encounters_alone_run_the_settings_given_or_refuse_a_choice(tmp_path, capsys):
+    """With only judge encounters selected there is nothing to choose filter settings on: one candidate each is
+    flown as given (it was silently replaced by the code's defaults before), several are refused by name before
+    anything is run."""
+    import json
+
+    from vsaa.cli import main
+
+    judge = "converging-below-sinusoid-wvga"
+    bad = tmp_path / "bad"
+    assert main(["track-benchmark", str(SUITE), "--quick", "--only", judge, "--sources", "gt_tips",
+                 "--accel-psd-floor", "0.0025", "0.04", "--wingspan-models", "state", "--out", str(bad), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "--accel-psd-floor" in err and "tune encounter" in err and "--wingspan-models" not in err
+    assert not (bad / "tracking.md").exists()
+    out = tmp_path / "rep"
+    assert main(["track-benchmark", str(SUITE), "--quick", "--only", judge, "--sources", "gt_tips",
+                 "--wingspan-models", "state", "--size-noise-models", "attitude", "--accel-psd-floor", "0.04",
+                 "--risk-samples", "20", "--out", str(out), "-q"]) == 0
+    md = (out / "tracking.md").read_text()
+    assert ("Filter settings as given" in md and "wingspan model 'state'" in md and "size noise model 'attitude'" in md
+            and "process-noise floor 0.04 m^2/s^3" in md)
+    assert not (out / "tuning_noise_scale.csv").exists()
+    o = json.loads((out / "tracking.json").read_text())["options"]
+    assert (o["wingspan_model"], o["size_noise_model"], o["accel_psd_floor"]) == ("state", "attitude", 0.04)

@@ -305,10 +305,12 @@ def write_report(out: Path, enc, bins, conf, goals, wing, tuning, notes, opts, s
              "Chosen alert rules per source (tuning grid in `tuning.csv`):", "",
              _md_table(tuning[tuning.chosen][["source", "alert_probability", "alert_persistence_s", "score",
                                               "median_lead_s"]]) if len(tuning) else "(no tune encounters)\n", "",
-             "Filter settings chosen on the tune encounters: measurement-noise scale (the rounding sigmas' factor) "
+             ("Filter settings as given (no tune encounter was selected to choose on): " if noise_tuned == "given" else
+              "Filter settings chosen on the tune encounters: ") + "measurement-noise scale (the rounding sigmas' factor) "
              f"{opts.noise_scale:g}, wingspan model '{opts.wingspan_model}', size noise model "
              f"'{opts.size_noise_model}', process-noise floor {opts.accel_psd_floor:g} m^2/s^3"
-             + (" (candidates and their ANEES in `tuning_noise_scale.csv`)." if noise_tuned else
+             + ("." if noise_tuned == "given"
+                else " (candidates and their ANEES in `tuning_noise_scale.csv`)." if noise_tuned else
                 " (fixed; rerun with `--noise-scales` / `--wingspan-models` / `--size-noise-models` / "
                 "`--accel-psd-floor` to choose them)."), "",
              ("ANEES is over the 6 position and velocity states (the marginal covariance, which carries the "
@@ -516,8 +518,22 @@ def run_track_benchmark(suite, out, opts: EncounterEvalOptions | None = None, *,
         entries = [e for e in entries if e.name in only]
     if accel_psd_floors is not None:
         accel_psd_floors = check_accel_psd_floors(accel_psd_floors, "accel_psd_floors (--accel-psd-floor)")
+    candidates = {"noise_scale": ("--noise-scales", noise_scales), "wingspan_model": ("--wingspan-models", wingspan_models),
+                  "size_noise_model": ("--size-noise-models", size_noise_models),
+                  "accel_psd_floor": ("--accel-psd-floor", accel_psd_floors)}
+    fixed_by_hand = False
+    if not any(e.role == "tune" for e in entries) and any(v for _, v in candidates.values()):
+        # nothing to choose on: one candidate each is the setting itself; several cannot be chosen between
+        several = [flag for flag, v in candidates.values() if v and len(set(v)) > 1]
+        if several:
+            raise ValueError(f"{', '.join(several)}: several candidates, but no tune encounter to choose on (the "
+                             "encounters selected are judge ones only); give one value each, or include a tune "
+                             "encounter")
+        opts = replace(opts, **{k: (float(v[0]) if k in ("noise_scale", "accel_psd_floor") else str(v[0]))
+                                for k, (_, v) in candidates.items() if v})
+        fixed_by_hand = True
     noise_tab = pd.DataFrame()
-    if noise_scales or wingspan_models or size_noise_models or accel_psd_floors:
+    if not fixed_by_hand and (noise_scales or wingspan_models or size_noise_models or accel_psd_floors):
         noise_tab = tune_noise_scale(entries, opts, noise_scales or [opts.noise_scale], fanout,
                                      wingspan_models=wingspan_models, size_noise_models=size_noise_models,
                                      accel_psd_floors=accel_psd_floors,
@@ -590,7 +606,7 @@ def run_track_benchmark(suite, out, opts: EncounterEvalOptions | None = None, *,
     atomic_write_text(out / "tracking.json", json.dumps(meta, indent=2, default=str))
     files.append(out / "tracking.json")
     files.append(write_report(out, enc, bins, conf, goals, wing, tuning, notes, opts, suite_name, command,
-                              noise_tuned=bool(len(noise_tab)), comps=comps))
+                              noise_tuned="given" if fixed_by_hand else bool(len(noise_tab)), comps=comps))
     return files, conf
 
 

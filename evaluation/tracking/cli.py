@@ -124,7 +124,7 @@ def register(subparsers, parents):
     p.add_argument("--accel-psd-floor", nargs="+", type=float, default=None, metavar="Q",
                    help="candidate floors of the filter's white-acceleration PSD (m^2/s^3, > 0; under it the "
                         "scenario's own intruder noise), chosen likewise on the tune encounters. Default: the "
-                        "built-in 0.0025 (chosen so on 2026-12-23)")
+                        "built-in 1e-5 (chosen so on 2026-12-24)")
     p.add_argument("--no-random-prior", action="store_true",
                    help="skip the textbook Monte Carlo consistency test (each run's prior wingspan and intruder "
                         "velocity drawn around the truth); default: run it, report its ANEES beside the deployed "

@@ -101,8 +101,11 @@ class EncounterEvalOptions:
         The filter's white-noise acceleration PSD; None = the scenario's intruder noise
         (``accel_noise_mps2^2 / 100 Hz``) with a floor of ``accel_psd_floor``.
     accel_psd_floor : float
-        Default 0.0025 m^2/s^3: the floor chosen on the suite's tune encounters by `vsaa track-benchmark
-        --accel-psd-floor 0.0025 0.005 0.01` (2026-12-23; 0.01 before, evaluation/tracking/README.md).
+        Default 1e-5 m^2/s^3: the floor chosen on the suite's tune encounters by `vsaa track-benchmark
+        --accel-psd-floor 0.00001 0.00003 0.0001 0.0004 0.001 0.0025` (2026-12-24, ninth pass; 0.0025 from
+        2026-12-23, 0.01 before; evaluation/tracking/README.md). It only acts where the scenario's own intruder
+        noise is below it: the suite's intruders fly either with 0.5 m/s^2 (0.0025 m^2/s^3, above every
+        candidate) or with none, and for those the filter then assumes a velocity held to ~0.02 m/s over 30 s.
     attitude_sigma_deg : float
         Intruder roll/yaw jitter assumed by alpha's noise model (default 1 deg; the suite's wind jitter).
     alpha_inflation : float
@@ -226,7 +229,7 @@ class EncounterEvalOptions:
     extend_to_cpa: bool = True
     stop_before_cpa_s: float = 1.0
     accel_psd_m2ps3: float | None = None
-    accel_psd_floor: float = 0.0025
+    accel_psd_floor: float = 1e-5
     attitude_sigma_deg: float = 1.0
     alpha_inflation: float = 1.5
     size_sigma_rel: float = 0.02
@@ -308,8 +311,8 @@ class EncounterEvalOptions:
 
 
 # The filter settings `vsaa track-benchmark` chose on the tune encounters where the code's defaults differ
-# (tracking README, fourth pass: the wingspan as a state, the size's attitude noise; the sixth pass's floor
-# 0.0025 m^2/s^3 is the default already). `make track-benchmark` offers them among its candidates.
+# (tracking README, fourth pass: the wingspan as a state, the size's attitude noise; the ninth pass's floor
+# 1e-5 m^2/s^3 is the default already). `make track-benchmark` offers them among its candidates.
 TUNED_SETTINGS = {"wingspan_model": "state", "size_noise_model": "attitude"}
 
 
