@@ -169,6 +169,23 @@ def test_extended_iou():
     assert extended_iou((0, 0, 10, 10), (5, 0, 10, 10)) == pytest.approx(50 / 150)
 
 
+def test_a_near_aircraft_matches_by_its_span_estimate_not_its_core():
+    """A near aircraft (46 x 11 px box) declared by a 9 px core: the core square's extended IoU is under 0.2
+    (ignored, a miss); with the detector's span estimate (46 px) as the box's width it matches. A span estimate
+    smaller than the core, or none, leaves the square; a candidate far away stays a false positive."""
+    from evaluation.detection.metrics import classify_candidates
+
+    truth = pd.DataFrame({"frame": [0], "visible": [True], "left": [936.0], "top": [290.0], "width": [46.0],
+                          "height": [11.0]})
+    det = pd.DataFrame({"frame": 0, "candidate_id": [0, 1, 2, 3], "u": [959.0, 959.0, 959.0, 300.0],
+                        "v": 296.0, "size_px": 9.0, "score": 5.0, "above_horizon": 1, "detected": 1,
+                        "span_px": [46.0, np.nan, 4.0, 46.0]})
+    c = classify_candidates(truth, det)
+    assert list(c["cls"]) == ["match", "ignore", "ignore", "fp"]
+    assert c["eiou"].iloc[0] == pytest.approx(46 * 9 / (46 * 11), rel=1e-9)
+    assert (classify_candidates(truth, det.drop(columns="span_px"))["cls"] == ["ignore", "ignore", "ignore", "fp"]).all()
+
+
 def _truth(n, dt=0.5, r0=2000.0, closing=75.0, visible=True):
     t = np.arange(n) * dt
     return pd.DataFrame({"frame": np.arange(n), "t_s": t, "has_intruder": True, "visible": visible,

@@ -255,16 +255,24 @@ def test_aot_export_keeps_the_geometric_label_and_adds_the_real_one():
 
 
 def test_a_merged_declaration_matches_when_one_of_its_members_does():
-    # nmac-headon-straight-wvga frame 122 (tune): a 51 px aircraft; the best candidate's 6 px core box
-    # reaches an extended IoU of 0.15 (ignored), the wing's 14 px box 0.24 (a match)
+    # nmac-headon-straight-wvga frame 122 (tune): a 51 px aircraft. With the span estimate the frame gives
+    # (51 px) every candidate's box is as wide as the aircraft and each one matches.
     truth = pd.DataFrame({"frame": [0], "t_s": [0.0], "has_intruder": True, "visible": True, "left": 347.5,
                           "top": 171.5, "width": 51.0, "height": 11.0, "range_m": 80.0, "span_px": 50.4,
                           "extent_px": 51.0, "is_above_horizon": 1, "background": "sky", "real_background": "sky",
                           "tcpa_s": 1.0})
-    d = _cands([(0, 374, 175, 6, 260.9, 51.0), (0, 388, 175, 9, 247.9, 51.0), (0, 359, 175, 14, 199.7, 51.0),
-                (0, 353, 174, 15, 150.9, 51.0)])
-    c = classify_candidates(truth, d)
-    assert c["cls"].tolist() == ["ignore", "ignore", "match", "ignore"]
-    fr = match_frames(truth, d, classified=c)
+    rows = [(0, 374, 175, 6, 260.9, 51.0), (0, 388, 175, 9, 247.9, 51.0), (0, 359, 175, 14, 199.7, 51.0),
+            (0, 353, 174, 15, 150.9, 51.0)]
+    c = classify_candidates(truth, _cands(rows))
+    assert c["cls"].tolist() == ["match"] * 4
+    fr = match_frames(truth, _cands(rows), classified=c)
     assert fr["matched"].iloc[0] and fr["n_declared"].iloc[0] == 1 and fr["n_declared_unmerged"].iloc[0] == 4
+    # a detector without a span estimate: the boxes are the core squares. The best candidate's 6 px square
+    # reaches an extended IoU of 0.18 (ignored), the 14 px one beside it 0.24 (a match), and the two are one
+    # blob (within half the larger size + the pad): the merged declaration matches through its member.
+    d = _cands([(0, 370, 175, 6, 260.9, np.nan), (0, 362, 175, 14, 199.7, np.nan)])
+    c = classify_candidates(truth, d)
+    assert c["cls"].tolist() == ["ignore", "match"]
+    fr = match_frames(truth, d, classified=c)
+    assert fr["matched"].iloc[0] and fr["n_declared"].iloc[0] == 1 and fr["n_declared_unmerged"].iloc[0] == 2
     assert fr["match_score"].iloc[0] == pytest.approx(260.9)     # the declaration is the best candidate

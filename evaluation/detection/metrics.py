@@ -2,8 +2,11 @@
 
 Matching (AOT): a declared candidate matches the truth when the *extended IoU* of its box and the
 truth's box exceeds 0.2 (boxes under 100 px² are first enlarged to 100 px², aspect kept); below 0.02 it is
-a false positive; in between it is ignored. A candidate's box is the square of side ``size_px`` around
-``(u, v)`` (our detectors report a size, not a box). The truth's box is the exact mask's bounding box.
+a false positive; in between it is ignored. A candidate's box is centred on ``(u, v)``, ``size_px`` high and
+``size_px`` wide, or as wide as the detector's span estimate ``span_px`` where it has one that is larger (our
+detectors report a blob core and, some of them, the blob's major-axis extent, not a box: a near aircraft's core
+is a few pixels of its 40-90 px wing, whose box the core square cannot reach an IoU of 0.2 with). The truth's box
+is the exact mask's bounding box.
 
 Per frame (intruder datasets): ``visible`` (non-empty mask), ``range_m``, ``span_px`` (wingtip span),
 ``extent_px`` (larger side of the mask's box: the apparent size), ``background`` (``sky`` / ``horizon``
@@ -282,8 +285,14 @@ def truth_table(ds, *, real_background=True, contrast=True) -> pd.DataFrame:
 
 
 def _boxes(det):
+    """(N, 4) candidate boxes (left, top, width, height): ``size_px`` high, as wide as ``span_px`` where that is
+    known and larger (the module docstring), else square."""
     s = np.maximum(det["size_px"].to_numpy(float), 1.0)
-    return np.stack([det["u"].to_numpy(float) - s / 2, det["v"].to_numpy(float) - s / 2, s, s], -1)
+    w = s
+    if "span_px" in det.columns:
+        sp = det["span_px"].to_numpy(float)
+        w = np.where(np.isfinite(sp) & (sp > s), sp, s)
+    return np.stack([det["u"].to_numpy(float) - w / 2, det["v"].to_numpy(float) - s / 2, w, s], -1)
 
 
 def classify_candidates(truth: pd.DataFrame, det: pd.DataFrame, options: MetricOptions | None = None) -> pd.DataFrame:
