@@ -431,3 +431,20 @@ def test_chain_commands_refuse_bad_input_in_one_line(tmp_path, monkeypatch, caps
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "chain calibrate: error: " in err and "a-file" in err
     assert (tmp_path / "a-file").read_text() == "kept"
+
+
+def test_calibrate_without_a_tune_encounter_says_so(tmp_path, monkeypatch, capsys):
+    """A judge-only benchmark folder (as reports/suite-hd): the per-frame errors are written for the record, the
+    noise is not measured (it comes from tune encounters only), one line says why, exit 2."""
+    from evaluation.detection import chain, suite
+
+    det = pd.DataFrame({"detected": [True]})
+    monkeypatch.setattr(suite, "load_suite", lambda path: None)
+    monkeypatch.setattr(chain, "_tuned_declarations", lambda out, s, method: {"enc-judge": ("judge", None, det)})
+    monkeypatch.setattr(chain, "measurement_errors", lambda ds, d: _synthetic_errors(n=50))
+    out = tmp_path / "bench"
+    out.mkdir()
+    assert chain.main(["calibrate", str(out), "--write", str(tmp_path / "noise.json")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no tune encounter" in err
+    assert (out / "chain_errors.csv").is_file() and not (tmp_path / "noise.json").exists()

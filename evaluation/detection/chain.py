@@ -709,7 +709,9 @@ def _tuned_declarations(out: Path, suite, method: str) -> dict:
     dets = {it.name: classify_candidates(truths[it.name], read_detections(out / "detections" / method / f"{it.name}.csv"),
                                          MetricOptions()) for it in items}
     tune = [it for it in items if it.role == "tune"]
-    thr = _tuned_thresholds([dets[it.name] for it in tune], sum(len(truths[it.name]) for it in tune), 1e-4)
+    # no tune frame, no tuned point: the detector's own declarations (as the benchmark scores such a suite)
+    thr = (_tuned_thresholds([dets[it.name] for it in tune], sum(len(truths[it.name]) for it in tune), 1e-4)
+           if tune else None)
     res = {}
     for it in items:
         if it.kind == "encounter":
@@ -865,6 +867,9 @@ def _main(a, argv, load_suite) -> int:
     e = pd.concat(errs, ignore_index=True)
     e.to_csv(a.out / "chain_errors.csv", index=False)
     tune = e[e["role"] == "tune"]
+    if tune.empty:
+        raise ValueError(f"suite: no tune encounter of {a.suite} has declared {a.method} detections in {a.out}; the "
+                         "noise is measured on tune encounters only (the per-frame errors are in chain_errors.csv)")
     noise = calibrate_noise(tune)
     if a.write is not None:
         when = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
