@@ -188,18 +188,26 @@ def test_suite_file_validation(tmp_path):
         load_suite(tmp_path / "missing")
 
 
+def _suite_on_rendered(bench, tmp_path, name, datasets, entries):
+    """A suite file over the tiny suite's scenario files, ``entries`` (file, role, render), and an --out folder
+    whose ``datasets`` link to the module's renders of ``datasets`` (nothing is rendered again)."""
+    out = tmp_path / "out"
+    (out / "datasets").mkdir(parents=True)
+    for ds in datasets:
+        (out / "datasets" / ds).symlink_to(bench / "datasets" / ds)
+    suite = tmp_path / "suite.toml"
+    suite.write_text(f'name = "{name}"\n[render]\nframe_count = 3\n' + "\n".join(
+        f'[[scenario]]\nfile = "{ROOT / "datasets" / "suite" / f}"\nrole = "{r}"\nrender = {x}\n'
+        for f, r, x in entries))
+    return suite, out
+
+
 def test_render_false_entries_are_not_rendered(bench, tmp_path):
     """`render = false`: the benchmark scores what is there and lists the rest as not measured."""
     from evaluation.detection.benchmark import BenchmarkOptions, run_benchmark
-    out = tmp_path / "out"
-    (out / "datasets").mkdir(parents=True)
-    for name in ("tiny-headon-tune", "tiny-flyover-fa"):
-        (out / "datasets" / name).symlink_to(bench / "datasets" / name)
-    suite = tmp_path / "suite.toml"
-    suite.write_text('name = "partial"\n[render]\nframe_count = 3\n' + "\n".join(
-        f'[[scenario]]\nfile = "{ROOT / "datasets" / "suite" / f}"\nrole = "{r}"\nrender = {x}\n'
-        for f, r, x in (("tiny-encounter-tune.toml", "tune", "true"), ("tiny-flyover.toml", "tune", "true"),
-                        ("tiny-encounter-judge.toml", "judge", "false"))))
+    suite, out = _suite_on_rendered(bench, tmp_path, "partial", ("tiny-headon-tune", "tiny-flyover-fa"),
+                                    (("tiny-encounter-tune.toml", "tune", "true"), ("tiny-flyover.toml", "tune", "true"),
+                                     ("tiny-encounter-judge.toml", "judge", "false")))
     res = run_benchmark(suite, out, BenchmarkOptions(methods=("baseline",), chain=False, plots=False))
     assert res["summary"]["datasets_rendered"] == 0
     assert res["summary"]["not_measured"] == ["tiny-converging-judge"]
@@ -211,14 +219,8 @@ def test_a_suite_without_tune_scenarios_has_no_tuned_point(bench, tmp_path):
     """A judge-only suite (as suite-hd.toml): no threshold is chosen on nothing; every figure, the chain
     included, is at each detector's declared operating point, and table.md says so."""
     from evaluation.detection.benchmark import BenchmarkOptions, run_benchmark
-    out = tmp_path / "out"
-    (out / "datasets").mkdir(parents=True)
-    for name in ("tiny-converging-judge", "tiny-flyover-fa"):
-        (out / "datasets" / name).symlink_to(bench / "datasets" / name)
-    suite = tmp_path / "suite.toml"
-    suite.write_text('name = "judge-only"\n[render]\nframe_count = 3\n' + "\n".join(
-        f'[[scenario]]\nfile = "{ROOT / "datasets" / "suite" / f}"\nrole = "judge"\n'
-        for f in ("tiny-encounter-judge.toml", "tiny-flyover.toml")))
+    suite, out = _suite_on_rendered(bench, tmp_path, "judge-only", ("tiny-converging-judge", "tiny-flyover-fa"),
+                                    (("tiny-encounter-judge.toml", "judge", "true"), ("tiny-flyover.toml", "judge", "true")))
     res = run_benchmark(suite, out, BenchmarkOptions(methods=("baseline", "sztaki"), render=False, plots=False))
     table = pd.read_csv(out / "table.csv")
     assert set(table["operating_point"]) == {"declared"} and len(table) == 2 * 2
