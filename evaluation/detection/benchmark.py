@@ -475,6 +475,7 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
         p = out / "metrics" / f"truth_{it.name}.csv"
         truths[it.name] = truth_table(dsets[it.name])
         truths[it.name].to_csv(p, index=False)
+    has_tune = any(it.role == "tune" for it in items)   # without tune scenarios there is no tuned point
     rows, enc_all, fa_all, frames_tuned, soc, thresholds, span_tabs, range_tabs = [], [], [], {}, {}, {}, [], []
     chain_rows, span_est_tabs, scr_tabs = [], [], []
     for m in opts.methods:
@@ -565,7 +566,7 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
         chain.to_csv(out / "chain.csv", index=False)
     files = []
     if opts.plots:
-        files = _plots(out, frames_tuned, soc, "tuned" if any(it.role == "tune" for it in items) else "declared")
+        files = _plots(out, frames_tuned, soc, "tuned" if has_tune else "declared")
     files += _run_evaluations(suite, items, out)
     cols = ["method", "role", "operating_point", "threshold", "visible_frames", "pd_all", "pd_sky_span_ge4",
             "n_sky_span_ge4", "pd_terrain_span_ge8", "n_terrain_span_ge8", "pd_sky_real_span_ge4",
@@ -589,7 +590,7 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
           _md_table(table, cols), ""]
     if skipped:
         md += [f"Not measured (datasets not rendered): {', '.join(skipped)}.", ""]
-    if not any(it.role == "tune" for it in items):
+    if not has_tune:
         md += [("No tune scenario was measured: there is no tuned threshold, and every figure below (the chain, the "
                 "SCR and span tables, the plots) is at each detector's declared operating point."), ""]
     if len(chain) and "median_range_err_pct" in chain.columns:

@@ -521,8 +521,9 @@ def run_track_benchmark(suite, out, opts: EncounterEvalOptions | None = None, *,
     candidates = {"noise_scale": ("--noise-scales", noise_scales), "wingspan_model": ("--wingspan-models", wingspan_models),
                   "size_noise_model": ("--size-noise-models", size_noise_models),
                   "accel_psd_floor": ("--accel-psd-floor", accel_psd_floors)}
+    offered = any(v for _, v in candidates.values())
     fixed_by_hand = False
-    if not any(e.role == "tune" for e in entries) and any(v for _, v in candidates.values()):
+    if offered and not any(e.role == "tune" for e in entries):
         # nothing to choose on: one candidate each is the setting itself; several cannot be chosen between
         several = [flag for flag, v in candidates.values() if v and len(set(v)) > 1]
         if several:
@@ -533,7 +534,7 @@ def run_track_benchmark(suite, out, opts: EncounterEvalOptions | None = None, *,
                                 for k, (_, v) in candidates.items() if v})
         fixed_by_hand = True
     noise_tab = pd.DataFrame()
-    if not fixed_by_hand and (noise_scales or wingspan_models or size_noise_models or accel_psd_floors):
+    if offered and not fixed_by_hand:
         noise_tab = tune_noise_scale(entries, opts, noise_scales or [opts.noise_scale], fanout,
                                      wingspan_models=wingspan_models, size_noise_models=size_noise_models,
                                      accel_psd_floors=accel_psd_floors,
