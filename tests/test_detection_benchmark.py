@@ -267,6 +267,22 @@ def test_suite_scene_override_keeps_the_geometry(tmp_path):
     p.write_text(f'name = "x"\n[[scenario]]\nfile = "{enc}"\nrole = "tune"\nsamples = 0\n')
     with pytest.raises(ValueError, match="samples"):
         load_suite(p)
+    # the two-pass keys (the intruder's region at its own samples over a cheap frame), for the suite and an entry
+    p.write_text(f'name = "x"\n[render]\nsamples = 2\ndenoise = "none"\nstrategy = "two_pass"\nregion_samples = 16\n'
+                 f'region_denoise = "none"\n[[scenario]]\nfile = "{enc}"\nrole = "tune"\n[[scenario]]\n'
+                 f'file = "{ROOT / "datasets" / "suite" / "tiny-flyover.toml"}"\nrole = "tune"\nstrategy = "single"\n'
+                 'samples = 16\n')
+    s = load_suite(p)
+    r = s.scenario(s.items[0]).render
+    assert (r.strategy, r.samples, r.denoise, r.region_samples, r.region_denoise) == ("two_pass", 2, "none", 16, "none")
+    assert s.items[1].render_overrides == {"samples": 16, "strategy": "single"}
+    r = s.scenario(s.items[1]).render
+    assert (r.strategy, r.samples) == ("single", 16)
+    for bad, word in (('strategy = "three_pass"', "strategy"), ("region_samples = 0", "region_samples"),
+                      ("region_margin_px = -1.0", "region_margin_px")):
+        p.write_text(f'name = "x"\n[render]\n{bad}\n[[scenario]]\nfile = "{enc}"\nrole = "tune"\n')
+        with pytest.raises(ValueError, match=word):
+            load_suite(p)
 
 
 def test_suite_holds_a_held_out_false_alarm_set():

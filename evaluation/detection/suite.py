@@ -1,4 +1,4 @@
-"""The encounter-suite file (``datasets/suite/suite.toml``; format in /work/API_suite.md).
+"""The encounter-suite file (``datasets/suite/suite.toml``; format in docs/suite_format.md).
 
 A suite lists scenario files with a role (``tune``: thresholds may be chosen on it; ``judge``: held out)
 and tags; optional ``[render]`` and ``[scene]`` overrides apply to every scenario; optional ``[[evaluation]]`` entries
@@ -16,7 +16,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from vsaa.scenario import Denoise
 
-__all__ = ["ROLES", "Suite", "SuiteItem", "load_suite"]
+__all__ = ["RENDER_KEYS", "ROLES", "Suite", "SuiteItem", "load_suite"]
 
 ROLES = ("tune", "judge")
 
@@ -28,8 +28,18 @@ class _Model(BaseModel):
 class _Render(_Model):
     samples: int | None = Field(None, ge=1, le=8192)
     denoise: Denoise | None = None
+    # the scenario's two-pass keys (vsaa.scenario.RenderSpec, render/README.md): the intruder's region at its own
+    # samples / denoiser over a cheaper whole frame
+    strategy: Literal["single", "two_pass"] | None = None
+    region_samples: int | None = Field(None, ge=1, le=8192)
+    region_denoise: Denoise | None = None
+    region_margin_px: float | None = Field(None, ge=0.0, le=512.0)
     resolution_scale: float = Field(1.0, gt=0.0, le=4.0)
     frame_count: int = Field(0, ge=0, le=1_000_000)
+
+
+# the [render] keys a scenario's own [render] takes, and an entry may set for itself
+RENDER_KEYS = ("samples", "denoise", "strategy", "region_samples", "region_denoise", "region_margin_px")
 
 
 class _Scene(_Model):
@@ -46,10 +56,14 @@ class _Scenario(_Model):
     role: str
     tags: list[str] = Field(default_factory=list)
     render: bool = True
-    # This entry's own samples / denoiser, over the suite's [render] (e.g. terrain-backed encounters at
-    # 16 spp, where 2-spp Monte Carlo noise, not the detector, is what limits detection).
+    # This entry's own samples / denoiser / two-pass keys, over the suite's [render] (e.g. terrain-backed
+    # encounters at 16 spp, where 2-spp Monte Carlo noise, not the detector, is what limits detection).
     samples: int | None = Field(None, ge=1, le=8192)
     denoise: Denoise | None = None
+    strategy: Literal["single", "two_pass"] | None = None
+    region_samples: int | None = Field(None, ge=1, le=8192)
+    region_denoise: Denoise | None = None
+    region_margin_px: float | None = Field(None, ge=0.0, le=512.0)
 
 
 class _Evaluation(_Model):
@@ -92,7 +106,7 @@ class SuiteItem:
         render budget); it is scored when its dataset is already in ``DIR/datasets``, else listed as
         not measured.
     render_overrides : dict
-        This entry's own ``samples`` / ``denoise`` (over the suite's ``[render]``); empty when it has none.
+        This entry's own :data:`RENDER_KEYS` (over the suite's ``[render]``); empty when it has none.
     """
 
     name: str
@@ -123,13 +137,14 @@ class Suite:
         ``[scene]`` moves every scenario into one world (e.g. ``terrain = "flightgear"``, ``location``):
         the flight geometry stays as written, so ground-truth-only users (``vsaa track-benchmark``) see
         the same encounter. A location given by the suite replaces the scenario's own one. An entry's own
-        ``samples`` / ``denoise`` win over the suite's ``[render]``."""
+        :data:`RENDER_KEYS` win over the suite's ``[render]``."""
         from vsaa.scenario import load_scenario
         sc = load_scenario(item.scenario_path)
-        r = {**self.render, **item.render_overrides}
+        r = {**{k: v for k, v in self.render.items() if v is not None}, **item.render_overrides}
         over = {}
-        if r.get("samples") or r.get("denoise"):
-            over["render"] = {k: r[k] for k in ("samples", "denoise") if r.get(k)}
+        render = {k: r[k] for k in RENDER_KEYS if r.get(k) is not None}
+        if render:
+            over["render"] = render
         scene = {k: v for k, v in (self.scene or {}).items() if v is not None}
         if scene:
             if ("location" in scene or "origin_lat_deg" in scene
@@ -184,7 +199,7 @@ def load_suite(path) -> Suite:
             raise ValueError(f"{p}: scenario[{i}] ({sc.file}): name {scen.name!r} is used twice; names must "
                              "be unique (they name the dataset folders)")
         names.add(scen.name)
-        own = {k: v for k, v in (("samples", sc.samples), ("denoise", sc.denoise)) if v is not None}
+        own = {k: getattr(sc, k) for k in RENDER_KEYS if getattr(sc, k) is not None}
         items.append(SuiteItem(scen.name, sc.role, scen.kind, tuple(sc.tags), f, suite_name=s.name,
                                render=sc.render, render_overrides=own))
     for e in s.evaluation:

@@ -85,7 +85,7 @@ def register(subparsers, parents):
 
     p = subparsers.add_parser(
         "track-benchmark", parents=parents, help="encounter-level tracking and alert evaluation on a suite",
-        description="For every encounter of SUITE (a suite TOML or a folder with suite.toml, /work/API_suite.md): "
+        description="For every encounter of SUITE (a suite TOML or a folder with suite.toml, docs/suite_format.md): "
                     "range / time-to-CPA / miss-distance errors per range bin, NEES/NIS consistency and the alert "
                     "outcome (NMAC: alert due >= 12.5 s before CPA; otherwise none) per measurement source: "
                     "ground-truth tips rounded to pixels (plain and wing size model; no render needed), the "

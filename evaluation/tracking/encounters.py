@@ -1,6 +1,6 @@
 """Encounter-level evaluation of the tracker on the encounter suite (issue 14) [reconstructed].
 
-For every encounter scenario of a suite (``/work/API_suite.md``; ``datasets/suite/suite.toml``) and every
+For every encounter scenario of a suite (``docs/suite_format.md``; ``datasets/suite/suite.toml``) and every
 measurement source, run the EKF (or the size-free method) and compare with the scenario's float64 truth:
 
 - per step: range, time-to-CPA and miss-distance errors, NEES (6 dof) and NIS (3 dof);

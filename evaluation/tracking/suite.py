@@ -1,6 +1,6 @@
 """The ``[[evaluation]]`` hook of ``vsaa benchmark`` (``entry = "evaluation.tracking.suite:evaluate"``).
 
-``vsaa benchmark SUITE`` calls :func:`evaluate` once per rendered encounter (``/work/API_suite.md``); it
+``vsaa benchmark SUITE`` calls :func:`evaluate` once per rendered encounter (``docs/suite_format.md``); it
 returns one row per (measurement source, run) of :func:`evaluation.tracking.encounters.evaluate_encounter`
 -- the alert outcome and the headline errors. The full report (thresholds tuned on the tune encounters,
 confusion tables, figures) is ``vsaa track-benchmark SUITE --bench-dir DIR``.
