@@ -223,7 +223,7 @@ def test_a_suite_without_tune_scenarios_has_no_tuned_point(bench, tmp_path):
                                     (("tiny-encounter-judge.toml", "judge", "true"), ("tiny-flyover.toml", "judge", "true")))
     res = run_benchmark(suite, out, BenchmarkOptions(methods=("baseline", "sztaki"), render=False, plots=False))
     table = pd.read_csv(out / "table.csv")
-    assert set(table["operating_point"]) == {"declared"} and len(table) == 2 * 2
+    assert set(table["operating_point"]) == {"declared"} and list(table["role"]) == ["judge", "judge"]
     assert res["summary"]["tuned_thresholds"] == {"baseline": None, "sztaki": None}
     assert "No tune scenario" in (out / "table.md").read_text()
     assert set(pd.read_csv(out / "encounters.csv")["operating_point"]) == {"declared"}

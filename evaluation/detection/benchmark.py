@@ -476,6 +476,7 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
         truths[it.name] = truth_table(dsets[it.name])
         truths[it.name].to_csv(p, index=False)
     has_tune = any(it.role == "tune" for it in items)   # without tune scenarios there is no tuned point
+    roles = [r for r in ("tune", "judge") if any(it.role == r for it in items)]   # the roles the suite has
     rows, enc_all, fa_all, frames_tuned, soc, thresholds, span_tabs, range_tabs = [], [], [], {}, {}, {}, [], []
     chain_rows, span_est_tabs, scr_tabs = [], [], []
     for m in opts.methods:
@@ -491,7 +492,7 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
         thresholds[m] = thr
         for point, t in (("declared", None), ("tuned", thr)) if thr is not None else (("declared", None),):
             frames, enc, fa = _score_method(items, truths, dets, opts, t)
-            for role in ("tune", "judge"):
+            for role in roles:
                 thr_txt = "" if t is None else f"above {t['above']:.4g} / below {t['below']:.4g}"
                 rows.append(_summary_row(m, role, point, thr_txt, frames, enc, fa, ms))
             enc.insert(0, "method", m)
@@ -503,7 +504,7 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
             if point == "tuned" or thr is None:   # the tables below: at the tuned point, else the declared one
                 frames_tuned[m] = frames
                 frames.to_csv(out / "metrics" / f"frames_{m}_tuned.csv", index=False)
-                for role in ("tune", "judge"):
+                for role in roles:
                     fr = frames[frames["role"] == role]
                     for by, bins, acc in (("span_px", SPAN_BINS, span_tabs), ("extent_px", SPAN_BINS, span_tabs),
                                           ("range_m", RANGE_BINS, range_tabs)):
@@ -516,7 +517,7 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
                     tab.insert(0, "role", role)
                     tab.insert(0, "method", m)
                     scr_tabs.append(tab)
-        for role in ("tune", "judge"):  # the span estimate against the truth, declared at the tuned point
+        for role in roles:  # the span estimate against the truth, declared at the tuned point
             from .metrics import span_estimate_table
             enc_items = [it for it in items if it.role == role and it.kind == "encounter"]
             if enc_items:  # frames keyed per dataset
