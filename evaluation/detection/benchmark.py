@@ -475,8 +475,8 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
         p = out / "metrics" / f"truth_{it.name}.csv"
         truths[it.name] = truth_table(dsets[it.name])
         truths[it.name].to_csv(p, index=False)
-    has_tune = any(it.role == "tune" for it in items)   # without tune scenarios there is no tuned point
     roles = [r for r in ("tune", "judge") if any(it.role == r for it in items)]   # the roles the suite has
+    has_tune = "tune" in roles   # without tune scenarios there is no tuned point
     rows, enc_all, fa_all, frames_tuned, soc, thresholds, span_tabs, range_tabs = [], [], [], {}, {}, {}, [], []
     chain_rows, span_est_tabs, scr_tabs = [], [], []
     for m in opts.methods:

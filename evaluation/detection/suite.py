@@ -25,21 +25,25 @@ class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-class _Render(_Model):
+class _RenderKeys(_Model):
+    """The scenario [render] keys the suite's [render] and each entry may set (None: not set). The two-pass
+    ones (vsaa.scenario.RenderSpec, render/README.md) render the intruder's region at its own samples /
+    denoiser over a cheaper whole frame."""
+
     samples: int | None = Field(None, ge=1, le=8192)
     denoise: Denoise | None = None
-    # the scenario's two-pass keys (vsaa.scenario.RenderSpec, render/README.md): the intruder's region at its own
-    # samples / denoiser over a cheaper whole frame
     strategy: Literal["single", "two_pass"] | None = None
     region_samples: int | None = Field(None, ge=1, le=8192)
     region_denoise: Denoise | None = None
     region_margin_px: float | None = Field(None, ge=0.0, le=512.0)
+
+
+RENDER_KEYS = tuple(_RenderKeys.model_fields)
+
+
+class _Render(_RenderKeys):
     resolution_scale: float = Field(1.0, gt=0.0, le=4.0)
     frame_count: int = Field(0, ge=0, le=1_000_000)
-
-
-# the [render] keys a scenario's own [render] takes, and an entry may set for itself
-RENDER_KEYS = ("samples", "denoise", "strategy", "region_samples", "region_denoise", "region_margin_px")
 
 
 class _Scene(_Model):
@@ -51,19 +55,13 @@ class _Scene(_Model):
     origin_lon_deg: float | None = Field(None, ge=-180.0, le=180.0)
 
 
-class _Scenario(_Model):
+class _Scenario(_RenderKeys):
+    # the inherited render keys are this entry's own, over the suite's [render] (e.g. terrain-backed
+    # encounters at 16 spp, where 2-spp Monte Carlo noise, not the detector, is what limits detection)
     file: str
     role: str
     tags: list[str] = Field(default_factory=list)
     render: bool = True
-    # This entry's own samples / denoiser / two-pass keys, over the suite's [render] (e.g. terrain-backed
-    # encounters at 16 spp, where 2-spp Monte Carlo noise, not the detector, is what limits detection).
-    samples: int | None = Field(None, ge=1, le=8192)
-    denoise: Denoise | None = None
-    strategy: Literal["single", "two_pass"] | None = None
-    region_samples: int | None = Field(None, ge=1, le=8192)
-    region_denoise: Denoise | None = None
-    region_margin_px: float | None = Field(None, ge=0.0, le=512.0)
 
 
 class _Evaluation(_Model):
