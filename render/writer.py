@@ -28,6 +28,7 @@ from vsaa.dataset import (
     sha256_file,
     write_metadata,
 )
+from vsaa.identity import identity_diff, scenario_difference
 
 from .reproduce import cpu_signature, tables_equivalent
 
@@ -100,52 +101,21 @@ _HINT = "use an empty folder, or the same scenario, seed and options to resume"
 def _compare_recorded(out: Path, source: Path, rec_scenario: dict, rec_renderer, rec_seed, resolved_scenario: dict,
                       renderer: dict) -> None:
     """Raise ValueError naming the first differing keys when a recorded run is not this run."""
-    mine = json.loads(json.dumps(resolved_scenario, default=str))
-    rec_cmp = json.loads(json.dumps(_re_resolved(rec_scenario), default=str))
-    for d in (mine, rec_cmp):
-        d.get("render", {}).pop("threads", None)
+    scen_diff = scenario_difference(rec_scenario, resolved_scenario)
     rec_rend = rec_renderer if isinstance(rec_renderer, dict) else {}
     rend_diff = {k for k in set(rec_rend) & set(renderer) if k != "threads" and rec_rend[k] != renderer[k]}
     seed_diff = rec_seed is not None and rec_seed != resolved_scenario.get("seed")
-    if rec_cmp == mine and not rend_diff and not seed_diff:
+    if not scen_diff and not rend_diff and not seed_diff:
         return
-    if rec_cmp != mine:
-        what = _identity_diff({"scenario": rec_cmp}, {"scenario": mine})
+    if scen_diff:
+        what = scen_diff
     elif seed_diff:
         what = f"seed: recorded {rec_seed!r}, this run {resolved_scenario.get('seed')!r}"
     else:
-        what = _identity_diff({k: rec_rend[k] for k in rend_diff}, {k: renderer[k] for k in rend_diff})
+        what = (identity_diff({k: rec_rend[k] for k in rend_diff}, {k: renderer[k] for k in rend_diff})
+                or "render settings differ")
     raise ValueError(f"--out: {out} holds another dataset (another scenario, seed or render settings; "
                      f"{source.name}: {what}); {_HINT}")
-
-
-def _flatten(d, prefix=""):
-    if isinstance(d, dict):
-        items = {}
-        for k, v in d.items():
-            items.update(_flatten(v, f"{prefix}{k}."))
-        return items
-    return {prefix[:-1]: d}
-
-
-def _identity_diff(recorded: dict, requested: dict, limit: int = 3) -> str:
-    """``key: recorded R, this run Q`` for the first few keys that differ."""
-    a, b = _flatten(recorded), _flatten(requested)
-    keys = [k for k in sorted(set(a) | set(b)) if k != "render.threads" and a.get(k, "<absent>") != b.get(k, "<absent>")]
-    parts = [f"{k}: recorded {a.get(k, '<absent>')!r}, this run {b.get(k, '<absent>')!r}" for k in keys[:limit]]
-    if len(keys) > limit:
-        parts.append(f"and {len(keys) - limit} more")
-    return "; ".join(parts) or "render settings differ"
-
-
-def _re_resolved(scenario: dict) -> dict:
-    """A recorded resolved scenario with today's defaults filled in (fields added since it was written)."""
-    from vsaa.scenario import ScenarioError, parse_scenario
-
-    try:
-        return parse_scenario(scenario, source="metadata.json").resolved()
-    except (ScenarioError, TypeError):
-        return scenario
 
 
 def check_dataset_identity(out: Path, resolved_scenario: dict, renderer: dict, groundtruth_text: str) -> None:

@@ -215,6 +215,25 @@ def test_render_false_entries_are_not_rendered(bench, tmp_path):
     assert "Not measured" in (out / "table.md").read_text()
 
 
+def test_a_dataset_the_suite_no_longer_describes_is_refused(bench, tmp_path):
+    """A suite file edited after its datasets were rendered (here: another sample count for one entry) is not
+    scored from the old frames: refused before anything is written, naming the dataset and the key."""
+    from evaluation.detection.benchmark import BenchmarkOptions, run_benchmark
+    suite, out = _suite_on_rendered(bench, tmp_path, "edited", ("tiny-headon-tune", "tiny-flyover-fa"),
+                                    (("tiny-encounter-tune.toml", "tune", "true"), ("tiny-flyover.toml", "tune", "true")))
+    for opts in (BenchmarkOptions(methods=("baseline",), plots=False),
+                 BenchmarkOptions(methods=("baseline",), render=False, plots=False)):
+        run_benchmark(suite, out, opts)   # as rendered: scored
+    (out / "table.csv").unlink()
+    text = suite.read_text()
+    suite.write_text(text.replace('role = "tune"\nrender = true\n', 'role = "tune"\nrender = true\nsamples = 3\n', 1))
+    before = sorted(p.name for p in (out / "datasets" / "tiny-headon-tune" / "frames").iterdir())
+    with pytest.raises(ValueError, match=r"tiny-headon-tune .*scenario\.render\.samples: recorded 2, this run 3"):
+        run_benchmark(suite, out, BenchmarkOptions(methods=("baseline",), plots=False))
+    assert not (out / "table.csv").exists()
+    assert sorted(p.name for p in (out / "datasets" / "tiny-headon-tune" / "frames").iterdir()) == before
+
+
 def test_a_suite_without_tune_scenarios_has_no_tuned_point(bench, tmp_path):
     """A judge-only suite (as suite-hd.toml): no threshold is chosen on nothing; every figure, the chain
     included, is at each detector's declared operating point, and table.md says so."""

@@ -104,6 +104,22 @@ def _dataset_complete(folder: Path) -> bool:
     return (folder / "metadata.json").is_file() and (folder / "groundtruth.csv").is_file()
 
 
+def _stale_reason(folder: Path, resolved: dict) -> str:
+    """"" when the rendered dataset in ``folder`` is of the suite's resolved scenario, else why not.
+
+    A suite file edited after its datasets were rendered (another sample count, a two-pass region, a moved
+    flight path) must not be scored from the old frames as if they were the new scenario's."""
+    from vsaa.identity import scenario_difference
+
+    try:
+        meta = json.loads((folder / "metadata.json").read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        return f"its metadata.json is unreadable ({type(exc).__name__})"
+    if not isinstance(meta, dict) or not isinstance(meta.get("scenario"), dict):
+        return "its metadata.json records no resolved scenario"
+    return scenario_difference(meta["scenario"], resolved)
+
+
 def render_task(task: tuple) -> str:
     """Render one scenario TOML into a dataset folder (a fresh process; resumes)."""
     toml_path, out = task
@@ -435,10 +451,13 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
     out = Path(out)
     (out / "scenarios").mkdir(parents=True, exist_ok=True)
     # 1. render
-    todo, skipped = [], []
+    todo, skipped, stale = [], [], []
     for it in suite.items:
         ds_dir = out / "datasets" / it.name
         if _dataset_complete(ds_dir):
+            why = _stale_reason(ds_dir, suite.scenario(it).resolved())
+            if why:
+                stale.append(f"{ds_dir} ({why})")
             continue
         if (not opts.render and opts.skip_missing) or not it.render:
             skipped.append(it.name)   # not rendered: listed as not measured
@@ -451,6 +470,10 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
         from vsaa.commands import _drop_none
         atomic_write_text(toml_path, tomli_w.dumps(_drop_none(sc.resolved())))
         todo.append((str(toml_path), str(ds_dir)))
+    if stale:  # refused before anything is rendered or scored; nothing already written is touched
+        raise ValueError(f"suite {suite_path}: {len(stale)} rendered dataset(s) are not of the suite's scenario "
+                         f"as it now reads: {'; '.join(stale)}. Move or remove those folders to render them "
+                         "again, or give another --out")
     if todo:
         log.info("rendering %d datasets", len(todo))
         run_tasks(render_task, todo, fan, desc="render", unit="dataset")
