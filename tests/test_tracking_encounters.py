@@ -204,6 +204,9 @@ def test_track_benchmark_command(tmp_path, capsys):
     assert meta["options"]["wingspan_m"] == 11.27 and meta["options"]["rounding_model"] == "centroid"
     assert "--wingspan-m 11.27 --rounding-model centroid" in meta["command"]
     assert meta["options"]["aspect_size_noise"] is False and "--no-aspect-size-noise" in meta["command"]
+    # no candidates given: the tune choice is flown, not the code's older defaults (the attitude size noise
+    # rests on the tips' rounding, so the centroid model flies the relative one)
+    assert (meta["options"]["wingspan_model"], meta["options"]["size_noise_model"]) == ("state", "relative")
     for f in ("encounters.csv", "range_bins.csv", "runs.csv", "tuning.csv", "fig_error_vs_range.png"):
         assert (out / f).is_file(), f
     assert main(["track-benchmark", str(SUITE), "--only", "nope", "--out", str(out)]) == 2

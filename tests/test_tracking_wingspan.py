@@ -1,6 +1,7 @@
 """Issue 14, fourth pass: the wingspan as a state on the suite's encounters, the intruder-velocity prior's mean,
 and the textbook Monte Carlo consistency test (each run's prior drawn around the truth)."""
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -153,6 +154,9 @@ def test_track_benchmark_chooses_the_process_noise_floor_on_tune(tmp_path):
     assert tun[tun.chosen].accel_psd_floor.unique().tolist() == [best]
     assert f"process-noise floor {best:g} m^2/s^3" in (out / "tracking.md").read_text()
     assert "--accel-psd-floor 0.0025 0.04" in (out / "tracking.json").read_text()
+    o = json.loads((out / "tracking.json").read_text())["options"]   # the models not offered: the tune choice
+    assert (o["wingspan_model"], o["size_noise_model"]) == ("state", "attitude")
+    assert set(tun.wingspan_model) == {"state"} and set(tun.size_noise_model) == {"attitude"}
 
 
 @pytest.mark.parametrize("floors", [[], [0.0], [-1e-3], [float("nan")], ["x"]])
@@ -176,8 +180,6 @@ def test_judge_encounters_alone_run_the_settings_given_or_refuse_a_choice(tmp_pa
     """With only judge encounters selected there is nothing to choose filter settings on: one candidate each is
     flown as given (it was silently replaced by the code's defaults before), several are refused by name before
     anything is run."""
-    import json
-
     from vsaa.cli import main
 
     judge = "converging-below-sinusoid-wvga"

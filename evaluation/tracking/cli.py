@@ -116,11 +116,11 @@ def register(subparsers, parents):
     p.add_argument("--wingspan-models", nargs="+", choices=["consider", "state"], default=None, metavar="M",
                    help="candidate wingspan models, chosen with the noise scale on the tune encounters: 'consider' "
                         "(a Schmidt consider parameter, never updated) and/or 'state' (estimated; its sigma shrinks "
-                        "where own manoeuvres make the range observable). Default: consider only")
+                        "where own manoeuvres make the range observable). Default: state only (the tune choice)")
     p.add_argument("--size-noise-models", nargs="+", choices=["relative", "attitude"], default=None, metavar="M",
                    help="candidate size-noise models, chosen likewise: 'relative' (a flat 2 %% of the span) and/or "
                         "'attitude' (the span's first-order change under the intruder's roll / yaw jitter at the "
-                        "tracked geometry). Default: relative only")
+                        "tracked geometry). Default: attitude only (the tune choice; relative with --rounding-model centroid)")
     p.add_argument("--accel-psd-floor", nargs="+", type=float, default=None, metavar="Q",
                    help="candidate floors of the filter's white-acceleration PSD (m^2/s^3, > 0; under it the "
                         "scenario's own intruder noise), chosen likewise on the tune encounters. Default: the "
@@ -349,7 +349,7 @@ def run_study(args) -> int:
 
 def run_track_benchmark(args) -> int:
     from .benchmark import run_track_benchmark as _run
-    from .encounters import EncounterEvalOptions
+    from .encounters import tuned_options
 
     kw = {"runs": 2 if args.quick else args.runs, "risk_samples": 100 if args.quick else args.risk_samples,
           "extend_to_cpa": not args.no_extend, "seed": 0 if args.seed is None else int(args.seed),
@@ -359,7 +359,10 @@ def run_track_benchmark(args) -> int:
           "auto_noise": args.auto_noise}
     if args.sources:
         kw["sources"] = tuple(args.sources)
-    opts = EncounterEvalOptions(**kw)
+    if args.rounding_model == "centroid":
+        kw["size_noise_model"] = "relative"   # 'attitude' rests on the tips' geometry
+    # without candidates the tune choice is flown (TUNED_SETTINGS), not the code's older defaults
+    opts = tuned_options(**kw)
     out = Path(args.out or "reports/tracking-suite")
     cmd = "vsaa track-benchmark " + " ".join([args.suite] + (["--quick"] if args.quick else [f"--runs {args.runs}"])
                                              + ([f"--bench-dir {args.bench_dir}"] if args.bench_dir else [])
