@@ -316,3 +316,22 @@ def test_suite_holds_a_held_out_false_alarm_set():
     assert sum(frames.values()) >= 108 and frames["flyover-straight-east-wvga"] == 100, frames
     assert all(real.scenario(i).scene.terrain == "flightgear" for i in fly)
     assert all(real.scenario(i).render.samples == 16 for i in fly)   # terrain behind: 16 spp, as the others
+
+
+def test_suite_renders_the_intruder_against_sky_at_16_spp_and_terrain_in_one_pass():
+    """What suite.toml says of its renders: the encounters with sky behind the intruder have its region at
+    16 spp over a 2-spp frame (two-pass, no denoiser); whatever has land behind the intruder or in view is
+    rendered in one pass, where a 16-spp region over a 2-spp city would be a tell."""
+    real = load_suite(ROOT / "datasets" / "suite")
+    sky, one_pass = [], []
+    for it in real.items:
+        r = real.scenario(it).render
+        (sky if r.strategy == "two_pass" else one_pass).append(it.name)
+        if r.strategy == "two_pass":
+            assert (r.samples, r.region_samples, r.region_denoise, r.denoise) == (2, 16, "none", "none"), it.name
+            assert "below" not in it.tags and it.kind == "encounter", it.name
+    rendered_sky = {i.name for i in real.items if i.render and "below" not in i.tags and i.kind == "encounter"}
+    assert rendered_sky <= set(sky) and len(rendered_sky) == 8, sorted(rendered_sky - set(sky))
+    assert all(real.scenario(i).render.strategy == "single" for i in real.items if "below" in i.tags or i.kind == "flyover")
+    hd = load_suite(ROOT / "datasets" / "suite" / "suite-hd.toml")
+    assert [i.name for i in hd.items if hd.scenario(i).render.strategy == "two_pass"] == ["headon-above-straight-hd"]

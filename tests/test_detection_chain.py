@@ -38,6 +38,21 @@ def test_noise_options_validated():
         ChainOptions(min_trusted_span_px=-1.0)
 
 
+def test_span_bias_validated_and_taken_off():
+    for bad in (float("nan"), float("inf"), 24.0, -30.0):
+        with pytest.raises(ValueError, match="span_bias_px"):
+            ChainNoise(span_bias_px=bad)
+    n = ChainNoise(span_bias_px=1.5)
+    np.testing.assert_allclose(n.corrected_span_px([10.0, 4.0, 2.0]), [8.5, 2.5, 1.0])   # never below half
+    z = np.array([[100.0, 50.0, 10.0], [np.nan, np.nan, np.nan]])
+    zc = n.corrected_z(z)
+    np.testing.assert_array_equal(zc[0], [100.0, 50.0, 8.5])
+    assert np.isnan(zc[1]).all() and z[0, 2] == 10.0   # a missed frame stays missed; the input is not changed
+    with pytest.raises(ValueError, match="z"):
+        n.corrected_z(np.zeros((3, 2)))
+    np.testing.assert_array_equal(ChainNoise(span_bias_px=0.0).corrected_z(z[:1]), z[:1])
+
+
 def test_noise_per_span():
     n = ChainNoise(sigma_size_floor_px=4.0, sigma_size_rel=0.1, alpha_span_edges_px=(12.0, 32.0),
                    sigma_alpha_deg=(50.0, 30.0, 4.0))
@@ -79,6 +94,16 @@ def test_calibrate_noise_recovers_the_errors():
         calibrate_noise(few_large, alpha_span_edges_px=(12.0, 32.0)).sigma_size_floor_px / 24.0, abs=1e-3)
     with pytest.raises(ValueError, match="span bin 0"):
         calibrate_noise(e[e.span_meas_px >= 12], alpha_span_edges_px=(12.0, 32.0))
+    assert abs(n.span_bias_px) < 0.15   # unbiased errors: no bias measured
+    # a window that reads every span 1.2 px long (the pixel filter's blur): the bias is measured, the sigmas
+    # about it; without span_bias the bias is left in the floor
+    biased = e.assign(span_meas_px=e.span_meas_px + 1.2)
+    nb = calibrate_noise(biased, rel_from_px=24.0, alpha_span_edges_px=(12.0, 32.0))
+    assert nb.span_bias_px == pytest.approx(1.2, abs=0.15)
+    assert nb.sigma_size_floor_px == pytest.approx(3.0, rel=0.05)
+    assert nb.sigma_size_rel == pytest.approx(0.05, rel=0.15)
+    raw = calibrate_noise(biased, rel_from_px=24.0, alpha_span_edges_px=(12.0, 32.0), span_bias=False)
+    assert raw.span_bias_px == 0.0 and raw.sigma_size_floor_px == pytest.approx(np.hypot(3.0, 1.2), rel=0.05)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -86,7 +111,8 @@ def test_measured_noise_keeps_the_tracker_from_gating_good_spans(seed):
     """The failure seen on the suite, reproduced on a simulated head-on at the micro camera (4 Hz, from
     ~4 px of span): window-like spans (~3.9 px rms, never below the window's 5 px) and a wrong alpha below
     32 px. With the ground-truth-tips noise the tracker is initialised overconfident and gates most later
-    frames, ending >100 % off; with ChainNoise nothing is gated and the range converges."""
+    frames, ending >100 % off; with a ChainNoise measured on such spans (the 2026-12-23 calibration's, before
+    the sky encounters' intruder was rendered at 16 spp) nothing is gated and the range converges."""
     from evaluation.tracking.simulate import EncounterSpec, simulate_encounter
     from evaluation.tracking.track import run_tracker
 
@@ -100,7 +126,9 @@ def test_measured_noise_keeps_the_tracker_from_gating_good_spans(seed):
     alpha = sim.alpha_true_rad + np.radians(rng.choice([-80.0, 80.0], len(z)) * (s_true < 32))
     true_range = np.linalg.norm(sim.x_true[:, :3], axis=1)
     out = {}
-    for name, kw in (("ground_truth_noise", {}), ("chain_noise", ChainNoise().tracker_kwargs(z[:, 2]))):
+    measured = ChainNoise(sigma_size_floor_px=2.45, sigma_size_rel=0.102, sigma_uv_px=1.25,
+                          sigma_alpha_deg=(39.6, 17.7, 17.7, 17.7), span_bias_px=0.0)
+    for name, kw in (("ground_truth_noise", {}), ("chain_noise", measured.tracker_kwargs(z[:, 2]))):
         res = run_tracker(sim.t_s, z, sim.R_cam_from_world, sim.camera, own_vel_ned_mps=sim.own_vel_ned_mps,
                           alpha_rad=alpha, use_alpha_init=True, compute_risk=False, **kw)
         out[name] = (sum(r == "gated" for r in res.reason), 100 * abs(res.range_m[-1] - true_range[-1]) / true_range[-1])
@@ -160,11 +188,11 @@ def test_committed_noise_file_is_todays_calibration():
 
     assert CHAIN_NOISE_FILE.name == "chain_noise.json" and CHAIN_NOISE_FILE.is_file()
     assert load_chain_noise() == ChainNoise() == ChainNoise.from_file() == calibrated_chain_noise()
-    assert ChainNoise() == ChainNoise(sigma_size_floor_px=2.45, sigma_size_rel=0.102, rel_from_px=24.0,
-                                      sigma_uv_px=1.25, alpha_span_edges_px=(12.0, 24.0, 32.0),
-                                      sigma_alpha_deg=(39.6, 17.7, 17.7, 17.7))
+    assert ChainNoise() == ChainNoise(sigma_size_floor_px=1.54, sigma_size_rel=0.04, rel_from_px=24.0,
+                                      sigma_uv_px=0.49, alpha_span_edges_px=(12.0, 24.0, 32.0),
+                                      sigma_alpha_deg=(39.8, 18.5, 18.5, 7.0), span_bias_px=1.18)
     doc = json.loads(CHAIN_NOISE_FILE.read_text(encoding="utf-8"))
-    assert doc["method"] == "sense" and doc["tune_frames"] == 47
+    assert doc["method"] == "sense" and doc["tune_frames"] == 151
     assert "tune encounters only" in doc["measured"] and "calibrate" in doc["command"]
     assert ChainOptions().noise == ChainNoise()   # the chain's default is the file's
     # chain.py scores and reports only: the file and the module stay out of the detections' code version
@@ -216,6 +244,11 @@ def test_noise_file_rejects_bad_files(tmp_path):
         load_chain_noise(write("short.json", {**good, "noise": short}))
     with pytest.raises(ValueError, match="missing key 'noise'"):
         load_chain_noise(write("nonoise.json", {"method": "m"}))
+    # a file written before the span bias existed meant none (not today's default)
+    old = {k: v for k, v in good["noise"].items() if k != "span_bias_px"}
+    assert load_chain_noise(write("old.json", {**good, "noise": old})).span_bias_px == 0.0
+    with pytest.raises(ValueError, match="span_bias_px.*expected a number"):
+        load_chain_noise(write("bias.json", {**good, "noise": {**good["noise"], "span_bias_px": "1"}}))
     with pytest.raises(ValueError, match="sigma_size_floor_px"):   # ChainNoise's own check
         load_chain_noise(write("zero.json", {**good, "noise": {**good["noise"], "sigma_size_floor_px": 0.0}}))
     with pytest.raises(ValueError, match="sigma_alpha_deg"):
@@ -312,6 +345,21 @@ def test_chain_runs_the_tracking_benchmarks_filter():
                          chain_noise=ChainNoise(sigma_size_floor_px=0.3))
     assert not np.allclose(other["range_sigma_m"][ok], ref_auto["range_sigma_m"][ok])
     assert same["measured"] == auto["measured"] and auto["tracked"] and gtips["tracked"]
+    # the span bias handed over is taken off the spans before the filter: spans read 1.5 px long with a 1.5 px
+    # bias fly exactly as the unbiased spans with none, and not as the long spans taken at their word
+    zb = gtm.z[keep].copy()
+    zb[:, 2] += 1.5
+    kw = {"sigma_size_floor_px": 1.0}
+    with_bias = evaluate_run(truth, "auto_det", 0, tracker, z=zb, tips=gtm.tips_uv[keep],
+                             chain_noise=ChainNoise(**kw, span_bias_px=1.5))
+    unbiased = evaluate_run(truth, "auto_det", 0, tracker, z=gtm.z[keep], tips=gtm.tips_uv[keep],
+                            chain_noise=ChainNoise(**kw, span_bias_px=0.0))
+    taken_long = evaluate_run(truth, "auto_det", 0, tracker, z=zb, tips=gtm.tips_uv[keep],
+                              chain_noise=ChainNoise(**kw, span_bias_px=0.0))
+    r = with_bias["range_m"].to_numpy()
+    assert np.isfinite(r).any()
+    np.testing.assert_allclose(r, unbiased["range_m"].to_numpy(), equal_nan=True)
+    assert not np.allclose(r, taken_long["range_m"].to_numpy(), equal_nan=True)
 
 
 def test_chain_says_not_tracked_and_keeps_the_old_filter_to_compare():

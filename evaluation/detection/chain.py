@@ -56,10 +56,12 @@ class ChainNoise:
     """Noise of the automatic (window) measurements, for the tracker.
 
     The defaults were measured on the tune encounters' frames (``sense`` at its tuned point on the
-    2026-12-23 benchmark ``reports/suite-fg``: 47 measured frames of the head-on above, the head-on below and
-    the oblique crossing below; ``python -m evaluation.detection.chain calibrate reports/suite-fg --method
-    sense``); nothing of a judge dataset went in. Before, they were ``sztaki_confirmed``'s of 2026-12-15
-    (57 frames; floor 3.88 px, 2 %, 1.25 px, alpha 47.7 / 33.9 / 33.1 / 4.4 deg). The calibration its users
+    2026-12-24 benchmark ``reports/suite-fg``, whose sky encounters have the intruder's region at 16 spp: 151
+    measured frames of the five tune encounters; ``python -m evaluation.detection.chain calibrate
+    reports/suite-fg --method sense``); nothing of a judge dataset went in. Before, they were those of the
+    2026-12-23 benchmark with the sky encounters at 2 spp (47 frames; floor 2.45 px, 10.2 %, 1.25 px, alpha
+    39.6 / 17.7 / 17.7 / 17.7 deg, no span bias) and ``sztaki_confirmed``'s of 2026-12-15 (57 frames; floor
+    3.88 px, 2 %, 1.25 px, alpha 47.7 / 33.9 / 33.1 / 4.4 deg). The calibration its users
     apply is the committed file :data:`CHAIN_NOISE_FILE` (:meth:`from_file`, :func:`calibrated_chain_noise`),
     which holds these same values until it is recalibrated (``calibrate OUT --write``).
 
@@ -67,9 +69,10 @@ class ChainNoise:
     ----------
     sigma_size_floor_px : float
         Span standard deviation at small spans: the rms of (window span - true span) over the tune
-        frames below ``rel_from_px`` (it hardly depends on the span there: 3.3-4.3 px rms from 6 to 24 px
-        with ``sztaki_confirmed``; with ``sense`` 5.3 px on the 2-spp sky head-on, 1.1-1.3 px on the 16-spp
-        terrain encounters, 2.45 px over all).
+        frames below ``rel_from_px``, about ``span_bias_px`` (it hardly depends on the span there: 3.3-4.3 px
+        rms from 6 to 24 px with ``sztaki_confirmed``; with ``sense`` 5.3 px on the 2-spp sky head-on, 1.1-1.3
+        px on the 16-spp terrain encounters, 2.45 px over all; 1.54 px once the sky encounters' intruder is
+        rendered at 16 spp too).
     sigma_size_rel : float
         Relative standard deviation at large spans (robust: 1.4826 MAD of the relative error over the tune
         frames from ``rel_from_px``; the rare gross outliers there are left to the tracker's NIS gate;
@@ -82,16 +85,28 @@ class ChainNoise:
         Alpha's standard deviation per span bin (``len(edges) + 1`` values; rms of the wrapped error on the
         tune frames). Above the tracker's ``alpha_init_max_sigma_deg`` (20 deg) alpha does not set the
         velocity prior.
+    span_bias_px : float
+        The window's median overshoot of the span (measured minus true, px) on the tune frames below
+        ``rel_from_px``; :meth:`corrected_span_px` subtracts it before the tracker sees a span, and the
+        sigmas above are measured about it. A faint wing rendered with the pixel filter's blur (the
+        intruder's region at 16 spp, the cameras' optics) reads each tip about half a pixel long, so the
+        uncorrected span is long by ~1 px and the range short by 11-14 % at 8 px (detection README, "The
+        intruder's own samples"): 1.18 px on the tune frames. A calibration file without it (written before
+        it existed) means 0.
     """
 
-    sigma_size_floor_px: float = 2.45
-    sigma_size_rel: float = 0.102
+    sigma_size_floor_px: float = 1.54
+    sigma_size_rel: float = 0.04
     rel_from_px: float = 24.0
-    sigma_uv_px: float = 1.25
+    sigma_uv_px: float = 0.49
     alpha_span_edges_px: tuple = (12.0, 24.0, 32.0)
-    sigma_alpha_deg: tuple = (39.6, 17.7, 17.7, 17.7)
+    sigma_alpha_deg: tuple = (39.8, 18.5, 18.5, 7.0)
+    span_bias_px: float = 1.18
 
     def __post_init__(self):
+        if not np.isfinite(self.span_bias_px) or abs(self.span_bias_px) >= self.rel_from_px:
+            raise ValueError(f"span_bias_px: {self.span_bias_px!r} is not allowed; expected a finite number of "
+                             f"pixels below rel_from_px={self.rel_from_px!r} in magnitude")
         for name in ("sigma_size_floor_px", "sigma_uv_px", "rel_from_px"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
@@ -110,6 +125,21 @@ class ChainNoise:
     def from_file(cls, path=None) -> ChainNoise:
         """The noise of a calibration file (:func:`load_chain_noise`; None: the committed one)."""
         return load_chain_noise(path)
+
+    def corrected_span_px(self, span_px) -> np.ndarray:
+        """(N,) spans with the window's bias removed: ``span - span_bias_px``, never below half the span
+        (NaN stays NaN: a missed measurement)."""
+        s = np.asarray(span_px, dtype=np.float64)
+        return np.maximum(s - self.span_bias_px, 0.5 * s)
+
+    def corrected_z(self, z) -> np.ndarray:
+        """A copy of (N, 3) measurements ``(u, v, span_px)`` with the span corrected
+        (:meth:`corrected_span_px`); the tips' midpoint is unbiased and stays."""
+        z = np.array(z, dtype=np.float64, copy=True)
+        if z.ndim != 2 or z.shape[1] != 3:
+            raise ValueError(f"z: shape {z.shape} is not allowed; expected (N, 3) (u, v, span_px)")
+        z[:, 2] = self.corrected_span_px(z[:, 2])
+        return z
 
     def sigma_size_px(self, span_px) -> np.ndarray:
         """(N,) span standard deviation (px) at measured spans ``span_px`` (N,)."""
@@ -148,6 +178,11 @@ class ChainNoise:
                 "options": replace(base, sigma_uv_px=self.sigma_uv_px)}
 
 
+#: :class:`ChainNoise` fields a calibration file may lack (added since the first files), with the value such a
+#: file meant (no span bias was measured before 2026-12-24).
+_OPTIONAL_NOISE_KEYS = {"span_bias_px": 0.0}
+
+
 def _noise_path(path) -> Path:
     return CHAIN_NOISE_FILE if path is None else Path(path)
 
@@ -155,8 +190,8 @@ def _noise_path(path) -> Path:
 def load_chain_noise(path=None) -> ChainNoise:
     """Read and validate a :class:`ChainNoise` calibration file.
 
-    The file is a JSON object: ``noise`` (every field of :class:`ChainNoise`; the two span-bin fields as
-    lists) beside optional provenance (:data:`CHAIN_NOISE_PROVENANCE`: ``method``, ``tune_frames``,
+    The file is a JSON object: ``noise`` (every field of :class:`ChainNoise`, ``span_bias_px`` optional: 0;
+    the two span-bin fields as lists) beside optional provenance (:data:`CHAIN_NOISE_PROVENANCE`: ``method``, ``tune_frames``,
     ``measured``, ``benchmark``, ``command``), as written by :func:`write_chain_noise`.
 
     Parameters
@@ -200,12 +235,15 @@ def load_chain_noise(path=None) -> ChainNoise:
     for k in noise:
         if k not in names:
             raise ValueError(f"{p}: unknown key 'noise.{k}'; allowed: {names}")
-    missing = [k for k in names if k not in noise]
+    missing = [k for k in names if k not in noise and k not in _OPTIONAL_NOISE_KEYS]
     if missing:
         raise ValueError(f"{p}: noise lacks {missing}; expected every one of {names}")
     isnum = (lambda v: isinstance(v, (int, float)) and not isinstance(v, bool))
     kw = {}
     for k in names:
+        if k not in noise:   # an optional key a file written before it existed lacks: what it meant then
+            kw[k] = _OPTIONAL_NOISE_KEYS[k]
+            continue
         v = noise[k]
         if k in ("alpha_span_edges_px", "sigma_alpha_deg"):
             if not (isinstance(v, list) and all(isnum(x) for x in v)):
@@ -487,7 +525,7 @@ def _tracker_inputs(meas, inp, idx, ds, noise):
 
     kw = {"alpha_rad": alpha_from_tips(meas.tips_uv, inp.R_cam_from_world[idx], ds.camera.K)}
     if noise is not None:
-        kw.update(noise.tracker_kwargs(meas.z[:, 2]))
+        kw.update(noise.tracker_kwargs(noise.corrected_span_px(meas.z[:, 2])))   # the spans run_tracker gets
     return kw
 
 
@@ -543,8 +581,10 @@ def _chain_rows(ds, o: ChainOptions, inp, auto, reasons) -> list[dict]:
         return _run_chain_tuned(ds, o, auto, reasons, gtm, same)
     for source, meas in (("detections", auto), ("groundtruth_tips", gtm), ("groundtruth_tips_same_frames", same)):
         idx = np.array([pos[int(f)] for f in meas.frame])
-        kw = _tracker_inputs(meas, inp, idx, ds, o.noise if source == "detections" else None)
-        res = run_tracker(meas.t_s, meas.z, inp.R_cam_from_world[idx], ds.camera,
+        noise = o.noise if source == "detections" else None
+        kw = _tracker_inputs(meas, inp, idx, ds, noise)
+        res = run_tracker(meas.t_s, meas.z if noise is None else noise.corrected_z(meas.z),
+                          inp.R_cam_from_world[idx], ds.camera,
                           own_vel_ned_mps=inp.cam_vel_ned_mps[idx], use_alpha_init=True, compute_risk=False, **kw)
         if source == "detections":   # frames with an initialised detection-fed track and a measurement
             detected_at = np.isfinite(res.range_m) & np.isfinite(meas.z[:, 0])
@@ -643,8 +683,13 @@ def measurement_errors(ds, detections: pd.DataFrame, *, options=None) -> pd.Data
 
 
 def calibrate_noise(errors: pd.DataFrame, *, rel_from_px: float = 24.0,
-                    alpha_span_edges_px=(12.0, 24.0, 32.0), min_bin_frames: int = 5) -> ChainNoise:
+                    alpha_span_edges_px=(12.0, 24.0, 32.0), min_bin_frames: int = 5,
+                    span_bias: bool = True) -> ChainNoise:
     """The automatic measurements' noise from per-frame errors (:func:`measurement_errors`; tune frames only).
+
+    With ``span_bias`` (default) the span's median error below ``rel_from_px`` is the bias
+    (``span_bias_px``) and the size sigmas are measured about it; without, the bias is 0 and they are the
+    raw errors' (the calibrations before 2026-12-24).
 
     An alpha span bin with fewer than ``min_bin_frames`` frames takes the sigma of the bin below it (alpha's
     error falls with the span, so that is the conservative value; an rms of one or two frames is no
@@ -666,6 +711,8 @@ def calibrate_noise(errors: pd.DataFrame, *, rel_from_px: float = 24.0,
     small = s < rel_from_px
     if not small.any():
         raise ValueError(f"errors: no frame with a span below rel_from_px={rel_from_px}; cannot calibrate the floor")
+    bias = float(np.median(ds_px[small])) if span_bias else 0.0
+    ds_px = ds_px - bias
     floor = float(np.sqrt(np.mean(ds_px[small] ** 2)))
     rel = ds_px[~small] / errors["span_true_px"].to_numpy(np.float64)[~small]
     if len(rel) >= max(1, int(min_bin_frames)):
@@ -688,7 +735,7 @@ def calibrate_noise(errors: pd.DataFrame, *, rel_from_px: float = 24.0,
         sig_a.append(round(float(np.sqrt(np.mean(v ** 2))), 1))
     return ChainNoise(sigma_size_floor_px=round(floor, 2), sigma_size_rel=round(rel_sd, 3), rel_from_px=rel_from_px,
                       sigma_uv_px=round(uv, 2), alpha_span_edges_px=tuple(float(e) for e in edges),
-                      sigma_alpha_deg=tuple(sig_a))
+                      sigma_alpha_deg=tuple(sig_a), span_bias_px=round(bias, 2))
 
 
 def _tuned_declarations(out: Path, suite, method: str) -> dict:

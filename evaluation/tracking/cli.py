@@ -256,18 +256,21 @@ def run(args) -> int:
                             "evaluation.tracking.alpha_noise")
     sigma_size = None
     measurement_noise = None
+    z_track = meas.z
     if getattr(args, "detections", None):
         # automatic tips are far noisier than ground-truth ones: the tune-measured noise of the chain
         # (evaluation/detection/README.md) keeps the filter from gating out every later, correct frame;
         # the committed calibration, evaluation/detection/chain_noise.json
         from evaluation.detection.chain import calibrated_chain_noise
-        kw = calibrated_chain_noise().tracker_kwargs(meas.z[:, 2], topt)
+        noise = calibrated_chain_noise()
+        z_track = noise.corrected_z(meas.z)   # the window's span bias taken off (the file keeps what was measured)
+        kw = noise.tracker_kwargs(z_track[:, 2], topt)
         topt, sigma_size = kw["options"], kw["sigma_size_px"]
         if need_alpha:
             alpha_sigma = (kw["alpha_sigma_rad"] if alpha_sigma is None
                            else np.maximum(alpha_sigma, kw["alpha_sigma_rad"]))
         measurement_noise = "evaluation.detection.chain.ChainNoise (measured on the suite's tune encounters)"
-    res = run_tracker(meas.t_s, meas.z, inp.R_cam_from_world[idx], ds.camera,
+    res = run_tracker(meas.t_s, z_track, inp.R_cam_from_world[idx], ds.camera,
                       own_vel_ned_mps=inp.cam_vel_ned_mps[idx], alpha_rad=alpha if need_alpha else None,
                       alpha_sigma_rad=alpha_sigma if need_alpha else None, sigma_size_px=sigma_size,
                       use_alpha_init=args.use_alpha, use_alpha_update=args.use_alpha, size_model=args.size_model,

@@ -218,7 +218,8 @@ class EncounterEvalOptions:
         'chain' (default): the automatic chain's own, measured on tune encounters and committed
         (``evaluation/detection/chain_noise.json``, :func:`evaluation.detection.chain.calibrated_chain_noise`):
         centroid sigma, size sigma per span, alpha sigma per span (the larger of it and the tips' model), no
-        rounding correlation (the window's tips are not rounded ground truth). 'tips': the ground-truth
+        rounding correlation (the window's tips are not rounded ground truth), and its span bias taken off
+        the measured spans. 'tips': the ground-truth
         tips' rounding model, as before 2026-12-23 (it tells the filter the automatic tips are as good as
         rounded ground truth; kept to compare).
     seed : int
@@ -610,7 +611,10 @@ def _chain_noise():
 
 def _run_ekf(truth, z, tips, o: EncounterEvalOptions, *, size_model: str, risk: RiskOptions, chain_noise=None):
     """The tracker on one measurement sequence. ``chain_noise`` (a ``ChainNoise``): the automatic chain's
-    measured noise replaces the rounded-tips model (``EncounterEvalOptions.auto_noise``)."""
+    measured noise replaces the rounded-tips model (``EncounterEvalOptions.auto_noise``), and its span bias is
+    taken off the measured spans (``ChainNoise.corrected_z``)."""
+    if chain_noise is not None:
+        z = chain_noise.corrected_z(z)
     topt, sig_s = _tracker_options(o, truth, z)
     alpha = alpha_sig = None
     if size_model == "wing" and tips is not None:
