@@ -134,7 +134,8 @@ class ChainNoise:
 
     def corrected_z(self, z) -> np.ndarray:
         """A copy of (N, 3) measurements ``(u, v, span_px)`` with the span corrected
-        (:meth:`corrected_span_px`); the tips' midpoint is unbiased and stays."""
+        (:meth:`corrected_span_px`). The tips' midpoint stays: its offset against sky (~0.4 px low) is not
+        corrected, because taking it off did not pay (tracking README, tenth pass)."""
         z = np.array(z, dtype=np.float64, copy=True)
         if z.ndim != 2 or z.shape[1] != 3:
             raise ValueError(f"z: shape {z.shape} is not allowed; expected (N, 3) (u, v, span_px)")
@@ -191,8 +192,9 @@ def load_chain_noise(path=None) -> ChainNoise:
     """Read and validate a :class:`ChainNoise` calibration file.
 
     The file is a JSON object: ``noise`` (every field of :class:`ChainNoise`, ``span_bias_px`` optional: 0;
-    the two span-bin fields as lists) beside optional provenance (:data:`CHAIN_NOISE_PROVENANCE`: ``method``, ``tune_frames``,
-    ``measured``, ``benchmark``, ``command``), as written by :func:`write_chain_noise`.
+    the two span-bin fields as lists) beside optional provenance (:data:`CHAIN_NOISE_PROVENANCE`:
+    ``method``, ``tune_frames``, ``measured``, ``benchmark``, ``command``), as written by
+    :func:`write_chain_noise`.
 
     Parameters
     ----------
@@ -525,7 +527,7 @@ def _tracker_inputs(meas, inp, idx, ds, noise):
 
     kw = {"alpha_rad": alpha_from_tips(meas.tips_uv, inp.R_cam_from_world[idx], ds.camera.K)}
     if noise is not None:
-        kw.update(noise.tracker_kwargs(noise.corrected_span_px(meas.z[:, 2])))   # the spans run_tracker gets
+        kw.update(noise.tracker_kwargs(meas.z[:, 2]))
     return kw
 
 
@@ -582,9 +584,9 @@ def _chain_rows(ds, o: ChainOptions, inp, auto, reasons) -> list[dict]:
     for source, meas in (("detections", auto), ("groundtruth_tips", gtm), ("groundtruth_tips_same_frames", same)):
         idx = np.array([pos[int(f)] for f in meas.frame])
         noise = o.noise if source == "detections" else None
-        kw = _tracker_inputs(meas, inp, idx, ds, noise)
-        res = run_tracker(meas.t_s, meas.z if noise is None else noise.corrected_z(meas.z),
-                          inp.R_cam_from_world[idx], ds.camera,
+        fed = meas if noise is None else replace(meas, z=noise.corrected_z(meas.z))   # the window's bias taken off
+        kw = _tracker_inputs(fed, inp, idx, ds, noise)
+        res = run_tracker(fed.t_s, fed.z, inp.R_cam_from_world[idx], ds.camera,
                           own_vel_ned_mps=inp.cam_vel_ned_mps[idx], use_alpha_init=True, compute_risk=False, **kw)
         if source == "detections":   # frames with an initialised detection-fed track and a measurement
             detected_at = np.isfinite(res.range_m) & np.isfinite(meas.z[:, 0])
