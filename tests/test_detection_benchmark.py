@@ -323,11 +323,11 @@ def test_suite_renders_the_intruder_against_sky_at_16_spp_and_terrain_in_one_pas
     16 spp over a 2-spp frame (two-pass, no denoiser); whatever has land behind the intruder or in view is
     rendered in one pass, where a 16-spp region over a 2-spp city would be a tell."""
     real = load_suite(ROOT / "datasets" / "suite")
-    sky, one_pass = [], []
+    sky = []
     for it in real.items:
         r = real.scenario(it).render
-        (sky if r.strategy == "two_pass" else one_pass).append(it.name)
         if r.strategy == "two_pass":
+            sky.append(it.name)
             assert (r.samples, r.region_samples, r.region_denoise, r.denoise) == (2, 16, "none", "none"), it.name
             assert "below" not in it.tags and it.kind == "encounter", it.name
     rendered_sky = {i.name for i in real.items if i.render and "below" not in i.tags and i.kind == "encounter"}
