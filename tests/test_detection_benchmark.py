@@ -334,4 +334,5 @@ def test_suite_renders_the_intruder_against_sky_at_16_spp_and_terrain_in_one_pas
     assert rendered_sky <= set(sky) and len(rendered_sky) == 8, sorted(rendered_sky - set(sky))
     assert all(real.scenario(i).render.strategy == "single" for i in real.items if "below" in i.tags or i.kind == "flyover")
     hd = load_suite(ROOT / "datasets" / "suite" / "suite-hd.toml")
-    assert [i.name for i in hd.items if hd.scenario(i).render.strategy == "two_pass"] == ["headon-above-straight-hd"]
+    assert [i.name for i in hd.items if hd.scenario(i).render.strategy == "two_pass"] == [
+        "crossing-above-sinusoid-hd", "headon-above-straight-hd"]

@@ -42,7 +42,7 @@ def test_span_bias_validated_and_taken_off():
     for bad in (float("nan"), float("inf"), 24.0, -30.0):
         with pytest.raises(ValueError, match="span_bias_px"):
             ChainNoise(span_bias_px=bad)
-    n = ChainNoise(span_bias_px=1.5)
+    n = ChainNoise(span_bias_px=1.5, span_bias_slope=0.0)
     np.testing.assert_allclose(n.corrected_span_px([10.0, 4.0, 2.0]), [8.5, 2.5, 1.0])   # never below half
     z = np.array([[100.0, 50.0, 10.0], [np.nan, np.nan, np.nan]])
     zc = n.corrected_z(z)
@@ -50,7 +50,13 @@ def test_span_bias_validated_and_taken_off():
     assert np.isnan(zc[1]).all() and z[0, 2] == 10.0   # a missed frame stays missed; the input is not changed
     with pytest.raises(ValueError, match="z"):
         n.corrected_z(np.zeros((3, 2)))
-    np.testing.assert_array_equal(ChainNoise(span_bias_px=0.0).corrected_z(z[:1]), z[:1])
+    np.testing.assert_array_equal(ChainNoise(span_bias_px=0.0, span_bias_slope=0.0).corrected_z(z[:1]), z[:1])
+    for bad in (float("nan"), 0.5, -0.7):
+        with pytest.raises(ValueError, match="span_bias_slope"):
+            ChainNoise(span_bias_slope=bad)
+    # a bias that grows with the span, constant beyond rel_from_px: -0.5 + 0.05 s
+    g = ChainNoise(span_bias_px=-0.5, span_bias_slope=0.05, rel_from_px=24.0)
+    np.testing.assert_allclose(g.corrected_span_px([6.0, 20.0, 50.0]), [6.2, 19.5, 49.3])
 
 
 def test_noise_per_span():
@@ -102,8 +108,26 @@ def test_calibrate_noise_recovers_the_errors():
     assert nb.span_bias_px == pytest.approx(1.2, abs=0.15)
     assert nb.sigma_size_floor_px == pytest.approx(3.0, rel=0.05)
     assert nb.sigma_size_rel == pytest.approx(0.05, rel=0.15)
-    raw = calibrate_noise(biased, rel_from_px=24.0, alpha_span_edges_px=(12.0, 32.0), span_bias=False)
+    assert abs(nb.span_bias_slope) < 0.02   # a constant bias is no slope (the line is against the TRUE span)
+    const = calibrate_noise(biased, rel_from_px=24.0, alpha_span_edges_px=(12.0, 32.0), span_bias="constant")
+    assert const.span_bias_slope == 0.0 and const.span_bias_px == pytest.approx(1.2, abs=0.15)
+    raw = calibrate_noise(biased, rel_from_px=24.0, alpha_span_edges_px=(12.0, 32.0), span_bias="none")
     assert raw.span_bias_px == 0.0 and raw.sigma_size_floor_px == pytest.approx(np.hypot(3.0, 1.2), rel=0.05)
+    with pytest.raises(ValueError, match="span_bias: False is not allowed"):
+        calibrate_noise(biased, span_bias=False)
+    # a bias that grows with the span, as at 1920x1080 (-0.2 px at 7 px, +0.9 px at 20 px): its line is measured
+    # and the sigmas about it; a constant would leave its spread in the floor
+    t = biased.span_true_px
+    grows = e.assign(span_meas_px=e.span_meas_px - 0.8 + 0.085 * np.minimum(t, 24.0))
+    ng = calibrate_noise(grows, rel_from_px=24.0, alpha_span_edges_px=(12.0, 32.0))
+    assert ng.span_bias_slope == pytest.approx(0.085, abs=0.02) and ng.span_bias_px == pytest.approx(-0.8, abs=0.25)
+    # the floor is what the tracker sees: the correction is applied at the measured span, so it takes the
+    # slope's share of the noise off too (corrected = true + (1 - slope) * noise)
+    assert ng.sigma_size_floor_px == pytest.approx(3.0 * (1 - 0.085), rel=0.05)
+    corrected = ng.corrected_span_px(grows.span_meas_px) - grows.span_true_px
+    assert abs(np.median(corrected[grows.span_true_px < 20])) < 0.15
+    np.testing.assert_allclose(ng.span_bias_at_px([7.0, 20.0, 40.0]),
+                               ng.span_bias_px + ng.span_bias_slope * np.array([7.0, 20.0, 24.0]))
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -188,13 +212,14 @@ def test_committed_noise_file_is_todays_calibration():
 
     assert CHAIN_NOISE_FILE.name == "chain_noise.json" and CHAIN_NOISE_FILE.is_file()
     assert load_chain_noise() == ChainNoise() == ChainNoise.from_file() == calibrated_chain_noise()
-    assert ChainNoise() == ChainNoise(sigma_size_floor_px=1.54, sigma_size_rel=0.04, rel_from_px=24.0,
+    assert ChainNoise() == ChainNoise(sigma_size_floor_px=1.55, sigma_size_rel=0.041, rel_from_px=24.0,
                                       sigma_uv_px=0.49, alpha_span_edges_px=(12.0, 24.0, 32.0),
-                                      sigma_alpha_deg=(39.8, 18.5, 18.5, 7.0), span_bias_px=1.18)
+                                      sigma_alpha_deg=(39.8, 18.5, 18.5, 7.0), span_bias_px=1.12,
+                                      span_bias_slope=0.0071)
     doc = json.loads(CHAIN_NOISE_FILE.read_text(encoding="utf-8"))
     assert doc["method"] == "sense" and doc["tune_frames"] == 151
     assert "tune encounters only" in doc["measured"] and "calibrate" in doc["command"]
-    assert ChainOptions().noise == ChainNoise()   # the chain's default is the file's
+    assert doc["camera"] == "wvga_70"   # measured on the 752x480 / 70 deg tune encounters
     # chain.py scores and reports only: the file and the module stay out of the detections' code version
     from evaluation.detection.io import NOT_DETECTION_CODE
 
@@ -245,8 +270,9 @@ def test_noise_file_rejects_bad_files(tmp_path):
     with pytest.raises(ValueError, match="missing key 'noise'"):
         load_chain_noise(write("nonoise.json", {"method": "m"}))
     # a file written before the span bias existed meant none (not today's default)
-    old = {k: v for k, v in good["noise"].items() if k != "span_bias_px"}
-    assert load_chain_noise(write("old.json", {**good, "noise": old})).span_bias_px == 0.0
+    old = {k: v for k, v in good["noise"].items() if k not in ("span_bias_px", "span_bias_slope")}
+    n_old = load_chain_noise(write("old.json", {**good, "noise": old}))
+    assert n_old.span_bias_px == 0.0 and n_old.span_bias_slope == 0.0
     with pytest.raises(ValueError, match="span_bias_px.*expected a number"):
         load_chain_noise(write("bias.json", {**good, "noise": {**good["noise"], "span_bias_px": "1"}}))
     with pytest.raises(ValueError, match="sigma_size_floor_px"):   # ChainNoise's own check
@@ -266,6 +292,18 @@ def test_noise_file_rejects_bad_files(tmp_path):
         load_chain_noise(write("list.json", [1, 2]))
 
 
+def _stub_dataset(camera_name: str):
+    """A stand-in for a benchmark's dataset: the calibration reads only its camera."""
+    from types import SimpleNamespace
+
+    from vsaa.camera import preset
+
+    return SimpleNamespace(camera=preset(camera_name))
+
+
+_WVGA = _stub_dataset("wvga_70")
+
+
 def test_calibrate_write(tmp_path, monkeypatch, capsys):
     """``calibrate OUT --write PATH`` writes what it prints, with its provenance; without --write only
     ``chain_errors.csv`` is written. The benchmark folder is faked (no cheap fixture holds one): the
@@ -280,7 +318,7 @@ def test_calibrate_write(tmp_path, monkeypatch, capsys):
     det = pd.DataFrame({"detected": [True]})
     monkeypatch.setattr(suite, "load_suite", lambda path: None)
     monkeypatch.setattr(chain, "_tuned_declarations", lambda out, s, method: {
-        "enc-tune": ("tune", None, det), "enc-judge": ("judge", None, det)})
+        "enc-tune": ("tune", _WVGA, det), "enc-judge": ("judge", _WVGA, det)})
     monkeypatch.setattr(chain, "measurement_errors", lambda ds, d: e.copy())
     out = tmp_path / "bench"
     out.mkdir()
@@ -303,6 +341,77 @@ def test_calibrate_write(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(chain, "write_chain_noise", lambda n, path, **kw: written.append(path))
     assert chain.main(["calibrate", str(out), "--write"]) == 0
     assert written == [chain.CHAIN_NOISE_FILE]
+    assert json.loads(capsys.readouterr().out)["camera"] == doc["camera"] == "wvga_70"
+
+
+def test_calibrate_measures_one_camera_at_a_time(tmp_path, monkeypatch, capsys):
+    """Tune encounters of two cameras: without --camera the command refuses (one line naming both); with it only
+    that camera's frames are measured, and a bare --write goes to that camera's committed file."""
+    import json
+
+    from evaluation.detection import chain, suite
+
+    det = pd.DataFrame({"detected": [True]})
+    wvga, hd = _synthetic_errors(n=200), _synthetic_errors(n=120, seed=5)
+    hd = hd.assign(span_meas_px=hd["span_meas_px"] - 0.7)   # this camera reads its spans short
+    monkeypatch.setattr(suite, "load_suite", lambda path: None)
+    monkeypatch.setattr(chain, "_tuned_declarations", lambda out, s, method: {
+        "a-tune": ("tune", _WVGA, det), "b-tune": ("tune", _stub_dataset("hd1080_50"), det),
+        "c-judge": ("judge", _WVGA, det)})
+    monkeypatch.setattr(chain, "measurement_errors", lambda ds, d: (hd if ds.camera.name == "hd1080_50" else wvga).copy())
+    out = tmp_path / "bench"
+    out.mkdir()
+    assert chain.main(["calibrate", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--camera" in err and "hd1080_50" in err and "wvga_70" in err
+    errs = pd.read_csv(out / "chain_errors.csv")   # written for the record before the refusal
+    assert sorted(errs["camera"].unique()) == ["hd1080_50", "wvga_70"]
+    assert chain.main(["calibrate", str(out), "--camera", "nope"]) == 2
+    assert "'nope' has no tune encounter" in capsys.readouterr().err
+    written = []
+    monkeypatch.setattr(chain, "write_chain_noise", lambda n, path, **kw: written.append((path, kw, n)))
+    assert chain.main(["calibrate", str(out), "--camera", "hd1080_50", "--write"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    path, kw, n = written[0]
+    assert path == chain.CHAIN_NOISE_FILES["hd1080_50"] and kw["camera"] == "hd1080_50" and kw["tune_frames"] == len(hd)
+    assert n == calibrate_noise(hd) and printed["tune_frames"] == len(hd) and n != calibrate_noise(wvga)
+
+
+def test_each_camera_flies_its_own_committed_noise():
+    """The chain's default noise is the committed calibration of the dataset's camera: 1920x1080 / 50 deg has its
+    own file (measured on its tune encounter); a preset whose size or field of view is overridden, or any other
+    camera, gets the 752x480 / 70 deg one."""
+    import json
+
+    from evaluation.detection.chain import (
+        CHAIN_NOISE_FILE,
+        CHAIN_NOISE_FILES,
+        calibrated_chain_noise,
+        chain_noise_file_for_camera,
+        load_chain_noise,
+    )
+    from vsaa.camera import Camera, preset
+
+    hd_file = CHAIN_NOISE_FILES["hd1080_50"]
+    assert hd_file.is_file() and hd_file != CHAIN_NOISE_FILE
+    assert chain_noise_file_for_camera(preset("hd1080_50")) == hd_file
+    assert chain_noise_file_for_camera(preset("wvga_70")) == CHAIN_NOISE_FILE
+    assert chain_noise_file_for_camera(preset("hd1080_50", 0.5)) == CHAIN_NOISE_FILE   # a scaled preset
+    assert chain_noise_file_for_camera(Camera(width_px=1920, height_px=1080, hfov_deg=60.0,
+                                              name="hd1080_50")) == CHAIN_NOISE_FILE
+    assert chain_noise_file_for_camera(Camera(width_px=640, height_px=480, hfov_deg=60.0)) == CHAIN_NOISE_FILE
+    with pytest.raises(TypeError, match="camera"):
+        chain_noise_file_for_camera("hd1080_50")
+    for name, p in CHAIN_NOISE_FILES.items():
+        doc = json.loads(p.read_text(encoding="utf-8"))
+        assert doc["camera"] == name and "tune encounters only" in doc["measured"] and "--camera" in doc["command"] \
+            or name == "wvga_70", (name, doc)
+        assert calibrated_chain_noise(preset(name)) == load_chain_noise(p)
+    assert calibrated_chain_noise(preset("hd1080_50")) != calibrated_chain_noise(preset("wvga_70"))
+    assert calibrated_chain_noise() == calibrated_chain_noise(preset("wvga_70"))
+    assert ChainOptions().noise == "camera"
+    with pytest.raises(ValueError, match="noise: 'file' is not allowed"):
+        ChainOptions(noise="file")
 
 
 # --- the chain flies the tracking benchmark's filter (2026-12-24) ------------------------------------
@@ -349,7 +458,7 @@ def test_chain_runs_the_tracking_benchmarks_filter():
     # bias fly exactly as the unbiased spans with none, and not as the long spans taken at their word
     zb = gtm.z[keep].copy()
     zb[:, 2] += 1.5
-    kw = {"sigma_size_floor_px": 1.0}
+    kw = {"sigma_size_floor_px": 1.0, "span_bias_slope": 0.0}
     with_bias = evaluate_run(truth, "auto_det", 0, tracker, z=zb, tips=gtm.tips_uv[keep],
                              chain_noise=ChainNoise(**kw, span_bias_px=1.5))
     unbiased = evaluate_run(truth, "auto_det", 0, tracker, z=gtm.z[keep], tips=gtm.tips_uv[keep],
@@ -471,7 +580,7 @@ def test_chain_commands_refuse_bad_input_in_one_line(tmp_path, monkeypatch, caps
     assert not any(tmp_path.iterdir())
     det = pd.DataFrame({"detected": [True]})   # the declarations stubbed, as in test_calibrate_write
     monkeypatch.setattr(suite, "load_suite", lambda path: None)
-    monkeypatch.setattr(chain, "_tuned_declarations", lambda out, s, method: {"enc-tune": ("tune", None, det)})
+    monkeypatch.setattr(chain, "_tuned_declarations", lambda out, s, method: {"enc-tune": ("tune", _WVGA, det)})
     monkeypatch.setattr(chain, "measurement_errors", lambda ds, d: _synthetic_errors(n=200))
     (tmp_path / "bench").mkdir()
     (tmp_path / "a-file").write_text("kept")
@@ -488,7 +597,7 @@ def test_calibrate_without_a_tune_encounter_says_so(tmp_path, monkeypatch, capsy
 
     det = pd.DataFrame({"detected": [True]})
     monkeypatch.setattr(suite, "load_suite", lambda path: None)
-    monkeypatch.setattr(chain, "_tuned_declarations", lambda out, s, method: {"enc-judge": ("judge", None, det)})
+    monkeypatch.setattr(chain, "_tuned_declarations", lambda out, s, method: {"enc-judge": ("judge", _WVGA, det)})
     monkeypatch.setattr(chain, "measurement_errors", lambda ds, d: _synthetic_errors(n=50))
     out = tmp_path / "bench"
     out.mkdir()

@@ -297,3 +297,83 @@ def test_automatic_sources_are_told_the_chain_noise_not_the_rounded_tips_one():
         pd.testing.assert_series_equal(a.range_m, b.range_m)
     with pytest.raises(ValueError, match="auto_noise"):
         EncounterEvalOptions(auto_noise="chian")
+
+
+def _oracle_bench(tmp_path, name="nmac-headon-straight-wvga", method="sense"):
+    """A `vsaa benchmark` folder holding the tiny rendered encounter fixture as ``name`` and detections placed on
+    its ground-truth tips (an oracle detector; the window still measures the tips in the pixels)."""
+    fx = ROOT / "tests" / "fixtures" / "encounter"
+    b = tmp_path / "bench"
+    (b / "datasets").mkdir(parents=True)
+    (b / "datasets" / name).symlink_to(fx, target_is_directory=True)
+    gt = pd.read_csv(fx / "groundtruth.csv")
+    det = pd.DataFrame({"frame": gt.frame, "candidate_id": 0, "u": (gt.left_u + gt.right_u) / 2,
+                        "v": (gt.left_v + gt.right_v) / 2,
+                        "size_px": np.hypot(gt.right_u - gt.left_u, gt.right_v - gt.left_v) + 6.0,
+                        "score": 1.0, "above_horizon": -1, "detected": 1})
+    (b / "detections" / method).mkdir(parents=True)
+    det.to_csv(b / "detections" / method / f"{name}.csv", index=False)
+    return b
+
+
+def test_the_chain_noise_inflation_is_chosen_on_the_tune_encounters_auto_det_anees(tmp_path, capsys):
+    """`auto_noise_scale` multiplies every sigma of the chain's measured noise (its span bias stays);
+    :func:`tune_auto_noise_scale` runs the tune encounters' auto_det chain once per candidate and chooses the one
+    whose ANEES is nearest 6. On real (tiny) renders: a wider noise gives a smaller ANEES; bad input is refused
+    naming the option; the CLI refuses when no tune chain is tracked (4 frames) instead of choosing on nothing."""
+    from dataclasses import replace
+
+    from evaluation.detection.chain import ChainNoise, calibrated_chain_noise
+    from evaluation.tracking.benchmark import tune_auto_noise_scale
+    from evaluation.tracking.encounters import evaluate_run, tips_measurements
+
+    n = ChainNoise()
+    k = n.scaled(2.0)
+    assert (k.sigma_size_floor_px, k.sigma_size_rel, k.sigma_uv_px) == pytest.approx(
+        (2 * n.sigma_size_floor_px, 2 * n.sigma_size_rel, 2 * n.sigma_uv_px))
+    assert k.sigma_alpha_deg == pytest.approx(tuple(2 * a for a in n.sigma_alpha_deg))
+    assert (k.span_bias_px, k.alpha_span_edges_px, k.rel_from_px) == (n.span_bias_px, n.alpha_span_edges_px,
+                                                                       n.rel_from_px)
+    for bad in (0.0, -1.0, float("inf"), True, "2"):
+        with pytest.raises(ValueError, match="k: "):
+            n.scaled(bad)
+        if not isinstance(bad, (bool, str)):
+            with pytest.raises(ValueError, match="auto_noise_scale"):
+                EncounterEvalOptions(auto_noise_scale=bad)
+    # the option is the scaled noise, on the automatic sources only
+    truth = encounter_truth(_entry("headon-above-straight-wvga").scenario, extend_to_cpa=False)
+    z, tips = tips_measurements(truth.tips_uv)
+    o = EncounterEvalOptions(runs=1, risk_samples=20)
+    two = evaluate_run(truth, "auto_det", 0, replace(o, auto_noise_scale=2.0), z=z, tips=tips)
+    given = evaluate_run(truth, "auto_det", 0, o, z=z, tips=tips,
+                         chain_noise=calibrated_chain_noise(truth.camera).scaled(2.0))
+    one = evaluate_run(truth, "auto_det", 0, o, z=z, tips=tips)
+    pd.testing.assert_series_equal(two.range_sigma_m, given.range_sigma_m)
+    ok = one.range_sigma_m.notna() & two.range_sigma_m.notna()
+    assert ok.sum() > 10 and (two.range_sigma_m[ok] > one.range_sigma_m[ok]).mean() > 0.9
+    gt = [evaluate_run(truth, "gt_tips", 0, replace(o, auto_noise_scale=s), z=z, tips=tips).range_m for s in (1, 2)]
+    pd.testing.assert_series_equal(*gt)
+    # the choice, on the rendered fixture (4 frames: tracked with min_measurements 3)
+    bench = _oracle_bench(tmp_path)
+    entry = _entry("nmac-headon-straight-wvga", role="tune")
+    o3 = EncounterEvalOptions(runs=1, risk_samples=20, min_measurements=3)
+    tab = tune_auto_noise_scale([entry, _entry("headon-above-straight-wvga")], o3, [1, 3], bench)
+    assert list(tab.auto_noise_scale) == [1.0, 3.0] and set(tab.encounter) == {entry.name}
+    assert set(tab.source) == {"auto_det:sense"} and np.isfinite(tab.anees).all()
+    assert tab.anees.iloc[1] < tab.anees.iloc[0]
+    d = np.abs(np.log(tab.anees / 6.0))
+    assert tab.chosen.sum() == 1 and tab.chosen.iloc[int(np.argmin(d))]
+    with pytest.raises(ValueError, match="auto_noise_scales: 0"):
+        tune_auto_noise_scale([entry], o3, [1, 0], bench)
+    with pytest.raises(ValueError, match="need --bench-dir"):
+        tune_auto_noise_scale([entry], o3, [1], None)
+    with pytest.raises(ValueError, match="no tune encounter has baseline detections"):
+        tune_auto_noise_scale([entry], o3, [1], bench, method="baseline")
+    with pytest.raises(ValueError, match="auto_noise is 'tips'"):
+        tune_auto_noise_scale([entry], replace(o3, auto_noise="tips"), [1], bench)
+    out = tmp_path / "out"
+    assert main(["track-benchmark", str(SUITE), "--only", entry.name, "--quick", "--bench-dir", str(bench),
+                 "--sources", "gt_tips", "auto_det", "--auto-noise-scales", "1", "2", "--no-random-prior",
+                 "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "auto_noise_scales: no tune encounter's sense chain is tracked" in err

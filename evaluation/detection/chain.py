@@ -17,8 +17,10 @@ noise (0.5 px, 3 deg) the filter believed them, was initialised with a wrong hea
 every later, correct measurement (NIS 30-10 000 on the tune NMAC head-on: a range 100-560 % long to the
 end). :class:`ChainNoise` is the automatic measurements' noise *measured on the tune encounters*
 (:func:`measurement_errors`, :func:`calibrate_noise`; ``python -m evaluation.detection.chain calibrate``),
-committed as ``chain_noise.json`` beside this module (:func:`load_chain_noise`; ``calibrate --write``
-rewrites it) and read by its users (:func:`calibrated_chain_noise`, the default of :class:`ChainOptions`);
+committed per camera as ``chain_noise.json`` (752x480 / 70 deg, the default for any other camera) and
+``chain_noise_hd1080_50.json`` beside this module (:data:`CHAIN_NOISE_FILES`, :func:`load_chain_noise`;
+``calibrate --camera NAME --write`` rewrites one) and read by its users for the dataset's camera
+(:func:`calibrated_chain_noise`, the default of :class:`ChainOptions`);
 optionally, spans below :attr:`ChainOptions.min_trusted_span_px` are missed measurements (reason
 ``untrusted_span``) that neither start nor update the track (off by default: no consistent gain on the
 tune encounters).
@@ -39,31 +41,41 @@ import pandas as pd
 
 from .io import best_detections
 
-__all__ = ["CHAIN_NOISE_FILE", "ChainNoise", "ChainOptions", "calibrate_noise", "calibrated_chain_noise",
-           "choose_mirror_reading", "default_chain_tracker", "load_chain_noise", "measurement_errors",
+__all__ = ["CHAIN_NOISE_FILE", "CHAIN_NOISE_FILES", "ChainNoise", "ChainOptions", "calibrate_noise",
+           "calibrated_chain_noise", "chain_noise_file_for_camera", "choose_mirror_reading", "default_chain_tracker", "load_chain_noise", "measurement_errors",
            "measurements_from_detections", "mirror_comparison", "mirror_summary", "run_chain", "write_chain_noise"]
 
 #: The committed calibration of :class:`ChainNoise` (read by :func:`load_chain_noise`, written by
 #: ``python -m evaluation.detection.chain calibrate OUT --write``).
 CHAIN_NOISE_FILE = Path(__file__).resolve().parent / "chain_noise.json"
 
-#: Provenance keys of a noise file, beside its ``noise`` (all optional).
-CHAIN_NOISE_PROVENANCE = ("method", "tune_frames", "measured", "benchmark", "command")
+#: The committed calibrations per camera preset (``calibrate OUT --camera NAME --write``). The window's span bias
+#: is the camera's, not a constant (detection README, "The sky encounters rendered with the intruder's region at
+#: 16 spp": at 1920x1080 / 50 deg the far spans read short, at 752x480 / 70 deg long), so each camera is measured
+#: on its own tune encounters. A camera that is none of these (or a preset with its size or field of view
+#: overridden) gets :data:`CHAIN_NOISE_FILE`, the 752x480 / 70 deg calibration (:func:`chain_noise_file_for_camera`).
+CHAIN_NOISE_FILES = {"wvga_70": CHAIN_NOISE_FILE, "hd1080_50": CHAIN_NOISE_FILE.with_name("chain_noise_hd1080_50.json")}
+
+#: Provenance keys of a noise file, beside its ``noise`` (all optional; ``camera`` is the preset name of the
+#: encounters it was measured on).
+CHAIN_NOISE_PROVENANCE = ("method", "camera", "tune_frames", "measured", "benchmark", "command")
 
 
 @dataclass(frozen=True, kw_only=True)
 class ChainNoise:
     """Noise of the automatic (window) measurements, for the tracker.
 
-    The defaults were measured on the tune encounters' frames (``sense`` at its tuned point on the
-    2026-12-24 benchmark ``reports/suite-fg``, whose sky encounters have the intruder's region at 16 spp: 151
-    measured frames of the five tune encounters; ``python -m evaluation.detection.chain calibrate
-    reports/suite-fg --method sense``); nothing of a judge dataset went in. Before, they were those of the
+    The defaults are the 752x480 / 70 deg camera's, measured on the tune encounters' frames (``sense`` at its
+    tuned point on the 2026-12-24 benchmark ``reports/suite-fg``, whose sky encounters have the intruder's region
+    at 16 spp: 151 measured frames of the five tune encounters; ``python -m evaluation.detection.chain calibrate
+    reports/suite-fg --method sense --camera wvga_70``, the span bias as a line since 13:09 UTC, a constant of
+    1.18 px before); nothing of a judge dataset went in. Before, they were those of the
     2026-12-23 benchmark with the sky encounters at 2 spp (47 frames; floor 2.45 px, 10.2 %, 1.25 px, alpha
     39.6 / 17.7 / 17.7 / 17.7 deg, no span bias) and ``sztaki_confirmed``'s of 2026-12-15 (57 frames; floor
     3.88 px, 2 %, 1.25 px, alpha 47.7 / 33.9 / 33.1 / 4.4 deg). The calibration its users
-    apply is the committed file :data:`CHAIN_NOISE_FILE` (:meth:`from_file`, :func:`calibrated_chain_noise`),
-    which holds these same values until it is recalibrated (``calibrate OUT --write``).
+    apply is the committed file of the dataset's camera (:data:`CHAIN_NOISE_FILES`: :data:`CHAIN_NOISE_FILE`
+    holds these same values until it is recalibrated; 1920x1080 / 50 deg has its own, measured on its tune
+    crossing; :meth:`from_file`, :func:`calibrated_chain_noise`).
 
     Parameters
     ----------
@@ -91,22 +103,34 @@ class ChainNoise:
         sigmas above are measured about it. A faint wing rendered with the pixel filter's blur (the
         intruder's region at 16 spp, the cameras' optics) reads each tip about half a pixel long, so the
         uncorrected span is long by ~1 px and the range short by 11-14 % at 8 px (detection README, "The
-        intruder's own samples"): 1.18 px on the tune frames. A calibration file without it (written before
-        it existed) means 0.
+        intruder's own samples"): 1.18 px on the tune frames as a constant. A calibration file without it
+        (written before it existed) means 0. With ``span_bias_slope`` it is the line's value at a span of 0
+        (1.12 px + 0.0071 per px of span on the 752x480 tune frames).
+    span_bias_slope : float
+        How the bias grows with the measured span (px per px, dimensionless; default 0: a constant bias): the
+        bias at a measured span ``s`` is ``span_bias_px + span_bias_slope * min(s, rel_from_px)``. The window's
+        overshoot is not one number: at 752x480 / 70 deg it grows from +1.0 px at 3-6 px of span to +1.65 px at
+        16-24 px; at 1920x1080 / 50 deg from -0.2 px at 6-8 px (the far, thinnest outer wing lost) to +0.9 px
+        at 16-24 px, on the tune and the judge encounter alike. Measured by :func:`calibrate_noise` (a
+        Theil-Sen line, ``span_bias="linear"``); a file without it means 0.
     """
 
-    sigma_size_floor_px: float = 1.54
-    sigma_size_rel: float = 0.04
+    sigma_size_floor_px: float = 1.55
+    sigma_size_rel: float = 0.041
     rel_from_px: float = 24.0
     sigma_uv_px: float = 0.49
     alpha_span_edges_px: tuple = (12.0, 24.0, 32.0)
     sigma_alpha_deg: tuple = (39.8, 18.5, 18.5, 7.0)
-    span_bias_px: float = 1.18
+    span_bias_px: float = 1.12
+    span_bias_slope: float = 0.0071
 
     def __post_init__(self):
         if not np.isfinite(self.span_bias_px) or abs(self.span_bias_px) >= self.rel_from_px:
             raise ValueError(f"span_bias_px: {self.span_bias_px!r} is not allowed; expected a finite number of "
                              f"pixels below rel_from_px={self.rel_from_px!r} in magnitude")
+        if not (np.isfinite(self.span_bias_slope) and abs(self.span_bias_slope) < 0.5):
+            raise ValueError(f"span_bias_slope: {self.span_bias_slope!r} is not allowed; expected a finite number "
+                             "in (-0.5, 0.5) (px of bias per px of span)")
         for name in ("sigma_size_floor_px", "sigma_uv_px", "rel_from_px"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
@@ -126,11 +150,28 @@ class ChainNoise:
         """The noise of a calibration file (:func:`load_chain_noise`; None: the committed one)."""
         return load_chain_noise(path)
 
+    def scaled(self, k: float) -> ChainNoise:
+        """This noise with every standard deviation (span floor and relative share, midpoint, alpha per bin)
+        multiplied by ``k`` (> 0); the span bias and the bins stay. The tracker's inflation of the measured
+        noise (``EncounterEvalOptions.auto_noise_scale``, chosen on the tune encounters by `vsaa
+        track-benchmark --auto-noise-scales`)."""
+        if not (isinstance(k, (int, float)) and not isinstance(k, bool) and np.isfinite(k) and k > 0):
+            raise ValueError(f"k: {k!r} is not allowed; expected a finite number > 0")
+        k = float(k)
+        return replace(self, sigma_size_floor_px=self.sigma_size_floor_px * k, sigma_size_rel=self.sigma_size_rel * k,
+                       sigma_uv_px=self.sigma_uv_px * k, sigma_alpha_deg=tuple(a * k for a in self.sigma_alpha_deg))
+
+    def span_bias_at_px(self, span_px) -> np.ndarray:
+        """(N,) the window's span bias (px) at measured spans ``span_px``:
+        ``span_bias_px + span_bias_slope * min(span, rel_from_px)``."""
+        s = np.asarray(span_px, dtype=np.float64)
+        return self.span_bias_px + self.span_bias_slope * np.minimum(s, self.rel_from_px)
+
     def corrected_span_px(self, span_px) -> np.ndarray:
-        """(N,) spans with the window's bias removed: ``span - span_bias_px``, never below half the span
+        """(N,) spans with the window's bias removed: ``span - span_bias_at_px(span)``, never below half the span
         (NaN stays NaN: a missed measurement)."""
         s = np.asarray(span_px, dtype=np.float64)
-        return np.maximum(s - self.span_bias_px, 0.5 * s)
+        return np.maximum(s - self.span_bias_at_px(s), 0.5 * s)
 
     def corrected_z(self, z) -> np.ndarray:
         """A copy of (N, 3) measurements ``(u, v, span_px)`` with the span corrected
@@ -181,7 +222,7 @@ class ChainNoise:
 
 #: :class:`ChainNoise` fields a calibration file may lack (added since the first files), with the value such a
 #: file meant (no span bias was measured before 2026-12-24).
-_OPTIONAL_NOISE_KEYS = {"span_bias_px": 0.0}
+_OPTIONAL_NOISE_KEYS = {"span_bias_px": 0.0, "span_bias_slope": 0.0}
 
 
 def _noise_path(path) -> Path:
@@ -258,7 +299,7 @@ def load_chain_noise(path=None) -> ChainNoise:
     tf = doc.get("tune_frames")
     if tf is not None and not (isinstance(tf, int) and not isinstance(tf, bool) and tf >= 0):
         raise ValueError(f"{p}: tune_frames: {tf!r}; expected an integer >= 0")
-    for k in ("method", "measured", "benchmark", "command"):
+    for k in ("method", "camera", "measured", "benchmark", "command"):
         if doc.get(k) is not None and not isinstance(doc[k], str):
             raise ValueError(f"{p}: {k}: {doc[k]!r}; expected a string")
     try:
@@ -267,11 +308,52 @@ def load_chain_noise(path=None) -> ChainNoise:
         raise ValueError(f"{p}: noise.{e}") from e
 
 
-@functools.lru_cache(maxsize=1)
-def calibrated_chain_noise() -> ChainNoise:
-    """The committed calibration (:data:`CHAIN_NOISE_FILE`), read once per process (cached; a
-    :func:`write_chain_noise` to that file clears the cache)."""
-    return load_chain_noise(None)
+@functools.lru_cache(maxsize=8)
+def _cached_noise(path: str) -> ChainNoise:
+    return load_chain_noise(path)
+
+
+def calibrated_chain_noise(camera=None) -> ChainNoise:
+    """A committed calibration, read once per process (cached; a :func:`write_chain_noise` to a committed file
+    clears the cache).
+
+    Parameters
+    ----------
+    camera : vsaa.camera.Camera or None
+        The camera whose calibration to read (:func:`chain_noise_file_for_camera`); None: the default,
+        :data:`CHAIN_NOISE_FILE` (752x480 / 70 deg).
+    """
+    p = CHAIN_NOISE_FILE if camera is None else chain_noise_file_for_camera(camera)
+    return _cached_noise(str(p))
+
+
+def chain_noise_file_for_camera(camera) -> Path:
+    """The committed calibration file for a camera: :data:`CHAIN_NOISE_FILES` of its preset where the camera
+    is that preset (same image size and field of view) and the file exists, else :data:`CHAIN_NOISE_FILE`.
+
+    Parameters
+    ----------
+    camera : vsaa.camera.Camera
+
+    Returns
+    -------
+    Path
+    """
+    from vsaa.camera import PRESETS, Camera
+
+    if not isinstance(camera, Camera):
+        raise TypeError(f"camera: expected vsaa.camera.Camera, got {type(camera).__name__}")
+    base = PRESETS.get(camera.name)
+    p = CHAIN_NOISE_FILES.get(camera.name)
+    if (base is None or p is None or not p.is_file() or (camera.width_px, camera.height_px) != (base.width_px, base.height_px)
+            or not np.isclose(camera.hfov_deg, base.hfov_deg, rtol=0, atol=1e-9)):
+        return CHAIN_NOISE_FILE
+    return p
+
+
+def _noise_for(noise, camera):
+    """:class:`ChainOptions.noise` resolved for a dataset's camera."""
+    return calibrated_chain_noise(camera) if isinstance(noise, str) else noise
 
 
 def write_chain_noise(noise: ChainNoise, path=None, **provenance) -> Path:
@@ -302,8 +384,8 @@ def write_chain_noise(noise: ChainNoise, path=None, **provenance) -> Path:
     doc = {k: provenance[k] for k in CHAIN_NOISE_PROVENANCE if provenance.get(k) is not None}
     doc["noise"] = {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(noise).items()}
     atomic_write_text(p, json.dumps(doc, indent=1) + "\n")
-    if p.resolve() == CHAIN_NOISE_FILE:
-        calibrated_chain_noise.cache_clear()
+    if p.resolve() in {f.resolve() for f in CHAIN_NOISE_FILES.values()}:
+        _cached_noise.cache_clear()
     load_chain_noise(p)   # what was written reads back
     return p
 
@@ -316,10 +398,12 @@ class ChainOptions:
     ----------
     window : evaluation.direction.window.WindowOptions or None
         The wingtip window's options (None: its defaults).
-    noise : ChainNoise or None
-        The automatic measurements' noise handed to the tracker (default: the committed calibration,
-        :func:`calibrated_chain_noise`); None: the tracker's own defaults (the ground-truth-tips noise,
-        0.5 px / 3 deg: the chain as it was before 2026-12-15 16:00 UTC).
+    noise : ChainNoise or 'camera' or None
+        The automatic measurements' noise handed to the tracker. 'camera' (default): the committed calibration
+        of the dataset's camera (:func:`calibrated_chain_noise`, :func:`chain_noise_file_for_camera`); a
+        :class:`ChainNoise`: that one for every camera; None: the tracker's own defaults (the ground-truth-tips
+        noise, 0.5 px / 3 deg: the chain as it was before 2026-12-15 16:00 UTC; only with ``tracker=None``,
+        which the old filter path reads).
     min_trusted_span_px : float
         Window spans below this are missed measurements (reason ``untrusted_span``), neither starting nor
         updating the track. Default 0: every span the window accepts (its own limit is 5 px,
@@ -341,7 +425,7 @@ class ChainOptions:
     """
 
     window: object = None
-    noise: ChainNoise | None = field(default_factory=calibrated_chain_noise)
+    noise: ChainNoise | str | None = "camera"
     min_trusted_span_px: float = 0.0
     tracker: object = field(default_factory=lambda: default_chain_tracker())
     mirror: str = "window"
@@ -351,8 +435,11 @@ class ChainOptions:
 
         if self.window is not None and not isinstance(self.window, WindowOptions):
             raise TypeError(f"window: expected WindowOptions or None, got {type(self.window).__name__}")
-        if self.noise is not None and not isinstance(self.noise, ChainNoise):
-            raise TypeError(f"noise: expected ChainNoise or None, got {type(self.noise).__name__}")
+        if isinstance(self.noise, str):
+            if self.noise != "camera":
+                raise ValueError(f"noise: {self.noise!r} is not allowed; expected 'camera', a ChainNoise or None")
+        elif self.noise is not None and not isinstance(self.noise, ChainNoise):
+            raise TypeError(f"noise: expected ChainNoise, 'camera' or None, got {type(self.noise).__name__}")
         if not (np.isfinite(self.min_trusted_span_px) and self.min_trusted_span_px >= 0):
             raise ValueError(f"min_trusted_span_px: {self.min_trusted_span_px!r}; expected a finite number >= 0")
         from evaluation.tracking.encounters import EncounterEvalOptions
@@ -583,7 +670,7 @@ def _chain_rows(ds, o: ChainOptions, inp, auto, reasons) -> list[dict]:
         return _run_chain_tuned(ds, o, auto, reasons, gtm, same)
     for source, meas in (("detections", auto), ("groundtruth_tips", gtm), ("groundtruth_tips_same_frames", same)):
         idx = np.array([pos[int(f)] for f in meas.frame])
-        noise = o.noise if source == "detections" else None
+        noise = _noise_for(o.noise, ds.camera) if source == "detections" else None
         fed = meas if noise is None else replace(meas, z=noise.corrected_z(meas.z))   # the window's bias taken off
         kw = _tracker_inputs(fed, inp, idx, ds, noise)
         res = run_tracker(fed.t_s, fed.z, inp.R_cam_from_world[idx], ds.camera,
@@ -633,7 +720,7 @@ def _run_chain_tuned(ds, o: ChainOptions, auto, reasons, gtm, same) -> list[dict
     for source, meas in (("detections", auto), ("groundtruth_tips", gtm), ("groundtruth_tips_same_frames", same)):
         kind = "auto_det" if source == "detections" else "gt_tips_wing"
         st = evaluate_run(truth, kind, 0, o.tracker, z=meas.z[keep], tips=meas.tips_uv[keep], source_label=source,
-                          chain_noise=o.noise if source == "detections" else None)
+                          chain_noise=_noise_for(o.noise, ds.camera) if source == "detections" else None)
         if source == "detections":
             detected_at = np.isfinite(st["range_m"].to_numpy(float)) & st["measured"].to_numpy(bool)
         row = {"source": source, **_errors_from_steps(st, at=detected_at if source != "detections" else None)}
@@ -686,12 +773,14 @@ def measurement_errors(ds, detections: pd.DataFrame, *, options=None) -> pd.Data
 
 def calibrate_noise(errors: pd.DataFrame, *, rel_from_px: float = 24.0,
                     alpha_span_edges_px=(12.0, 24.0, 32.0), min_bin_frames: int = 5,
-                    span_bias: bool = True) -> ChainNoise:
+                    span_bias: str = "linear") -> ChainNoise:
     """The automatic measurements' noise from per-frame errors (:func:`measurement_errors`; tune frames only).
 
-    With ``span_bias`` (default) the span's median error below ``rel_from_px`` is the bias
-    (``span_bias_px``) and the size sigmas are measured about it; without, the bias is 0 and they are the
-    raw errors' (the calibrations before 2026-12-24).
+    ``span_bias`` says how the span's bias is measured on the frames below ``rel_from_px``, the size sigmas
+    then being measured about it: 'linear' (default) a Theil-Sen line of the error against the true span
+    (``span_bias_px`` its intercept, ``span_bias_slope`` its slope; a constant where fewer than
+    ``min_bin_frames`` frames or less than 4 px of spans leave no slope to measure); 'constant' the median
+    error (the 2026-12-24 morning calibration); 'none' no bias (the calibrations before).
 
     An alpha span bin with fewer than ``min_bin_frames`` frames takes the sigma of the bin below it (alpha's
     error falls with the span, so that is the conservative value; an rms of one or two frames is no
@@ -713,8 +802,23 @@ def calibrate_noise(errors: pd.DataFrame, *, rel_from_px: float = 24.0,
     small = s < rel_from_px
     if not small.any():
         raise ValueError(f"errors: no frame with a span below rel_from_px={rel_from_px}; cannot calibrate the floor")
-    bias = float(np.median(ds_px[small])) if span_bias else 0.0
-    ds_px = ds_px - bias
+    if span_bias not in ("linear", "constant", "none"):
+        raise ValueError(f"span_bias: {span_bias!r} is not allowed; expected 'linear', 'constant' or 'none'")
+    bias, slope = (float(np.median(ds_px[small])) if span_bias != "none" else 0.0), 0.0
+    t = errors["span_true_px"].to_numpy(np.float64)
+    # against the TRUE span, on the frames whose true span is below rel_from_px: against the measured one the
+    # error's own noise would read as a slope (regression dilution: var(noise) / var(span), ~0.3 with a 3-px
+    # floor over 5-20 px), and choosing the frames by their measured span would cut off the long errors near
+    # the boundary and the short ones of larger spans just beyond it (a false negative slope)
+    fit_rows = np.isfinite(t) & (t < rel_from_px)
+    if span_bias == "linear" and fit_rows.sum() >= max(2, int(min_bin_frames)) and np.ptp(t[fit_rows]) >= 4.0:
+        from scipy.stats import theilslopes
+
+        fit = theilslopes(ds_px[fit_rows], t[fit_rows])
+        slope = float(np.clip(fit.slope, -0.45, 0.45))   # ChainNoise's own bound, with room to round
+        bias = float(np.median(ds_px[fit_rows] - slope * t[fit_rows]))
+    slope, bias = round(slope, 4), round(bias, 2)
+    ds_px = ds_px - (bias + slope * np.minimum(s, rel_from_px))
     floor = float(np.sqrt(np.mean(ds_px[small] ** 2)))
     rel = ds_px[~small] / errors["span_true_px"].to_numpy(np.float64)[~small]
     if len(rel) >= max(1, int(min_bin_frames)):
@@ -737,7 +841,7 @@ def calibrate_noise(errors: pd.DataFrame, *, rel_from_px: float = 24.0,
         sig_a.append(round(float(np.sqrt(np.mean(v ** 2))), 1))
     return ChainNoise(sigma_size_floor_px=round(floor, 2), sigma_size_rel=round(rel_sd, 3), rel_from_px=rel_from_px,
                       sigma_uv_px=round(uv, 2), alpha_span_edges_px=tuple(float(e) for e in edges),
-                      sigma_alpha_deg=tuple(sig_a), span_bias_px=round(bias, 2))
+                      sigma_alpha_deg=tuple(sig_a), span_bias_px=bias, span_bias_slope=slope)
 
 
 def _tuned_declarations(out: Path, suite, method: str) -> dict:
@@ -857,12 +961,17 @@ def mirror_summary(frames: pd.DataFrame, chain: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
+#: ``calibrate --write`` without a PATH: the camera's committed file (:data:`CHAIN_NOISE_FILES`).
+_COMMITTED = Path("<the camera's committed file>")
+
+
 def main(argv=None) -> int:
-    """``python -m evaluation.detection.chain calibrate OUT [--suite S] [--method M] [--write [PATH]]``: the
-    noise of the automatic measurements measured on the tune encounters of a benchmark folder (JSON on
-    stdout; the per-frame errors of every encounter, judge included for reporting only, to
-    ``OUT/chain_errors.csv``). ``--write`` also writes the noise with its provenance to PATH (default: the
-    committed :data:`CHAIN_NOISE_FILE`, which the chain's users read), atomically.
+    """``python -m evaluation.detection.chain calibrate OUT [--suite S] [--method M] [--camera NAME] [--write
+    [PATH]]``: the noise of the automatic measurements measured on the tune encounters of one camera in a
+    benchmark folder (JSON on stdout; the per-frame errors of every encounter, judge and other cameras included
+    for reporting only, to ``OUT/chain_errors.csv``). ``--write`` also writes the noise with its provenance to
+    PATH (default: the camera's committed file in :data:`CHAIN_NOISE_FILES`, which the chain's users read),
+    atomically.
 
     ``python -m evaluation.detection.chain mirror OUT [--suite S] [--method M]``: :func:`mirror_comparison` on
     the same declarations; ``OUT/mirror.md`` (also on stdout), ``OUT/mirror_frames.csv``, ``OUT/mirror_chain.csv``."""
@@ -874,9 +983,13 @@ def main(argv=None) -> int:
     c.add_argument("out", type=Path, help="a `vsaa benchmark` --out folder (datasets/, detections/)")
     c.add_argument("--suite", type=Path, default=Path("datasets/suite"))
     c.add_argument("--method", default="sztaki_confirmed")
-    c.add_argument("--write", nargs="?", type=Path, const=CHAIN_NOISE_FILE, default=None, metavar="PATH",
-                   help="also write the measured noise with its provenance to PATH (default: the committed "
-                        "evaluation/detection/chain_noise.json, which the chain and `vsaa track` read)")
+    c.add_argument("--camera", default=None, metavar="NAME",
+                   help="measure on the tune encounters of this camera (its preset name, e.g. wvga_70, hd1080_50); "
+                        "default: the one camera of the tune encounters (several: name one)")
+    c.add_argument("--write", nargs="?", type=Path, const=_COMMITTED, default=None, metavar="PATH",
+                   help="also write the measured noise with its provenance to PATH (default: the camera's committed "
+                        "file, evaluation/detection/chain_noise.json for wvga_70, chain_noise_hd1080_50.json for "
+                        "hd1080_50, which the chain and `vsaa track` read)")
     m = sub.add_parser("mirror", help="the window's mirror choice against the last spans' ('history'), "
                                       "per frame and through the chain, tune and judge apart")
     m.add_argument("out", type=Path, help="a `vsaa benchmark` --out folder (datasets/, detections/)")
@@ -910,7 +1023,7 @@ def _main(a, argv, load_suite) -> int:
     errs = []
     for name, (role, ds, d) in decl.items():
         if d["detected"].any():
-            errs.append(measurement_errors(ds, d).assign(scenario=name, role=role))
+            errs.append(measurement_errors(ds, d).assign(scenario=name, role=role, camera=ds.camera.name))
     if not errs:
         raise ValueError(f"out: no encounter in {a.out} has a declared {a.method} detection")
     e = pd.concat(errs, ignore_index=True)
@@ -919,15 +1032,33 @@ def _main(a, argv, load_suite) -> int:
     if tune.empty:
         raise ValueError(f"suite: no tune encounter of {a.suite} has declared {a.method} detections in {a.out}; the "
                          "noise is measured on tune encounters only (the per-frame errors are in chain_errors.csv)")
+    cams = sorted(tune["camera"].unique())
+    camera = a.camera
+    if camera is None:
+        if len(cams) > 1:
+            raise ValueError(f"--camera: the tune encounters in {a.out} are of several cameras {cams}; name one "
+                             "(each camera is calibrated on its own)")
+        camera = cams[0]
+    elif camera not in cams:
+        raise ValueError(f"--camera: {camera!r} has no tune encounter with declared {a.method} detections in "
+                         f"{a.out}; cameras there: {cams}")
+    tune = tune[tune["camera"] == camera]
     noise = calibrate_noise(tune)
     if a.write is not None:
+        path = a.write
+        if path == _COMMITTED:
+            if camera not in CHAIN_NOISE_FILES:
+                raise ValueError(f"--write: camera {camera!r} has no committed calibration file (those of "
+                                 f"{sorted(CHAIN_NOISE_FILES)}); give a PATH")
+            path = CHAIN_NOISE_FILES[camera]
         when = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
         names = sorted(tune["scenario"].unique())
-        write_chain_noise(noise, a.write, method=a.method, tune_frames=len(tune),
+        write_chain_noise(noise, path, method=a.method, camera=camera, tune_frames=len(tune),
                           measured=f"{when} calibration, tune encounters only ({', '.join(names)})",
                           benchmark=str(a.out), command=shlex.join(["python", "-m", "evaluation.detection.chain",
                                                                     *argv]))
-    json.dump({"method": a.method, "tune_frames": len(tune), "noise": asdict(noise)}, sys.stdout, indent=1)
+    json.dump({"method": a.method, "camera": camera, "tune_frames": len(tune), "noise": asdict(noise)}, sys.stdout,
+              indent=1)
     print()
     return 0
 

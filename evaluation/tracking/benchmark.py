@@ -282,8 +282,26 @@ def _component_summary(comps: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _auto_noise_paragraph(opts, auto_tab) -> str:
+    """The report's sentence on the automatic sources' noise inflation (and its tuning table, when chosen)."""
+    if opts.auto_noise != "chain":
+        return "Automatic sources: the rounded ground-truth tips' noise model (`--auto-noise tips`)."
+    head = (f"Automatic sources: the chain's measured noise (per camera, `evaluation/detection/chain_noise*.json`) "
+            f"with every sigma x {opts.auto_noise_scale:g}")
+    if auto_tab is None or not len(auto_tab):
+        return head + " (fixed; `--auto-noise-scales` chooses it on the tune encounters)."
+    tab = (auto_tab.groupby("auto_noise_scale")
+           .agg(score_mean_abs_log_anees_over_6=("score_mean_abs_log_anees_over_6", "first"),
+                tracked=("anees", lambda a: int(np.isfinite(a).sum())),
+                median_anees=("anees", "median"), median_abs_range_err_pct=("median_abs_range_err_pct", "median"),
+                chosen=("chosen", "first")).reset_index())
+    m = auto_tab["method"].iloc[0]
+    return (head + f", chosen on the tune encounters' `auto_det:{m}` ANEES (closest to 6 in the mean of "
+            "|log(ANEES / 6)|; per encounter in `tuning_auto_noise_scale.csv`):\n\n" + _md_table(tab))
+
+
 def write_report(out: Path, enc, bins, conf, goals, wing, tuning, notes, opts, suite_name, cmd,
-                 noise_tuned=False, comps=None) -> Path:
+                 noise_tuned=False, comps=None, auto_tab=None) -> Path:
     lines = [f"# Tracking and collision risk on the encounter suite `{suite_name}` (issue 14)", "",
              f"Written by `{cmd}`. Every number below comes from the CSV files beside this report.", "",
              "## What the booklet says, and what we measure", "",
@@ -313,6 +331,7 @@ def write_report(out: Path, enc, bins, conf, goals, wing, tuning, notes, opts, s
                 else " (candidates and their ANEES in `tuning_noise_scale.csv`)." if noise_tuned else
                 " (fixed; rerun with `--noise-scales` / `--wingspan-models` / `--size-noise-models` / "
                 "`--accel-psd-floor` to choose them)."), "",
+             _auto_noise_paragraph(opts, auto_tab), "",
              ("ANEES is over the 6 position and velocity states (the marginal covariance, which carries the "
               "wingspan's share of the range uncertainty), against the two-sided 95 % chi-square band of 6 x runs "
               "dof per step, averaged over steps. `anees` runs every seed from the deployed prior (wingspan "
@@ -438,6 +457,94 @@ def tune_noise_scale(entries, opts: EncounterEvalOptions, scales, fanout=None, *
     return df
 
 
+def _bench_inputs(bench_dir, entry):
+    """``(dataset_dir, {method: detections CSV} or None)`` of one encounter in a ``vsaa benchmark`` folder."""
+    if bench_dir is None:
+        return None, None
+    b = Path(bench_dir)
+    det = {p.parent.name: p for p in sorted((b / "detections").glob(f"*/{entry.name}.csv"))} or None
+    return b / "datasets" / entry.name, det
+
+
+def tune_auto_noise_scale(entries, opts: EncounterEvalOptions, scales, bench_dir, fanout=None, *,
+                          method: str = "sense") -> pd.DataFrame:
+    """ANEES of the detection-fed source ``auto_det:<method>`` on the tune encounters for each candidate
+    ``auto_noise_scale`` (the inflation of the chain's measured noise, ``ChainNoise.scaled``).
+
+    Parameters
+    ----------
+    entries : list of SuiteEntry
+        Only the ``role == "tune"`` ones with ``method``'s detections in ``bench_dir`` are run.
+    opts : EncounterEvalOptions
+        The filter (its other settings already chosen); ``auto_noise`` must be 'chain'.
+    scales : sequence of float
+        Candidates, each finite and > 0.
+    bench_dir : path
+        A ``vsaa benchmark`` output folder (``datasets/<name>``, ``detections/<method>/<name>.csv``).
+    fanout : vsaa.fanout.FanoutOptions or None
+    method : str
+        The detector whose chain is scored (default 'sense', the one the chain noise is calibrated on).
+
+    Returns
+    -------
+    DataFrame
+        One row per (candidate, encounter) with ``auto_noise_scale``, ``anees`` (one run: the images are
+        fixed) and its band, ``score_mean_abs_log_anees_over_6`` (per candidate, over the tune encounters the
+        chain tracks) and ``chosen`` (the lowest score).
+
+    Raises
+    ------
+    ValueError
+        A candidate is not a finite number > 0; ``bench_dir`` is None, or no tune encounter has ``method``'s
+        detections there, or none is tracked; ``opts.auto_noise`` is not 'chain'.
+    """
+    from vsaa.fanout import FanoutOptions, run_tasks
+
+    vals = []
+    for v in scales:
+        f = float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else float("nan")
+        if not (np.isfinite(f) and f > 0):
+            raise ValueError(f"auto_noise_scales: {v!r} is not allowed; expected finite numbers > 0")
+        vals.append(f)
+    if not vals:
+        raise ValueError("auto_noise_scales: no candidate given; expected one or more finite numbers > 0")
+    if opts.auto_noise != "chain":
+        raise ValueError(f"auto_noise_scales: they scale the chain's measured noise; auto_noise is "
+                         f"{opts.auto_noise!r}, expected 'chain'")
+    if bench_dir is None:
+        raise ValueError("auto_noise_scales: need --bench-dir (a `vsaa benchmark` folder with the tune encounters' "
+                         "detections)")
+    inputs = []
+    for e in entries:
+        if e.role != "tune":
+            continue
+        ds_dir, det = _bench_inputs(bench_dir, e)
+        if det and method in det:
+            inputs.append((e, ds_dir, {method: det[method]}))
+    if not inputs:
+        raise ValueError(f"auto_noise_scales: no tune encounter has {method} detections in {bench_dir}")
+    tasks = [(e, replace(opts, auto_noise_scale=sc, sources=("auto_det",), runs=1, risk_samples=10), d, det)
+             for sc in vals for e, d, det in inputs]
+    results = run_tasks(_evaluate_task, tasks, fanout or FanoutOptions(progress=False), desc="auto noise scales",
+                        unit="encounter")
+    rows = []
+    for (e, o, _, _), (st, ru, _) in zip(tasks, results):
+        for r in encounter_table(st, ru, o).itertuples():
+            rows.append({"auto_noise_scale": o.auto_noise_scale, "method": method, "encounter": e.name,
+                         "role": e.role, "source": r.source, "anees": r.anees, "anees_lo95": r.anees_lo95,
+                         "anees_hi95": r.anees_hi95, "anees_inside95": r.anees_inside95,
+                         "median_abs_range_err_pct": r.median_abs_range_err_pct})
+    df = pd.DataFrame(rows)
+    ok = df[np.isfinite(df["anees"].to_numpy(float))] if len(df) else df
+    if not len(ok):
+        raise ValueError(f"auto_noise_scales: no tune encounter's {method} chain is tracked (too few measured "
+                         "frames); nothing to choose on")
+    score = ok.assign(d=np.abs(np.log(ok.anees / 6.0))).groupby("auto_noise_scale")["d"].mean()
+    df["score_mean_abs_log_anees_over_6"] = df["auto_noise_scale"].map(score)
+    df["chosen"] = df["auto_noise_scale"] == score.idxmin()
+    return df
+
+
 def random_prior_consistency(entries, opts: EncounterEvalOptions, fanout=None, reuse=None) -> pd.DataFrame:
     """ANEES of the ground-truth tips sources with each run's prior drawn around the truth (``prior_draw =
     'random'``, the textbook Monte Carlo consistency test) for every encounter, at ``opts``' filter settings.
@@ -469,7 +576,8 @@ def random_prior_consistency(entries, opts: EncounterEvalOptions, fanout=None, r
 def run_track_benchmark(suite, out, opts: EncounterEvalOptions | None = None, *, bench_dir=None,
                         only=None, noise_scales=None, command: str = "vsaa track-benchmark",
                         fanout=None, wingspan_models=None, size_noise_models=None, accel_psd_floors=None,
-                        random_prior: bool = True) -> tuple[list[Path], pd.DataFrame]:
+                        random_prior: bool = True, auto_noise_scales=None,
+                        auto_noise_method: str = "sense") -> tuple[list[Path], pd.DataFrame]:
     """Evaluate every encounter of ``suite`` and write the report into ``out``.
 
     Parameters
@@ -500,6 +608,13 @@ def run_track_benchmark(suite, out, opts: EncounterEvalOptions | None = None, *,
         Also run the textbook Monte Carlo consistency test (each run's prior drawn around the truth,
         :func:`random_prior_consistency`; default True): its ANEES is reported beside the deployed prior's
         (``anees_random_prior`` in ``encounters.csv``), and the filter settings are chosen by it.
+    auto_noise_scales : list of float or None
+        Candidate ``auto_noise_scale`` values (the automatic chain's noise inflation), chosen after the
+        settings above on the tune encounters' ``auto_det:<auto_noise_method>`` ANEES
+        (:func:`tune_auto_noise_scale`; needs ``bench_dir``; ``tuning_auto_noise_scale.csv``). None keeps
+        ``opts.auto_noise_scale``; one value with no tune encounter selected is that setting.
+    auto_noise_method : str
+        The detector whose chain chooses the scale (default 'sense').
 
     Returns
     -------
@@ -544,16 +659,26 @@ def run_track_benchmark(suite, out, opts: EncounterEvalOptions | None = None, *,
             opts = replace(opts, noise_scale=float(pick.noise_scale), wingspan_model=str(pick.wingspan_model),
                            size_noise_model=str(pick.size_noise_model), accel_psd_floor=float(pick.accel_psd_floor))
         atomic_write_text(out / "tuning_noise_scale.csv", noise_tab.to_csv(index=False))
+    auto_tab = pd.DataFrame()
+    auto_tuned = False
+    if auto_noise_scales:
+        if not any(e.role == "tune" for e in entries):
+            if len(set(auto_noise_scales)) > 1:
+                raise ValueError("--auto-noise-scales: several candidates, but no tune encounter to choose on; give "
+                                 "one value, or include a tune encounter")
+            opts = replace(opts, auto_noise_scale=float(auto_noise_scales[0]))
+        else:
+            auto_tab = tune_auto_noise_scale(entries, opts, auto_noise_scales, bench_dir, fanout,
+                                             method=auto_noise_method)
+            opts = replace(opts, auto_noise_scale=float(auto_tab[auto_tab.chosen].iloc[0].auto_noise_scale))
+            atomic_write_text(out / "tuning_auto_noise_scale.csv", auto_tab.to_csv(index=False))
+            auto_tuned = True
     from vsaa.fanout import FanoutOptions, run_tasks
 
     all_steps, all_runs, notes = [], [], []
     tasks = []
     for e in entries:
-        ds_dir = det = None
-        if bench_dir is not None:
-            b = Path(bench_dir)
-            ds_dir = b / "datasets" / e.name
-            det = {p.parent.name: p for p in sorted((b / "detections").glob(f"*/{e.name}.csv"))} or None
+        ds_dir, det = _bench_inputs(bench_dir, e)
         tasks.append((e, opts, ds_dir, det))
     results = run_tasks(_evaluate_task, tasks, fanout or FanoutOptions(progress=False), desc="track-benchmark",
                         unit="encounter")
@@ -607,7 +732,8 @@ def run_track_benchmark(suite, out, opts: EncounterEvalOptions | None = None, *,
     atomic_write_text(out / "tracking.json", json.dumps(meta, indent=2, default=str))
     files.append(out / "tracking.json")
     files.append(write_report(out, enc, bins, conf, goals, wing, tuning, notes, opts, suite_name, command,
-                              noise_tuned="given" if fixed_by_hand else bool(len(noise_tab)), comps=comps))
+                              noise_tuned="given" if fixed_by_hand else bool(len(noise_tab)), comps=comps,
+                              auto_tab=auto_tab if auto_tuned else None))
     return files, conf
 
 

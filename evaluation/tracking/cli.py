@@ -133,6 +133,13 @@ def register(subparsers, parents):
                    help="measurement noise the tracker assumes for the automatic sources: 'chain' (default; the "
                         "automatic chain's own, measured on tune encounters: evaluation/detection/chain_noise.json) "
                         "or 'tips' (the rounded ground-truth tips' model, as before, to compare)")
+    p.add_argument("--auto-noise-scales", nargs="+", type=float, default=None, metavar="K",
+                   help="candidate inflations of the chain's measured noise for the automatic sources (every sigma "
+                        "x K, > 0), chosen on the tune encounters' auto_det ANEES (needs --bench-dir; after the "
+                        "settings above). Default: the tune choice (TUNED_SETTINGS)")
+    p.add_argument("--auto-noise-method", default="sense", metavar="METHOD",
+                   help="the detector whose auto_det chain chooses --auto-noise-scales (default sense, the one the "
+                        "chain noise is calibrated on)")
     p.add_argument("--no-aspect-noise", action="store_true",
                    help="leave out the plain size model's centroid aspect noise (the tip midpoint's offset for a "
                         "wing of unknown direction, ~1 px inside 100 m; default: on)")
@@ -260,16 +267,20 @@ def run(args) -> int:
     if getattr(args, "detections", None):
         # automatic tips are far noisier than ground-truth ones: the tune-measured noise of the chain
         # (evaluation/detection/README.md) keeps the filter from gating out every later, correct frame;
-        # the committed calibration, evaluation/detection/chain_noise.json
+        # the committed calibration of the dataset's camera (evaluation/detection/chain_noise*.json)
         from evaluation.detection.chain import calibrated_chain_noise
-        noise = calibrated_chain_noise()
+
+        from .encounters import tuned_options
+        # inflated as the tracking benchmark chose on its tune encounters (TUNED_SETTINGS' auto_noise_scale)
+        noise = calibrated_chain_noise(ds.camera).scaled(tuned_options().auto_noise_scale)
         z_track = noise.corrected_z(meas.z)   # the window's span bias taken off (the file keeps what was measured)
         kw = noise.tracker_kwargs(z_track[:, 2], topt)
         topt, sigma_size = kw["options"], kw["sigma_size_px"]
         if need_alpha:
             alpha_sigma = (kw["alpha_sigma_rad"] if alpha_sigma is None
                            else np.maximum(alpha_sigma, kw["alpha_sigma_rad"]))
-        measurement_noise = "evaluation.detection.chain.ChainNoise (measured on the suite's tune encounters)"
+        measurement_noise = ("evaluation.detection.chain.ChainNoise (measured on the suite's tune encounters of "
+                             f"this camera, sigmas x {tuned_options().auto_noise_scale:g})")
     res = run_tracker(meas.t_s, z_track, inp.R_cam_from_world[idx], ds.camera,
                       own_vel_ned_mps=inp.cam_vel_ned_mps[idx], alpha_rad=alpha if need_alpha else None,
                       alpha_sigma_rad=alpha_sigma if need_alpha else None, sigma_size_px=sigma_size,
@@ -397,12 +408,17 @@ def run_track_benchmark(args) -> int:
         cmd += f" --auto-noise {args.auto_noise}"
     if args.relinearise_threshold != 1.0:
         cmd += f" --relinearise-threshold {args.relinearise_threshold:g}"
+    if args.auto_noise_scales:
+        cmd += " --auto-noise-scales " + " ".join(f"{x:g}" for x in args.auto_noise_scales)
+        if args.auto_noise_method != "sense":
+            cmd += f" --auto-noise-method {args.auto_noise_method}"
     from vsaa.fanout import FanoutOptions
     fan = FanoutOptions(workers=args.workers, scheduler=args.scheduler, progress=False)
     files, conf = _run(args.suite, out, opts, bench_dir=args.bench_dir, only=args.only,
                        noise_scales=args.noise_scales, command=cmd, fanout=fan,
                        wingspan_models=args.wingspan_models, size_noise_models=args.size_noise_models,
-                       accel_psd_floors=args.accel_psd_floor, random_prior=not args.no_random_prior)
+                       accel_psd_floors=args.accel_psd_floor, random_prior=not args.no_random_prior,
+                       auto_noise_scales=args.auto_noise_scales, auto_noise_method=args.auto_noise_method)
     if not getattr(args, "quiet", False):
         for f in files:
             print(f)

@@ -216,12 +216,19 @@ class EncounterEvalOptions:
     auto_noise : {'chain', 'tips'}
         The measurement noise the tracker is told for the automatic sources (``auto_tips``, ``auto_det``).
         'chain' (default): the automatic chain's own, measured on tune encounters and committed
-        (``evaluation/detection/chain_noise.json``, :func:`evaluation.detection.chain.calibrated_chain_noise`):
+        per camera (``evaluation/detection/chain_noise*.json``, :func:`evaluation.detection.chain.calibrated_chain_noise`):
         centroid sigma, size sigma per span, alpha sigma per span (the larger of it and the tips' model), no
         rounding correlation (the window's tips are not rounded ground truth), and its span bias taken off
         the measured spans. 'tips': the ground-truth
         tips' rounding model, as before 2026-12-23 (it tells the filter the automatic tips are as good as
         rounded ground truth; kept to compare).
+    auto_noise_scale : float
+        With ``auto_noise = 'chain'``: every standard deviation of that measured noise multiplied by this
+        (``ChainNoise.scaled``; default 1: the calibration as measured). The calibration's sigmas are the
+        window's per-frame scatter; its errors are correlated from frame to frame (a fragment or a long wing
+        lasts several frames), which a white-noise filter counts as independent, so it is overconfident
+        (auto_det ANEES 8-61 on the suite at 1). `vsaa track-benchmark --auto-noise-scales` chooses it on the
+        tune encounters' auto_det ANEES (:data:`TUNED_SETTINGS`).
     seed : int
         Seed of the risk Monte Carlo.
     """
@@ -263,6 +270,7 @@ class EncounterEvalOptions:
     aspect_size_noise: bool = True
     sources: tuple = SOURCES
     auto_noise: str = "chain"
+    auto_noise_scale: float = 1.0
     seed: int = 0
 
     def __post_init__(self):
@@ -298,7 +306,7 @@ class EncounterEvalOptions:
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"{name}: {v!r} is not allowed; expected a finite number >= 0")
         for name in ("horizon_s", "alert_lead_s", "mono_window_s", "wingspan_m", "noise_scale",
-                     "size_rounding_factor", "attitude_tau_s"):
+                     "size_rounding_factor", "attitude_tau_s", "auto_noise_scale"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: {v!r} is not allowed; expected a finite number > 0")
@@ -313,8 +321,9 @@ class EncounterEvalOptions:
 
 # The filter settings `vsaa track-benchmark` chose on the tune encounters where the code's defaults differ
 # (tracking README, fourth pass: the wingspan as a state, the size's attitude noise; the ninth pass's floor
-# 1e-5 m^2/s^3 is the default already). `make track-benchmark` offers them among its candidates.
-TUNED_SETTINGS = {"wingspan_model": "state", "size_noise_model": "attitude"}
+# 1e-5 m^2/s^3 is the default already; eleventh pass: the chain's noise x 1.5 for the automatic sources, on
+# their auto_det:sense ANEES). `make track-benchmark` offers them among its candidates.
+TUNED_SETTINGS = {"wingspan_model": "state", "size_noise_model": "attitude", "auto_noise_scale": 1.5}
 
 
 def tuned_options(**overrides) -> EncounterEvalOptions:
@@ -603,10 +612,10 @@ def _decorrelation_factor(t_s, o: EncounterEvalOptions) -> float:
     return max(1.0, o.decorrelation_max_s / float(np.median(np.diff(t_s))))
 
 
-def _chain_noise():
+def _chain_noise(camera):
     from evaluation.detection.chain import calibrated_chain_noise
 
-    return calibrated_chain_noise()
+    return calibrated_chain_noise(camera)   # the committed calibration of this camera
 
 
 def _run_ekf(truth, z, tips, o: EncounterEvalOptions, *, size_model: str, risk: RiskOptions, chain_noise=None):
@@ -702,7 +711,9 @@ def evaluate_run(truth: EncounterTruth, source: str, run: int, o: EncounterEvalO
     size_model = "wing" if source in ("gt_tips_wing", "auto_tips", "auto_det") else o.plain_size_model
     noise = None
     if source.startswith("auto_"):
-        noise = chain_noise if chain_noise is not None else (_chain_noise() if o.auto_noise == "chain" else None)
+        noise = chain_noise if chain_noise is not None else (_chain_noise(truth.camera) if o.auto_noise == "chain" else None)
+        if noise is not None and o.auto_noise_scale != 1.0:
+            noise = noise.scaled(o.auto_noise_scale)
     out, alpha_sig = _run_ekf(truth, z, tips if size_model == "wing" else None, o, size_model=size_model, risk=risk,
                               chain_noise=noise)
     init = out.initialised
