@@ -17,7 +17,7 @@ DATASET     ?=
 ANNOTATOR   ?= $(USER)
 OUT         ?=
 
-.PHONY: help venv assets test test-fast demo dataset fixtures check label label-export label-report bench bench-label notebooks reproduce clean lint chromium track track-study track-benchmark bench-eval direction-study bench-rotation rotation-study reproduce check-sweep-1km bench-render bench-sampling bench-startup bench-scale bench-fg bench-realism bench-detect detect-benchmark detect-terrain detect-background detect-chain detect-mirror detect-benchmark-hd
+.PHONY: help venv assets test test-fast demo dataset fixtures check label label-export label-report bench bench-label notebooks reproduce clean lint chromium track track-study track-benchmark bench-eval direction-study bench-rotation rotation-study reproduce check-sweep-1km bench-render bench-sampling bench-startup bench-scale bench-fg bench-realism bench-detect detect-benchmark detect-terrain detect-background detect-chain detect-mirror detect-benchmark-hd track-benchmark-hd
 
 help: ## Show this help
 	@echo "Visual sense-and-avoid workbench. Targets:"
@@ -101,6 +101,15 @@ reports/tracking-suite/tracking.md: $(STAMP) $(wildcard datasets/suite/*.toml)
 	  $(if $(TRACK_BENCH_DIR),--bench-dir $(TRACK_BENCH_DIR) --auto-noise-scales 1 1.5 2 3) --workers $(TRACK_WORKERS) --out reports/tracking-suite
 
 track-benchmark: reports/tracking-suite/tracking.md ## Encounter-level tracking + alerts on the suite (issue 14) -> reports/tracking-suite
+
+# the 1920x1080 encounters with their automatic measurements (reports/suite-hd, `make detect-benchmark-hd`): the
+# chain-noise inflation of that camera is chosen on its tune crossing
+reports/tracking-suite-hd/tracking.md: $(STAMP) reports/suite-hd/table.md
+	OPENBLAS_NUM_THREADS=1 $(VSAA) track-benchmark datasets/suite --only crossing-above-sinusoid-hd headon-above-straight-hd \
+	  --runs 6 --sources gt_tips gt_tips_wing bauer auto_det --bench-dir reports/suite-hd --auto-noise-scales 1 1.5 2 3 4 \
+	  --workers $(TRACK_WORKERS) --out reports/tracking-suite-hd
+
+track-benchmark-hd: reports/tracking-suite-hd/tracking.md ## Tracking + alerts on the 1920x1080 encounters, automatic ones included (issue 14) -> reports/tracking-suite-hd
 
 track: $(STAMP) ## Track the intruder in DATASET -> reports/tracking/<name>.csv
 	$(VSAA) track $(DATASET) --out reports/tracking/$(notdir $(DATASET)).csv

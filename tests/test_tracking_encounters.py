@@ -324,7 +324,7 @@ def test_the_chain_noise_inflation_is_chosen_on_the_tune_encounters_auto_det_ane
     from dataclasses import replace
 
     from evaluation.detection.chain import ChainNoise, calibrated_chain_noise
-    from evaluation.tracking.benchmark import tune_auto_noise_scale
+    from evaluation.tracking.benchmark import auto_noise_choice, tune_auto_noise_scale
     from evaluation.tracking.encounters import evaluate_run, tips_measurements
 
     n = ChainNoise()
@@ -349,6 +349,16 @@ def test_the_chain_noise_inflation_is_chosen_on_the_tune_encounters_auto_det_ane
                          chain_noise=calibrated_chain_noise(truth.camera).scaled(2.0))
     one = evaluate_run(truth, "auto_det", 0, o, z=z, tips=tips)
     pd.testing.assert_series_equal(two.range_sigma_m, given.range_sigma_m)
+    # per camera: an entry for this dataset's camera overrides the fallback, another camera's does not
+    assert truth.camera.name == "wvga_70"
+    by_cam = evaluate_run(truth, "auto_det", 0, replace(o, auto_noise_scale_by_camera=(("wvga_70", 2.0),)), z=z,
+                          tips=tips)
+    pd.testing.assert_series_equal(by_cam.range_sigma_m, given.range_sigma_m)
+    other_cam = replace(o, auto_noise_scale=2.0, auto_noise_scale_by_camera=(("hd1080_50", 4.0),))
+    assert (other_cam.auto_noise_scale_for("wvga_70"), other_cam.auto_noise_scale_for("hd1080_50")) == (2.0, 4.0)
+    for bad in ((("wvga_70", 0.0),), (("wvga_70", 1.5), ("wvga_70", 2.0)), ("wvga_70", 1.5), ((1, 1.5),)):
+        with pytest.raises(ValueError, match="auto_noise_scale_by_camera"):
+            EncounterEvalOptions(auto_noise_scale_by_camera=bad)
     ok = one.range_sigma_m.notna() & two.range_sigma_m.notna()
     assert ok.sum() > 10 and (two.range_sigma_m[ok] > one.range_sigma_m[ok]).mean() > 0.9
     gt = [evaluate_run(truth, "gt_tips", 0, replace(o, auto_noise_scale=s), z=z, tips=tips).range_m for s in (1, 2)]
@@ -359,10 +369,23 @@ def test_the_chain_noise_inflation_is_chosen_on_the_tune_encounters_auto_det_ane
     o3 = EncounterEvalOptions(runs=1, risk_samples=20, min_measurements=3)
     tab = tune_auto_noise_scale([entry, _entry("headon-above-straight-wvga")], o3, [1, 3], bench)
     assert list(tab.auto_noise_scale) == [1.0, 3.0] and set(tab.encounter) == {entry.name}
+    assert set(tab.camera) == {"wvga_70"}
     assert set(tab.source) == {"auto_det:sense"} and np.isfinite(tab.anees).all()
     assert tab.anees.iloc[1] < tab.anees.iloc[0]
     d = np.abs(np.log(tab.anees / 6.0))
     assert tab.chosen.sum() == 1 and tab.chosen.iloc[int(np.argmin(d))]
+    # the choice goes to this camera's entry; another camera's stays
+    picked = float(tab[tab.chosen].auto_noise_scale.iloc[0])
+    after = auto_noise_choice(replace(o3, auto_noise_scale_by_camera=(("hd1080_50", 4.0),)), tab)
+    assert after.auto_noise_scale_by_camera == (("hd1080_50", 4.0), ("wvga_70", picked))
+    assert after.auto_noise_scale == o3.auto_noise_scale
+    # each camera is chosen on its own tune encounters
+    hd = tab.assign(camera="hd1080_50", anees=tab.anees[::-1].to_numpy())
+    both = pd.concat([tab, hd], ignore_index=True)
+    score = both.assign(d=np.abs(np.log(both.anees / 6.0))).groupby(["camera", "auto_noise_scale"]).d.mean()
+    both["chosen"] = [score[c].idxmin() == k for c, k in zip(both.camera, both.auto_noise_scale)]
+    assert dict(auto_noise_choice(o3, both).auto_noise_scale_by_camera) == {
+        c: float(score[c].idxmin()) for c in ("wvga_70", "hd1080_50")}
     with pytest.raises(ValueError, match="auto_noise_scales: 0"):
         tune_auto_noise_scale([entry], o3, [1, 0], bench)
     with pytest.raises(ValueError, match="need --bench-dir"):

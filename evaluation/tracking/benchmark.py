@@ -286,18 +286,19 @@ def _auto_noise_paragraph(opts, auto_tab) -> str:
     """The report's sentence on the automatic sources' noise inflation (and its tuning table, when chosen)."""
     if opts.auto_noise != "chain":
         return "Automatic sources: the rounded ground-truth tips' noise model (`--auto-noise tips`)."
+    per = ", ".join(f"{c} x {k:g}" for c, k in opts.auto_noise_scale_by_camera)
     head = (f"Automatic sources: the chain's measured noise (per camera, `evaluation/detection/chain_noise*.json`) "
-            f"with every sigma x {opts.auto_noise_scale:g}")
+            f"with every sigma x {opts.auto_noise_scale:g}" + (f" ({per})" if per else ""))
     if auto_tab is None or not len(auto_tab):
         return head + " (fixed; `--auto-noise-scales` chooses it on the tune encounters)."
-    tab = (auto_tab.groupby("auto_noise_scale")
+    tab = (auto_tab.groupby(["camera", "auto_noise_scale"])
            .agg(score_mean_abs_log_anees_over_6=("score_mean_abs_log_anees_over_6", "first"),
                 tracked=("anees", lambda a: int(np.isfinite(a).sum())),
                 median_anees=("anees", "median"), median_abs_range_err_pct=("median_abs_range_err_pct", "median"),
                 chosen=("chosen", "first")).reset_index())
     m = auto_tab["method"].iloc[0]
-    return (head + f", chosen on the tune encounters' `auto_det:{m}` ANEES (closest to 6 in the mean of "
-            "|log(ANEES / 6)|; per encounter in `tuning_auto_noise_scale.csv`):\n\n" + _md_table(tab))
+    return (head + f", chosen per camera on its tune encounters' `auto_det:{m}` ANEES (closest to 6 in the mean "
+            "of |log(ANEES / 6)|; per encounter in `tuning_auto_noise_scale.csv`):\n\n" + _md_table(tab))
 
 
 def write_report(out: Path, enc, bins, conf, goals, wing, tuning, notes, opts, suite_name, cmd,
@@ -488,9 +489,11 @@ def tune_auto_noise_scale(entries, opts: EncounterEvalOptions, scales, bench_dir
     Returns
     -------
     DataFrame
-        One row per (candidate, encounter) with ``auto_noise_scale``, ``anees`` (one run: the images are
-        fixed) and its band, ``score_mean_abs_log_anees_over_6`` (per candidate, over the tune encounters the
-        chain tracks) and ``chosen`` (the lowest score).
+        One row per (candidate, encounter) with ``camera`` (the scenario's preset), ``auto_noise_scale``,
+        ``anees`` (one run: the images are fixed) and its band, ``score_mean_abs_log_anees_over_6`` (per camera
+        and candidate, over that camera's tune encounters the chain tracks) and ``chosen`` (per camera, the
+        lowest score): each camera is chosen on its own, since the window's errors last longer at one
+        resolution than at another.
 
     Raises
     ------
@@ -523,14 +526,16 @@ def tune_auto_noise_scale(entries, opts: EncounterEvalOptions, scales, bench_dir
             inputs.append((e, ds_dir, {method: det[method]}))
     if not inputs:
         raise ValueError(f"auto_noise_scales: no tune encounter has {method} detections in {bench_dir}")
-    tasks = [(e, replace(opts, auto_noise_scale=sc, sources=("auto_det",), runs=1, risk_samples=10), d, det)
+    tasks = [(e, replace(opts, auto_noise_scale=sc, auto_noise_scale_by_camera=(), sources=("auto_det",), runs=1,
+                         risk_samples=10), d, det)
              for sc in vals for e, d, det in inputs]
     results = run_tasks(_evaluate_task, tasks, fanout or FanoutOptions(progress=False), desc="auto noise scales",
                         unit="encounter")
     rows = []
     for (e, o, _, _), (st, ru, _) in zip(tasks, results):
         for r in encounter_table(st, ru, o).itertuples():
-            rows.append({"auto_noise_scale": o.auto_noise_scale, "method": method, "encounter": e.name,
+            rows.append({"camera": e.scenario.camera.preset, "auto_noise_scale": o.auto_noise_scale,
+                         "method": method, "encounter": e.name,
                          "role": e.role, "source": r.source, "anees": r.anees, "anees_lo95": r.anees_lo95,
                          "anees_hi95": r.anees_hi95, "anees_inside95": r.anees_inside95,
                          "median_abs_range_err_pct": r.median_abs_range_err_pct})
@@ -539,10 +544,20 @@ def tune_auto_noise_scale(entries, opts: EncounterEvalOptions, scales, bench_dir
     if not len(ok):
         raise ValueError(f"auto_noise_scales: no tune encounter's {method} chain is tracked (too few measured "
                          "frames); nothing to choose on")
-    score = ok.assign(d=np.abs(np.log(ok.anees / 6.0))).groupby("auto_noise_scale")["d"].mean()
-    df["score_mean_abs_log_anees_over_6"] = df["auto_noise_scale"].map(score)
-    df["chosen"] = df["auto_noise_scale"] == score.idxmin()
+    score = ok.assign(d=np.abs(np.log(ok.anees / 6.0))).groupby(["camera", "auto_noise_scale"])["d"].mean()
+    df["score_mean_abs_log_anees_over_6"] = [score.get((c, k), np.nan)
+                                             for c, k in zip(df["camera"], df["auto_noise_scale"])]
+    best = {c: g.idxmin()[1] for c, g in score.groupby(level="camera")}
+    df["chosen"] = [best.get(c) == k for c, k in zip(df["camera"], df["auto_noise_scale"])]
     return df
+
+
+def auto_noise_choice(opts: EncounterEvalOptions, tab: pd.DataFrame) -> EncounterEvalOptions:
+    """``opts`` with :func:`tune_auto_noise_scale`'s choice per camera in ``auto_noise_scale_by_camera`` (the
+    cameras it did not measure keep their entries; the fallback ``auto_noise_scale`` stays)."""
+    chosen = {str(r.camera): float(r.auto_noise_scale) for r in tab[tab.chosen].itertuples()}
+    pairs = {**dict(opts.auto_noise_scale_by_camera), **chosen}
+    return replace(opts, auto_noise_scale_by_camera=tuple(sorted(pairs.items())))
 
 
 def random_prior_consistency(entries, opts: EncounterEvalOptions, fanout=None, reuse=None) -> pd.DataFrame:
@@ -610,9 +625,10 @@ def run_track_benchmark(suite, out, opts: EncounterEvalOptions | None = None, *,
         (``anees_random_prior`` in ``encounters.csv``), and the filter settings are chosen by it.
     auto_noise_scales : list of float or None
         Candidate ``auto_noise_scale`` values (the automatic chain's noise inflation), chosen after the
-        settings above on the tune encounters' ``auto_det:<auto_noise_method>`` ANEES
-        (:func:`tune_auto_noise_scale`; needs ``bench_dir``; ``tuning_auto_noise_scale.csv``). None keeps
-        ``opts.auto_noise_scale``; one value with no tune encounter selected is that setting.
+        settings above, per camera, on its tune encounters' ``auto_det:<auto_noise_method>`` ANEES
+        (:func:`tune_auto_noise_scale`, :func:`auto_noise_choice`: into ``auto_noise_scale_by_camera``; needs
+        ``bench_dir``; ``tuning_auto_noise_scale.csv``). None keeps ``opts``' values; one value with no tune
+        encounter selected is that setting for every camera.
     auto_noise_method : str
         The detector whose chain chooses the scale (default 'sense').
 
@@ -666,11 +682,12 @@ def run_track_benchmark(suite, out, opts: EncounterEvalOptions | None = None, *,
             if len(set(auto_noise_scales)) > 1:
                 raise ValueError("--auto-noise-scales: several candidates, but no tune encounter to choose on; give "
                                  "one value, or include a tune encounter")
-            opts = replace(opts, auto_noise_scale=float(auto_noise_scales[0]))
+            # a value given by hand is that setting for every camera
+            opts = replace(opts, auto_noise_scale=float(auto_noise_scales[0]), auto_noise_scale_by_camera=())
         else:
             auto_tab = tune_auto_noise_scale(entries, opts, auto_noise_scales, bench_dir, fanout,
                                              method=auto_noise_method)
-            opts = replace(opts, auto_noise_scale=float(auto_tab[auto_tab.chosen].iloc[0].auto_noise_scale))
+            opts = auto_noise_choice(opts, auto_tab)
             atomic_write_text(out / "tuning_auto_noise_scale.csv", auto_tab.to_csv(index=False))
             auto_tuned = True
     from vsaa.fanout import FanoutOptions, run_tasks

@@ -272,7 +272,8 @@ def run(args) -> int:
 
         from .encounters import tuned_options
         # inflated as the tracking benchmark chose on its tune encounters (TUNED_SETTINGS' auto_noise_scale)
-        noise = calibrated_chain_noise(ds.camera).scaled(tuned_options().auto_noise_scale)
+        k = tuned_options().auto_noise_scale_for(ds.camera.name)
+        noise = calibrated_chain_noise(ds.camera).scaled(k)
         z_track = noise.corrected_z(meas.z)   # the window's span bias taken off (the file keeps what was measured)
         kw = noise.tracker_kwargs(z_track[:, 2], topt)
         topt, sigma_size = kw["options"], kw["sigma_size_px"]
@@ -280,7 +281,7 @@ def run(args) -> int:
             alpha_sigma = (kw["alpha_sigma_rad"] if alpha_sigma is None
                            else np.maximum(alpha_sigma, kw["alpha_sigma_rad"]))
         measurement_noise = ("evaluation.detection.chain.ChainNoise (measured on the suite's tune encounters of "
-                             f"this camera, sigmas x {tuned_options().auto_noise_scale:g})")
+                             f"this camera, sigmas x {k:g})")
     res = run_tracker(meas.t_s, z_track, inp.R_cam_from_world[idx], ds.camera,
                       own_vel_ned_mps=inp.cam_vel_ned_mps[idx], alpha_rad=alpha if need_alpha else None,
                       alpha_sigma_rad=alpha_sigma if need_alpha else None, sigma_size_px=sigma_size,

@@ -228,7 +228,11 @@ class EncounterEvalOptions:
         window's per-frame scatter; its errors are correlated from frame to frame (a fragment or a long wing
         lasts several frames), which a white-noise filter counts as independent, so it is overconfident
         (auto_det ANEES 8-61 on the suite at 1). `vsaa track-benchmark --auto-noise-scales` chooses it on the
-        tune encounters' auto_det ANEES (:data:`TUNED_SETTINGS`).
+        tune encounters' auto_det ANEES (:data:`TUNED_SETTINGS`), per camera.
+    auto_noise_scale_by_camera : tuple of (str, float)
+        ``(camera preset name, scale)`` pairs that override ``auto_noise_scale`` for that camera's datasets
+        (:meth:`auto_noise_scale_for`; default none). The window's errors last longer at one resolution than at
+        another (tracking README, eleventh pass: 1.5 at 752x480 / 70 deg, 4 at 1920x1080 / 50 deg).
     seed : int
         Seed of the risk Monte Carlo.
     """
@@ -271,11 +275,19 @@ class EncounterEvalOptions:
     sources: tuple = SOURCES
     auto_noise: str = "chain"
     auto_noise_scale: float = 1.0
+    auto_noise_scale_by_camera: tuple = ()
     seed: int = 0
 
     def __post_init__(self):
         if self.auto_noise not in ("chain", "tips"):
             raise ValueError(f"auto_noise: {self.auto_noise!r} is not allowed; expected 'chain' or 'tips'")
+        pairs = self.auto_noise_scale_by_camera
+        ok_pairs = isinstance(pairs, tuple) and all(
+            isinstance(p, tuple) and len(p) == 2 and isinstance(p[0], str) and isinstance(p[1], (int, float))
+            and not isinstance(p[1], bool) and np.isfinite(p[1]) and p[1] > 0 for p in pairs)
+        if not ok_pairs or len({p[0] for p in pairs}) != len(pairs):
+            raise ValueError(f"auto_noise_scale_by_camera: {pairs!r} is not allowed; expected a tuple of (camera "
+                             "preset name, finite scale > 0) pairs, one per camera")
         if not (isinstance(self.runs, int) and 1 <= self.runs <= 1000):
             raise ValueError(f"runs: {self.runs!r} is not allowed; expected an integer in [1, 1000]")
         bad = [s for s in self.sources if s not in SOURCES]
@@ -318,12 +330,19 @@ class EncounterEvalOptions:
     def to_dict(self) -> dict:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
 
+    def auto_noise_scale_for(self, camera_name: str) -> float:
+        """The chain-noise inflation for a camera: its entry of ``auto_noise_scale_by_camera``, else
+        ``auto_noise_scale``."""
+        return float(dict(self.auto_noise_scale_by_camera).get(camera_name, self.auto_noise_scale))
+
 
 # The filter settings `vsaa track-benchmark` chose on the tune encounters where the code's defaults differ
 # (tracking README, fourth pass: the wingspan as a state, the size's attitude noise; the ninth pass's floor
-# 1e-5 m^2/s^3 is the default already; eleventh pass: the chain's noise x 1.5 for the automatic sources, on
-# their auto_det:sense ANEES). `make track-benchmark` offers them among its candidates.
-TUNED_SETTINGS = {"wingspan_model": "state", "size_noise_model": "attitude", "auto_noise_scale": 1.5}
+# 1e-5 m^2/s^3 is the default already; eleventh pass: the chain's noise x 1.5 for the automatic sources on
+# their 752x480 tune encounters' auto_det:sense ANEES, x 4 on the 1920x1080 tune crossing's, `make
+# track-benchmark` and `make track-benchmark-hd`). `make track-benchmark` offers them among its candidates.
+TUNED_SETTINGS = {"wingspan_model": "state", "size_noise_model": "attitude", "auto_noise_scale": 1.5,
+                  "auto_noise_scale_by_camera": (("hd1080_50", 4.0),)}
 
 
 def tuned_options(**overrides) -> EncounterEvalOptions:
@@ -712,8 +731,9 @@ def evaluate_run(truth: EncounterTruth, source: str, run: int, o: EncounterEvalO
     noise = None
     if source.startswith("auto_"):
         noise = chain_noise if chain_noise is not None else (_chain_noise(truth.camera) if o.auto_noise == "chain" else None)
-        if noise is not None and o.auto_noise_scale != 1.0:
-            noise = noise.scaled(o.auto_noise_scale)
+        k = o.auto_noise_scale_for(truth.camera.name)
+        if noise is not None and k != 1.0:
+            noise = noise.scaled(k)
     out, alpha_sig = _run_ekf(truth, z, tips if size_model == "wing" else None, o, size_model=size_model, risk=risk,
                               chain_noise=noise)
     init = out.initialised
