@@ -235,8 +235,8 @@ def test_a_dataset_the_suite_no_longer_describes_is_refused(bench, tmp_path):
 
 
 def test_a_suite_without_tune_scenarios_has_no_tuned_point(bench, tmp_path):
-    """A judge-only suite (as suite-hd.toml): no threshold is chosen on nothing; every figure, the chain
-    included, is at each detector's declared operating point, and table.md says so."""
+    """A judge-only suite (as suite-hd.toml was before its tune crossing): no threshold is chosen on nothing;
+    every figure, the chain included, is at each detector's declared operating point, and table.md says so."""
     from evaluation.detection.benchmark import BenchmarkOptions, run_benchmark
     suite, out = _suite_on_rendered(bench, tmp_path, "judge-only", ("tiny-converging-judge", "tiny-flyover-fa"),
                                     (("tiny-encounter-judge.toml", "judge", "true"), ("tiny-flyover.toml", "judge", "true")))

@@ -591,8 +591,9 @@ def test_chain_commands_refuse_bad_input_in_one_line(tmp_path, monkeypatch, caps
 
 
 def test_calibrate_without_a_tune_encounter_says_so(tmp_path, monkeypatch, capsys):
-    """A judge-only benchmark folder (as reports/suite-hd): the per-frame errors are written for the record, the
-    noise is not measured (it comes from tune encounters only), one line says why, exit 2."""
+    """A judge-only benchmark folder (as reports/suite-hd was before its tune crossing): the per-frame errors are
+    written for the record, the noise is not measured (it comes from tune encounters only), one line says why,
+    exit 2."""
     from evaluation.detection import chain, suite
 
     det = pd.DataFrame({"detected": [True]})
