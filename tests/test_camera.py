@@ -68,3 +68,21 @@ def test_bad_camera_arguments():
         Camera(width_px=1, height_px=10, hfov_deg=50)
     with pytest.raises(ValueError, match="preset"):
         preset("gopro")
+
+
+def test_preset_of_names_only_the_preset_a_camera_is():
+    """What is calibrated per camera is looked up by the preset a camera is: a scaled preset, or one with its size
+    or field of view overridden, keeps the preset's name but is not that preset."""
+    from vsaa.camera import PRESETS, Camera, preset, preset_of
+    from vsaa.scenario import CameraSpec
+
+    for name in PRESETS:
+        assert preset_of(preset(name)) == name
+        assert preset_of(preset(name, 0.5)) is None
+    assert preset_of(CameraSpec(preset="hd1080_50").build()) == "hd1080_50"
+    assert preset_of(CameraSpec(preset="hd1080_50", hfov_deg=60.0).build()) is None
+    assert preset_of(CameraSpec(preset="wvga_70", width_px=640).build()) is None
+    assert preset_of(CameraSpec(preset="wvga_70", cx_px=380.0).build()) == "wvga_70"   # same size and lens
+    assert preset_of(Camera(width_px=752, height_px=480, hfov_deg=70.0)) is None   # named 'custom'
+    with pytest.raises(TypeError, match="camera"):
+        preset_of("wvga_70")

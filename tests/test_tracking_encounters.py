@@ -355,7 +355,10 @@ def test_the_chain_noise_inflation_is_chosen_on_the_tune_encounters_auto_det_ane
                           tips=tips)
     pd.testing.assert_series_equal(by_cam.range_sigma_m, given.range_sigma_m)
     other_cam = replace(o, auto_noise_scale=2.0, auto_noise_scale_by_camera=(("hd1080_50", 4.0),))
-    assert (other_cam.auto_noise_scale_for("wvga_70"), other_cam.auto_noise_scale_for("hd1080_50")) == (2.0, 4.0)
+    from vsaa.camera import preset
+
+    assert (other_cam.auto_noise_scale_for(preset("wvga_70")), other_cam.auto_noise_scale_for(preset("hd1080_50")),
+            other_cam.auto_noise_scale_for(preset("hd1080_50", 0.5))) == (2.0, 4.0, 2.0)   # scaled: not the preset
     for bad in ((("wvga_70", 0.0),), (("wvga_70", 1.5), ("wvga_70", 2.0)), ("wvga_70", 1.5), ((1, 1.5),)):
         with pytest.raises(ValueError, match="auto_noise_scale_by_camera"):
             EncounterEvalOptions(auto_noise_scale_by_camera=bad)

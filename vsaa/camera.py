@@ -14,7 +14,7 @@ import numpy as np
 
 from .conventions import RigidTransform, uv_inside_image
 
-__all__ = ["MEASUREMENT_CONDITIONS", "PRESETS", "Camera", "Projection", "measure", "preset"]
+__all__ = ["MEASUREMENT_CONDITIONS", "PRESETS", "Camera", "Projection", "measure", "preset", "preset_of"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -187,6 +187,19 @@ PRESETS = {
     # The thesis' micro camera: assumed WVGA with a ~70 deg lens (its K was never published).
     "wvga_70": Camera(width_px=752, height_px=480, hfov_deg=70.0, name="wvga_70"),
 }
+
+
+def preset_of(camera: Camera) -> str | None:
+    """The preset a camera *is*: its ``name`` when that is a preset with the same image size and field of view,
+    else None (a custom camera, or a preset scaled or with its size or field of view overridden, which keeps the
+    preset's name). What is calibrated per camera (the detection chain's noise, the tracker's inflation of it)
+    is looked up by this."""
+    if not isinstance(camera, Camera):
+        raise TypeError(f"camera: expected vsaa.camera.Camera, got {type(camera).__name__}")
+    base = PRESETS.get(camera.name)
+    if base is None or (camera.width_px, camera.height_px) != (base.width_px, base.height_px):
+        return None
+    return camera.name if abs(float(camera.hfov_deg) - float(base.hfov_deg)) <= 1e-9 else None
 
 
 def preset(name: str, scale: float = 1.0) -> Camera:

@@ -339,16 +339,10 @@ def chain_noise_file_for_camera(camera) -> Path:
     -------
     Path
     """
-    from vsaa.camera import PRESETS, Camera
+    from vsaa.camera import preset_of
 
-    if not isinstance(camera, Camera):
-        raise TypeError(f"camera: expected vsaa.camera.Camera, got {type(camera).__name__}")
-    base = PRESETS.get(camera.name)
-    p = CHAIN_NOISE_FILES.get(camera.name)
-    if (base is None or p is None or not p.is_file() or (camera.width_px, camera.height_px) != (base.width_px, base.height_px)
-            or not np.isclose(camera.hfov_deg, base.hfov_deg, rtol=0, atol=1e-9)):
-        return CHAIN_NOISE_FILE
-    return p
+    p = CHAIN_NOISE_FILES.get(preset_of(camera))
+    return p if p is not None and p.is_file() else CHAIN_NOISE_FILE
 
 
 def _noise_for(noise, camera):

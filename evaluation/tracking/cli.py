@@ -272,7 +272,7 @@ def run(args) -> int:
 
         from .encounters import tuned_options
         # inflated as the tracking benchmark chose on its tune encounters (TUNED_SETTINGS' auto_noise_scale)
-        k = tuned_options().auto_noise_scale_for(ds.camera.name)
+        k = tuned_options().auto_noise_scale_for(ds.camera)
         noise = calibrated_chain_noise(ds.camera).scaled(k)
         z_track = noise.corrected_z(meas.z)   # the window's span bias taken off (the file keeps what was measured)
         kw = noise.tracker_kwargs(z_track[:, 2], topt)

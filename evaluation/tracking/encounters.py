@@ -330,10 +330,13 @@ class EncounterEvalOptions:
     def to_dict(self) -> dict:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
 
-    def auto_noise_scale_for(self, camera_name: str) -> float:
-        """The chain-noise inflation for a camera: its entry of ``auto_noise_scale_by_camera``, else
-        ``auto_noise_scale``."""
-        return float(dict(self.auto_noise_scale_by_camera).get(camera_name, self.auto_noise_scale))
+    def auto_noise_scale_for(self, camera) -> float:
+        """The chain-noise inflation for a camera (a ``vsaa.camera.Camera``): the entry of
+        ``auto_noise_scale_by_camera`` for the preset it is (``vsaa.camera.preset_of``: a preset scaled or with
+        its size or field of view overridden is none, as for its chain noise), else ``auto_noise_scale``."""
+        from vsaa.camera import preset_of
+
+        return float(dict(self.auto_noise_scale_by_camera).get(preset_of(camera), self.auto_noise_scale))
 
 
 # The filter settings `vsaa track-benchmark` chose on the tune encounters where the code's defaults differ
@@ -731,7 +734,7 @@ def evaluate_run(truth: EncounterTruth, source: str, run: int, o: EncounterEvalO
     noise = None
     if source.startswith("auto_"):
         noise = chain_noise if chain_noise is not None else (_chain_noise(truth.camera) if o.auto_noise == "chain" else None)
-        k = o.auto_noise_scale_for(truth.camera.name)
+        k = o.auto_noise_scale_for(truth.camera)
         if noise is not None and k != 1.0:
             noise = noise.scaled(k)
     out, alpha_sig = _run_ekf(truth, z, tips if size_model == "wing" else None, o, size_model=size_model, risk=risk,
