@@ -17,7 +17,7 @@ DATASET     ?=
 ANNOTATOR   ?= $(USER)
 OUT         ?=
 
-.PHONY: help venv assets test test-fast demo dataset fixtures check label label-export label-report bench bench-label notebooks reproduce clean lint chromium track track-study track-benchmark bench-eval direction-study bench-rotation rotation-study reproduce check-sweep-1km bench-render bench-sampling bench-startup bench-scale bench-fg bench-realism bench-detect detect-benchmark detect-terrain detect-background detect-chain detect-mirror detect-benchmark-hd track-benchmark-hd
+.PHONY: help venv assets test test-fast demo dataset fixtures check label label-export label-report bench bench-label notebooks reproduce clean lint chromium track track-study track-benchmark bench-eval direction-study bench-rotation rotation-study reproduce check-sweep-1km bench-render bench-sampling bench-startup bench-scale bench-fg bench-realism bench-detect detect-benchmark detect-terrain detect-background detect-chain detect-mirror detect-benchmark-hd track-benchmark-hd detect-calibrate
 
 help: ## Show this help
 	@echo "Visual sense-and-avoid workbench. Targets:"
@@ -201,6 +201,10 @@ detect-chain: $(STAMP) ## The automatic chain (issue 13 item 5): sztaki_confirme
 	mkdir -p reports/suite-chain && ln -sfn ../suite-fg/datasets reports/suite-chain/datasets
 	$(VSAA) benchmark datasets/suite --out reports/suite-chain --no-render --skip-missing --methods sztaki_confirmed --workers 1
 	$(PY) -m evaluation.detection.chain calibrate reports/suite-chain --method sztaki_confirmed
+
+detect-calibrate: $(STAMP) ## Recalibrate the chain's noise per camera on the tune encounters' sense detections (rewrites evaluation/detection/chain_noise*.json; needs reports/suite-fg and reports/suite-hd)
+	$(PY) -m evaluation.detection.chain calibrate reports/suite-fg --method sense --camera wvga_70 --write
+	$(PY) -m evaluation.detection.chain calibrate reports/suite-hd --suite datasets/suite/suite-hd.toml --method sense --camera hd1080_50 --write
 
 detect-mirror: $(STAMP) ## The window's mirror choice vs the last spans' ('history'), per frame and through the chain, on the rendered suite's sense detections, never renders -> reports/suite-fg/mirror.md
 	$(PY) -m evaluation.detection.chain mirror reports/suite-fg --method sense
