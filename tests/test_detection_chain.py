@@ -368,6 +368,19 @@ def test_calibrate_measures_one_camera_at_a_time(tmp_path, monkeypatch, capsys):
     assert sorted(errs["camera"].unique()) == ["hd1080_50", "wvga_70"]
     assert chain.main(["calibrate", str(out), "--camera", "nope"]) == 2
     assert "'nope' has no tune encounter" in capsys.readouterr().err
+    # a scaled preset is not the preset: a bare --write refuses to file its calibration there
+    from types import SimpleNamespace
+
+    from vsaa.camera import preset
+
+    half = SimpleNamespace(camera=preset("hd1080_50", 0.5))
+    monkeypatch.setattr(chain, "_tuned_declarations", lambda out, s, method: {"h-tune": ("tune", half, det)})
+    assert chain.main(["calibrate", str(out), "--write"]) == 2
+    err = capsys.readouterr().err
+    assert "'hd1080_50@x0.5 960x540 50 deg' has no committed calibration file" in err, err
+    monkeypatch.setattr(chain, "_tuned_declarations", lambda out, s, method: {
+        "a-tune": ("tune", _WVGA, det), "b-tune": ("tune", _stub_dataset("hd1080_50"), det),
+        "c-judge": ("judge", _WVGA, det)})
     written = []
     monkeypatch.setattr(chain, "write_chain_noise", lambda n, path, **kw: written.append((path, kw, n)))
     assert chain.main(["calibrate", str(out), "--camera", "hd1080_50", "--write"]) == 0

@@ -191,9 +191,9 @@ PRESETS = {
 
 def preset_of(camera: Camera) -> str | None:
     """The preset a camera *is*: its ``name`` when that is a preset with the same image size and field of view,
-    else None (a custom camera, or a preset scaled or with its size or field of view overridden, which keeps the
-    preset's name). What is calibrated per camera (the detection chain's noise, the tracker's inflation of it)
-    is looked up by this."""
+    else None: a custom camera, a scaled preset (named ``<preset>@x<factor>``), or a preset with its size or field
+    of view overridden (which keeps the preset's name). What is calibrated per camera (the detection chain's
+    noise, the tracker's inflation of it) is looked up by this."""
     if not isinstance(camera, Camera):
         raise TypeError(f"camera: expected vsaa.camera.Camera, got {type(camera).__name__}")
     base = PRESETS.get(camera.name)

@@ -955,6 +955,14 @@ def mirror_summary(frames: pd.DataFrame, chain: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _camera_label(camera) -> str:
+    """The preset a camera is (``vsaa.camera.preset_of``), else a label of its own that no committed file has
+    (a scaled or overridden preset is not the preset: its calibration must not overwrite the preset's)."""
+    from vsaa.camera import preset_of
+
+    return preset_of(camera) or f"{camera.name} {camera.width_px}x{camera.height_px} {camera.hfov_deg:g} deg"
+
+
 #: ``calibrate --write`` without a PATH: the camera's committed file (:data:`CHAIN_NOISE_FILES`).
 _COMMITTED = Path("<the camera's committed file>")
 
@@ -1017,7 +1025,7 @@ def _main(a, argv, load_suite) -> int:
     errs = []
     for name, (role, ds, d) in decl.items():
         if d["detected"].any():
-            errs.append(measurement_errors(ds, d).assign(scenario=name, role=role, camera=ds.camera.name))
+            errs.append(measurement_errors(ds, d).assign(scenario=name, role=role, camera=_camera_label(ds.camera)))
     if not errs:
         raise ValueError(f"out: no encounter in {a.out} has a declared {a.method} detection")
     e = pd.concat(errs, ignore_index=True)
