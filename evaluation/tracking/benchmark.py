@@ -383,24 +383,35 @@ def _consistency_rows(tasks, results) -> list[dict]:
     return rows
 
 
+def _positive_candidates(values, name: str, what: str) -> list[float]:
+    """Candidate values as floats; ``ValueError`` naming ``name`` unless there is one or more and every one is a
+    finite number > 0 (``what`` says what they are in the message)."""
+    vals = list(values)
+    if not vals:
+        raise ValueError(f"{name}: no candidate given; expected one or more finite numbers > 0 ({what})")
+    out = []
+    for v in vals:
+        try:
+            f = float(v) if not isinstance(v, bool) else float("nan")
+        except (TypeError, ValueError):
+            f = float("nan")
+        if not (np.isfinite(f) and f > 0):
+            raise ValueError(f"{name}: {v!r} is not allowed; expected finite numbers > 0 ({what})")
+        out.append(f)
+    return out
+
+
 def check_accel_psd_floors(floors, name: str = "accel_psd_floors") -> list[float]:
     """Candidate process-noise floors (m^2/s^3) as floats; ``ValueError`` naming ``name`` unless every one is a
     finite number > 0 (a zero floor leaves a noise-free intruder without process noise, which the filter
     rejects)."""
-    vals = list(floors)
-    if not vals:
-        raise ValueError(f"{name}: no candidate given; expected one or more finite numbers > 0 (m^2/s^3)")
-    out = []
-    for v in vals:
-        try:
-            f = float(v)
-        except (TypeError, ValueError):
-            f = float("nan")
-        if not (np.isfinite(f) and f > 0):
-            raise ValueError(f"{name}: {v!r} is not allowed; expected finite numbers > 0 (m^2/s^3, the filter's "
-                             "white-acceleration PSD floor)")
-        out.append(f)
-    return out
+    return _positive_candidates(floors, name, "m^2/s^3, the filter's white-acceleration PSD floor")
+
+
+def _anees_score(anees) -> np.ndarray:
+    """Per value, how far an ANEES is from the 6 of a consistent 6-state filter: ``|log(ANEES / 6)|`` (the
+    candidates' score, averaged over encounters)."""
+    return np.abs(np.log(np.asarray(anees, dtype=np.float64) / 6.0))
 
 
 def tune_noise_scale(entries, opts: EncounterEvalOptions, scales, fanout=None, *, wingspan_models=None,
@@ -451,7 +462,7 @@ def tune_noise_scale(entries, opts: EncounterEvalOptions, scales, fanout=None, *
     df = pd.DataFrame(_consistency_rows(tasks, results))
     if len(df):
         key = ["noise_scale", "wingspan_model", "size_noise_model", "accel_psd_floor"]
-        score = df.assign(d=np.abs(np.log(df.anees / 6.0))).groupby(key)["d"].mean()
+        score = df.assign(d=_anees_score(df.anees)).groupby(key)["d"].mean()
         df["score_mean_abs_log_anees_over_6"] = [score[k] for k in zip(*(df[c] for c in key))]
         best = score.idxmin()
         df["chosen"] = np.all([df[c] == b for c, b in zip(key, best)], axis=0)
@@ -503,14 +514,7 @@ def tune_auto_noise_scale(entries, opts: EncounterEvalOptions, scales, bench_dir
     """
     from vsaa.fanout import FanoutOptions, run_tasks
 
-    vals = []
-    for v in scales:
-        f = float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else float("nan")
-        if not (np.isfinite(f) and f > 0):
-            raise ValueError(f"auto_noise_scales: {v!r} is not allowed; expected finite numbers > 0")
-        vals.append(f)
-    if not vals:
-        raise ValueError("auto_noise_scales: no candidate given; expected one or more finite numbers > 0")
+    vals = _positive_candidates(scales, "auto_noise_scales", "factors on the chain noise's sigmas")
     if opts.auto_noise != "chain":
         raise ValueError(f"auto_noise_scales: they scale the chain's measured noise; auto_noise is "
                          f"{opts.auto_noise!r}, expected 'chain'")
@@ -544,7 +548,7 @@ def tune_auto_noise_scale(entries, opts: EncounterEvalOptions, scales, bench_dir
     if not len(ok):
         raise ValueError(f"auto_noise_scales: no tune encounter's {method} chain is tracked (too few measured "
                          "frames); nothing to choose on")
-    score = ok.assign(d=np.abs(np.log(ok.anees / 6.0))).groupby(["camera", "auto_noise_scale"])["d"].mean()
+    score = ok.assign(d=_anees_score(ok.anees)).groupby(["camera", "auto_noise_scale"])["d"].mean()
     df["score_mean_abs_log_anees_over_6"] = [score.get((c, k), np.nan)
                                              for c, k in zip(df["camera"], df["auto_noise_scale"])]
     best = {c: g.idxmin()[1] for c, g in score.groupby(level="camera")}

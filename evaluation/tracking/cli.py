@@ -268,12 +268,11 @@ def run(args) -> int:
         # automatic tips are far noisier than ground-truth ones: the tune-measured noise of the chain
         # (evaluation/detection/README.md) keeps the filter from gating out every later, correct frame;
         # the committed calibration of the dataset's camera (evaluation/detection/chain_noise*.json)
-        from evaluation.detection.chain import calibrated_chain_noise
-
-        from .encounters import tuned_options
+        from .encounters import auto_chain_noise, tuned_options
         # inflated as the tracking benchmark chose on its tune encounters (TUNED_SETTINGS' auto_noise_scale)
-        k = tuned_options().auto_noise_scale_for(ds.camera)
-        noise = calibrated_chain_noise(ds.camera).scaled(k)
+        tuned = tuned_options()
+        k = tuned.auto_noise_scale_for(ds.camera)
+        noise = auto_chain_noise(ds.camera, tuned)
         z_track = noise.corrected_z(meas.z)   # the window's span bias taken off (the file keeps what was measured)
         kw = noise.tracker_kwargs(z_track[:, 2], topt)
         topt, sigma_size = kw["options"], kw["sigma_size_px"]

@@ -65,6 +65,7 @@ __all__ = [
     "EncounterTruth",
     "SuiteEntry",
     "alerts_from_p",
+    "auto_chain_noise",
     "broadside_span_ratio",
     "dataset_truth",
     "encounter_truth",
@@ -634,10 +635,19 @@ def _decorrelation_factor(t_s, o: EncounterEvalOptions) -> float:
     return max(1.0, o.decorrelation_max_s / float(np.median(np.diff(t_s))))
 
 
-def _chain_noise(camera):
-    from evaluation.detection.chain import calibrated_chain_noise
+def auto_chain_noise(camera, o: EncounterEvalOptions, chain_noise=None):
+    """The noise the automatic sources' tracker is told for a camera: ``chain_noise`` (a
+    ``evaluation.detection.chain.ChainNoise``) or, with ``o.auto_noise = 'chain'``, the committed calibration of
+    the camera; inflated by ``o.auto_noise_scale_for(camera)``. None with ``auto_noise = 'tips'`` and no
+    ``chain_noise`` (the rounded tips' model). `vsaa track-benchmark`'s ``auto_*`` sources, the detection
+    chain and `vsaa track --detections` all take it from here."""
+    noise = chain_noise
+    if noise is None and o.auto_noise == "chain":
+        from evaluation.detection.chain import calibrated_chain_noise
 
-    return calibrated_chain_noise(camera)   # the committed calibration of this camera
+        noise = calibrated_chain_noise(camera)
+    k = o.auto_noise_scale_for(camera)
+    return noise if noise is None or k == 1.0 else noise.scaled(k)
 
 
 def _run_ekf(truth, z, tips, o: EncounterEvalOptions, *, size_model: str, risk: RiskOptions, chain_noise=None):
@@ -733,10 +743,7 @@ def evaluate_run(truth: EncounterTruth, source: str, run: int, o: EncounterEvalO
     size_model = "wing" if source in ("gt_tips_wing", "auto_tips", "auto_det") else o.plain_size_model
     noise = None
     if source.startswith("auto_"):
-        noise = chain_noise if chain_noise is not None else (_chain_noise(truth.camera) if o.auto_noise == "chain" else None)
-        k = o.auto_noise_scale_for(truth.camera)
-        if noise is not None and k != 1.0:
-            noise = noise.scaled(k)
+        noise = auto_chain_noise(truth.camera, o, chain_noise)
     out, alpha_sig = _run_ekf(truth, z, tips if size_model == "wing" else None, o, size_model=size_model, risk=risk,
                               chain_noise=noise)
     init = out.initialised
