@@ -97,7 +97,7 @@ TRACK_WORKERS ?= 4
 reports/tracking-suite/tracking.md: $(STAMP) $(wildcard datasets/suite/*.toml)
 	OPENBLAS_NUM_THREADS=1 $(VSAA) track-benchmark datasets/suite --runs 6 --noise-scales 1 \
 	  --wingspan-models consider state --size-noise-models attitude \
-	  --accel-psd-floor 0.00001 0.00003 0.0001 0.0004 0.001 0.0025 \
+	  --accel-psd-floor 0.00001 0.0001 0.0004 0.001 0.0025 0.01 \
 	  $(if $(TRACK_BENCH_DIR),--bench-dir $(TRACK_BENCH_DIR) --auto-noise-scales 1 1.5 2 3) --workers $(TRACK_WORKERS) --out reports/tracking-suite
 
 track-benchmark: reports/tracking-suite/tracking.md ## Encounter-level tracking + alerts on the suite (issue 14) -> reports/tracking-suite
@@ -105,7 +105,7 @@ track-benchmark: reports/tracking-suite/tracking.md ## Encounter-level tracking 
 # the 1920x1080 encounters with their automatic measurements (reports/suite-hd, `make detect-benchmark-hd`): the
 # chain-noise inflation of that camera is chosen on its tune crossing
 reports/tracking-suite-hd/tracking.md: $(STAMP) reports/suite-hd/table.md
-	OPENBLAS_NUM_THREADS=1 $(VSAA) track-benchmark datasets/suite --only crossing-above-sinusoid-hd headon-above-straight-hd \
+	OPENBLAS_NUM_THREADS=1 $(VSAA) track-benchmark datasets/suite --only crossing-above-sinusoid-hd headon-above-straight-hd crossing-below-zigzag-hd \
 	  --runs 6 --sources gt_tips gt_tips_wing bauer auto_det --bench-dir reports/suite-hd --auto-noise-scales 1 1.5 2 3 4 \
 	  --workers $(TRACK_WORKERS) --out reports/tracking-suite-hd
 
@@ -212,7 +212,7 @@ detect-mirror: $(STAMP) ## The window's mirror choice vs the last spans' ('histo
 detect-benchmark: reports/suite-fg/table.md ## Alias: the encounter-suite detection benchmark -> reports/suite-fg (table in evaluation/detection/README.md)
 
 # the suite's 1920x1080 / 50 deg part, rendered on its own (suite.toml keeps it out of its render budget)
-reports/suite-hd/table.md: $(STAMP) datasets/suite/suite-hd.toml datasets/suite/crossing-above-sinusoid-hd.toml datasets/suite/headon-above-straight-hd.toml datasets/suite/flyover-straight-hd.toml ## Detection benchmark at 1920x1080 / 50 deg (renders what is missing, ~50 min)
+reports/suite-hd/table.md: $(STAMP) datasets/suite/suite-hd.toml datasets/suite/crossing-above-sinusoid-hd.toml datasets/suite/headon-above-straight-hd.toml datasets/suite/crossing-below-zigzag-hd.toml datasets/suite/flyover-straight-hd.toml ## Detection benchmark at 1920x1080 / 50 deg (renders what is missing, ~85 min)
 	$(VSAA) benchmark datasets/suite/suite-hd.toml --out reports/suite-hd --methods baseline,sztaki_confirmed,terrain_change,sense --workers 1
 
 detect-benchmark-hd: reports/suite-hd/table.md ## Alias: the suite's 1920x1080 part -> reports/suite-hd (evaluation/detection/README.md)

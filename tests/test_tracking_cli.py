@@ -46,7 +46,7 @@ def test_track_with_measurement_file(dataset, tmp_path):
     mfile = tmp_path / "m.csv"
     _measurement_csv(mfile, plan, drop=range(50, 60))
     out = tmp_path / "track.csv"
-    assert main(["track", str(root), "--measurements", str(mfile), "--out", str(out), "-q",
+    assert main(["track", str(root), "--measurements", str(mfile), "--out", str(out), "-q", "--filter", "manual",
                  "--sigma-uv-px", "0.3", "--sigma-size-px", "0.3"]) == 0
     df = pd.read_csv(out)
     for c in ["frame", "t_s", "n_m", "e_m", "d_m", "vn_mps", "ve_mps", "vd_mps", "range_m", "range_sigma_m",
@@ -173,7 +173,7 @@ def test_track_on_frames_uses_the_automatic_extraction(tmp_path):
         cv2.imwrite(str(root / "frames" / frame_name(int(row.frame))),
                     _draw_frame(row, plan.camera.width_px, plan.camera.height_px))
     out = tmp_path / "t.csv"
-    assert main(["track", str(root), "--out", str(out), "-q", "--sigma-size-px", "0.7"]) == 0
+    assert main(["track", str(root), "--out", str(out), "-q", "--filter", "manual", "--sigma-size-px", "0.7"]) == 0
     meta = json.loads(out.with_suffix(".json").read_text())
     assert meta["measurement_source"].startswith("automatic:")
     df = pd.read_csv(out)
@@ -184,8 +184,8 @@ def test_track_on_frames_uses_the_automatic_extraction(tmp_path):
 def test_track_with_alpha_from_the_tips_and_the_wing_size_model(dataset, tmp_path):
     root, _ = dataset
     out = tmp_path / "t.csv"
-    assert main(["track", str(root), "--out", str(out), "-q", "--source", "groundtruth", "--use-alpha",
-                 "--size-model", "wing"]) == 0
+    assert main(["track", str(root), "--out", str(out), "-q", "--source", "groundtruth", "--filter", "manual",
+                 "--use-alpha", "--size-model", "wing"]) == 0
     meta = json.loads(out.with_suffix(".json").read_text())
     assert meta["size_model"] == "wing" and "estimate_alpha" in meta["alpha_source"]
     df = pd.read_csv(out)
@@ -198,10 +198,12 @@ def test_track_with_an_alpha_column(dataset, tmp_path, capsys):
     df = _measurement_csv(mfile, plan)
     out = tmp_path / "t.csv"
     # --use-alpha without an alpha_deg column in a file: clear error
-    assert main(["track", str(root), "--measurements", str(mfile), "--out", str(out), "--use-alpha"]) == 2
+    assert main(["track", str(root), "--measurements", str(mfile), "--out", str(out), "--filter", "manual",
+                 "--use-alpha"]) == 2
     assert "alpha_deg" in capsys.readouterr().err
     df.assign(alpha_deg=plan.groundtruth.alpha_true_deg + 1.0).to_csv(mfile, index=False)
-    assert main(["track", str(root), "--measurements", str(mfile), "--out", str(out), "-q", "--use-alpha"]) == 0
+    assert main(["track", str(root), "--measurements", str(mfile), "--out", str(out), "-q", "--filter", "manual",
+                 "--use-alpha"]) == 0
     meta = json.loads(out.with_suffix(".json").read_text())
     assert meta["alpha_source"] == "file:alpha_deg"
     res = pd.read_csv(out)
@@ -209,3 +211,49 @@ def test_track_with_an_alpha_column(dataset, tmp_path, capsys):
     # the cross-track velocity is right at once, and the closing direction is right
     assert (np.abs(res.ve_mps - res.true_ve_mps).iloc[:10] < 3.0).all()
     assert (res.vn_mps.iloc[:10] < -40).all()
+
+
+def test_track_flies_the_benchmarks_tuned_filter_by_default(dataset, tmp_path):
+    """`vsaa track` without filter options flies what `vsaa track-benchmark` chose and reports: ground-truth tips
+    go through the benchmark's own ``gt_tips_wing`` code path (same ranges, step for step), with the alert rule
+    chosen for that source and one process noise for every intruder (the scenario's own never read)."""
+    from evaluation.tracking.encounters import (
+        TUNED_ALERT_RULES,
+        TUNED_SETTINGS,
+        dataset_truth,
+        evaluate_run,
+        tuned_options,
+    )
+    from evaluation.tracking.io import measurements_from_groundtruth
+    from vsaa.dataset import Dataset
+
+    root, _ = dataset
+    out = tmp_path / "t.csv"
+    assert main(["track", str(root), "--source", "groundtruth", "--out", str(out), "-q", "--samples", "200"]) == 0
+    meta = json.loads(out.with_suffix(".json").read_text())
+    assert meta["filter"] == "tuned" and meta["as_benchmark_source"] == "gt_tips_wing"
+    assert meta["size_model"] == "wing" and meta["use_alpha"] is True and "rounding" in meta["measurement_noise"]
+    fs = meta["filter_settings"]
+    assert all(fs[k] == json.loads(json.dumps(v)) for k, v in TUNED_SETTINGS.items())
+    assert fs["process_noise"] == "fixed" and fs["prior_draw"] == "fixed"
+    p, persist = TUNED_ALERT_RULES["gt_tips_wing"]
+    assert (meta["risk_options"]["alert_probability"], meta["risk_options"]["alert_persistence_s"]) == (p, persist)
+    df = pd.read_csv(out)
+    # the benchmark's path on the same rounded tips, over the frames it scores
+    o = tuned_options(runs=1, prior_draw="fixed", risk_samples=200, alert_probability=p, alert_persistence_s=persist)
+    ds, truth, keep = dataset_truth(Dataset.open(root), o)
+    m = measurements_from_groundtruth(ds)
+    st = evaluate_run(truth, "gt_tips_wing", 0, o, z=m.z[keep], tips=m.tips_uv[keep])
+    np.testing.assert_allclose(df.range_m.to_numpy()[keep], st.range_m.to_numpy(), rtol=1e-9, equal_nan=True)
+    late = df.iloc[-100:]   # the span as a state: its error stays inside the filter's own range sigma
+    assert late.range_err_pct.abs().max() < 10
+    assert ((late.range_m - late.true_range_m).abs() <= 3 * late.range_sigma_m).mean() > 0.9
+
+
+def test_the_tuned_filter_refuses_a_hand_set_option_by_name(dataset, tmp_path, capsys):
+    root, _ = dataset
+    out = tmp_path / "t.csv"
+    assert main(["track", str(root), "--out", str(out), "--accel-psd", "0.1", "--alert-p", "0.5"]) == 2
+    err = capsys.readouterr().err
+    assert "--accel-psd, --alert-p" in err and "--filter manual" in err
+    assert not out.exists()

@@ -144,8 +144,8 @@ def test_track_benchmark_chooses_the_process_noise_floor_on_tune(tmp_path):
 
     out = tmp_path / "rep"
     rc = main(["track-benchmark", str(SUITE), "--quick", "--only", "nmac-headon-straight-wvga",
-               "converging-below-sinusoid-wvga", "--sources", "gt_tips", "--accel-psd-floor", "0.0025", "0.04",
-               "--risk-samples", "20", "--out", str(out), "-q"])
+               "converging-below-sinusoid-wvga", "--sources", "gt_tips", "--process-noise", "scenario",
+               "--accel-psd-floor", "0.0025", "0.04", "--risk-samples", "20", "--out", str(out), "-q"])
     assert rc == 0
     tun = pd.read_csv(out / "tuning_noise_scale.csv")
     assert sorted(set(tun.accel_psd_floor)) == [0.0025, 0.04]
@@ -191,11 +191,50 @@ def test_judge_encounters_alone_run_the_settings_given_or_refuse_a_choice(tmp_pa
     assert not (bad / "tracking.md").exists()
     out = tmp_path / "rep"
     assert main(["track-benchmark", str(SUITE), "--quick", "--only", judge, "--sources", "gt_tips",
-                 "--wingspan-models", "state", "--size-noise-models", "attitude", "--accel-psd-floor", "0.04",
-                 "--risk-samples", "20", "--out", str(out), "-q"]) == 0
+                 "--wingspan-models", "state", "--size-noise-models", "attitude", "--process-noise", "scenario",
+                 "--accel-psd-floor", "0.04", "--risk-samples", "20", "--out", str(out), "-q"]) == 0
     md = (out / "tracking.md").read_text()
     assert ("Filter settings as given" in md and "wingspan model 'state'" in md and "size noise model 'attitude'" in md
             and "process-noise floor 0.04 m^2/s^3" in md)
     assert not (out / "tuning_noise_scale.csv").exists()
     o = json.loads((out / "tracking.json").read_text())["options"]
     assert (o["wingspan_model"], o["size_noise_model"], o["accel_psd_floor"]) == ("state", "attitude", 0.04)
+
+
+def test_fixed_process_noise_never_reads_the_scenarios_intruder_noise():
+    """``process_noise='scenario'`` matches the filter to each intruder's own white acceleration (0.5 m/s^2 on the
+    NMAC head-on: 0.0025 m^2/s^3) over the floor; ``'fixed'`` flies the floor itself on every encounter, the
+    truth's noise never read (what a filter in flight can know); an explicit PSD wins over both."""
+    noisy = _entry("nmac-headon-straight-wvga")
+    quiet = _entry("headon-above-straight-wvga")
+    assert noisy.scenario.intruder.accel_noise_mps2 == 0.5 and quiet.scenario.intruder.accel_noise_mps2 == 0.0
+    q = {}
+    for e in (noisy, quiet):
+        truth = encounter_truth(e.scenario, seed=e.scenario.seed)
+        z, _ = tips_measurements(truth.tips_uv, np.array([0.13, -0.21]))
+        for mode in ("scenario", "fixed"):
+            o = EncounterEvalOptions(runs=1, process_noise=mode, accel_psd_floor=4e-4)
+            q[e.name, mode] = _tracker_options(o, truth, z)[0].accel_psd_m2ps3
+        o = EncounterEvalOptions(runs=1, process_noise="fixed", accel_psd_m2ps3=0.3)
+        assert _tracker_options(o, truth, z)[0].accel_psd_m2ps3 == 0.3
+    assert q[noisy.name, "scenario"] == pytest.approx(0.0025) and q[quiet.name, "scenario"] == 4e-4
+    assert q[noisy.name, "fixed"] == q[quiet.name, "fixed"] == 4e-4
+    with pytest.raises(ValueError, match="process_noise: 'known'"):
+        EncounterEvalOptions(process_noise="known")
+
+
+def test_track_benchmark_chooses_one_fixed_process_noise_on_tune(tmp_path):
+    """``--process-noise fixed --accel-psd-floor Q...``: the candidates are PSDs for every encounter, chosen on the
+    tune encounters; the report says the scenario's noise was not read."""
+    from vsaa.cli import main
+
+    out = tmp_path / "rep"
+    assert main(["track-benchmark", str(SUITE), "--quick", "--only", "nmac-headon-straight-wvga",
+                 "converging-below-sinusoid-wvga", "--sources", "gt_tips", "--process-noise", "fixed",
+                 "--accel-psd-floor", "0.0025", "0.04", "--risk-samples", "20", "--out", str(out), "-q"]) == 0
+    tun = pd.read_csv(out / "tuning_noise_scale.csv")
+    assert set(tun.process_noise) == {"fixed"}
+    best = tun.groupby("accel_psd_floor")["score_mean_abs_log_anees_over_6"].first().idxmin()
+    md = (out / "tracking.md").read_text()
+    assert f"process noise {best:g} m^2/s^3 for every encounter" in md and "--process-noise fixed" in md
+    assert json.loads((out / "tracking.json").read_text())["options"]["process_noise"] == "fixed"

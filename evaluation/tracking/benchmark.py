@@ -327,7 +327,10 @@ def write_report(out: Path, enc, bins, conf, goals, wing, tuning, notes, opts, s
              ("Filter settings as given (no tune encounter was selected to choose on): " if noise_tuned == "given" else
               "Filter settings chosen on the tune encounters: ") + "measurement-noise scale (the rounding sigmas' factor) "
              f"{opts.noise_scale:g}, wingspan model '{opts.wingspan_model}', size noise model "
-             f"'{opts.size_noise_model}', process-noise floor {opts.accel_psd_floor:g} m^2/s^3"
+             f"'{opts.size_noise_model}', "
+             + (f"process noise {opts.accel_psd_floor:g} m^2/s^3 for every encounter (fixed: the scenario's own "
+                "intruder noise not read)" if opts.process_noise == "fixed" else
+                f"process-noise floor {opts.accel_psd_floor:g} m^2/s^3 under the scenario's own intruder noise")
              + ("." if noise_tuned == "given"
                 else " (candidates and their ANEES in `tuning_noise_scale.csv`)." if noise_tuned else
                 " (fixed; rerun with `--noise-scales` / `--wingspan-models` / `--size-noise-models` / "
@@ -377,7 +380,7 @@ def _consistency_rows(tasks, results) -> list[dict]:
         for r in encounter_table(st, ru, o).itertuples():
             rows.append({"noise_scale": float(o.noise_scale), "wingspan_model": o.wingspan_model,
                          "size_noise_model": o.size_noise_model, "accel_psd_floor": float(o.accel_psd_floor),
-                         "prior_draw": o.prior_draw, "encounter": e.name, "role": e.role, "source": r.source,
+                         "process_noise": o.process_noise, "prior_draw": o.prior_draw, "encounter": e.name, "role": e.role, "source": r.source,
                          "anees": r.anees, "anees_lo95": r.anees_lo95, "anees_hi95": r.anees_hi95,
                          "anees_inside95": r.anees_inside95, "anis": r.anis})
     return rows
@@ -586,7 +589,7 @@ def random_prior_consistency(entries, opts: EncounterEvalOptions, fanout=None, r
     results = run_tasks(_evaluate_task, tasks, fanout or FanoutOptions(progress=False), desc="random-prior ANEES",
                         unit="encounter") if tasks else []
     new = pd.DataFrame(_consistency_rows(tasks, results))
-    keep = ["noise_scale", "wingspan_model", "size_noise_model", "accel_psd_floor", "prior_draw", "encounter", "role", "source", "anees", "anees_lo95",
+    keep = ["noise_scale", "wingspan_model", "size_noise_model", "accel_psd_floor", "process_noise", "prior_draw", "encounter", "role", "source", "anees", "anees_lo95",
             "anees_hi95", "anees_inside95", "anis"]
     parts = [d[keep] for d in (old, new) if len(d)]
     return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()

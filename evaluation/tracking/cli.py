@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 from pathlib import Path
@@ -18,18 +19,25 @@ TRUTH_COLUMNS = ["true_n_m", "true_e_m", "true_d_m", "true_vn_mps", "true_ve_mps
                  "true_tcpa_s", "true_miss_m", "range_err_m", "range_err_pct", "pos_err_m", "nees"]
 
 
+#: `vsaa track --filter manual`'s own settings and their defaults (None in the parser: with the default
+#: ``--filter tuned`` giving one of them is refused by name, since the tuned filter sets them all).
+MANUAL_DEFAULTS = {"use_alpha": False, "size_model": "range", "attitude_sigma_deg": 1.0, "wingspan_m": 11.0,
+                   "wingspan_sigma_m": 0.0, "accel_psd": 0.5, "sigma_uv_px": 0.5, "sigma_size_px": 0.5,
+                   "alert_p": 0.3, "alert_persistence_s": 1.0}
+
+
 def _add_filter_options(p):
-    g = p.add_argument_group("filter")
-    g.add_argument("--wingspan-m", type=float, default=11.0, help="intruder wingspan b (default 11.0, Cessna 172)")
-    g.add_argument("--wingspan-sigma-m", type=float, default=0.0,
+    g = p.add_argument_group("filter (--filter manual only)")
+    g.add_argument("--wingspan-m", type=float, default=None, help="intruder wingspan b (default 11.0, Cessna 172)")
+    g.add_argument("--wingspan-sigma-m", type=float, default=None,
                    help="> 0 estimates b as a state with this prior sigma (default 0: b known)")
-    g.add_argument("--accel-psd", type=float, default=0.5, help="white-noise acceleration PSD q, m^2/s^3 (0.5)")
-    g.add_argument("--sigma-uv-px", type=float, default=0.5, help="centroid pixel sigma (0.5)")
-    g.add_argument("--sigma-size-px", type=float, default=0.5, help="size sigma, px (0.5)")
+    g.add_argument("--accel-psd", type=float, default=None, help="white-noise acceleration PSD q, m^2/s^3 (0.5)")
+    g.add_argument("--sigma-uv-px", type=float, default=None, help="centroid pixel sigma (0.5)")
+    g.add_argument("--sigma-size-px", type=float, default=None, help="size sigma, px (0.5)")
+    g.add_argument("--alert-p", type=float, default=None, help="alert when p_nmac >= this (0.3) ...")
+    g.add_argument("--alert-persistence-s", type=float, default=None, help="... for at least this long, s (1.0)")
     g = p.add_argument_group("risk")
     g.add_argument("--horizon-s", type=float, default=30.0, help="NMAC look-ahead horizon, s (30)")
-    g.add_argument("--alert-p", type=float, default=0.3, help="alert when p_nmac >= this (0.3) ...")
-    g.add_argument("--alert-persistence-s", type=float, default=1.0, help="... for at least this long, s (1.0)")
     g.add_argument("--samples", type=int, default=2000, help="Monte Carlo samples per step for p_nmac (2000)")
     g.add_argument("--mono-window-s", type=float, default=2.0,
                    help="sliding window of the size-free monocular TTC/CPA fit (Bauer et al.), s (2.0)")
@@ -52,16 +60,23 @@ def register(subparsers, parents):
     p.add_argument("--detections", default=None, metavar="FILE.csv",
                    help="with --source frames/auto: take each frame's region of interest from a `vsaa detect` "
                         "file (its best declared detection); a frame without one is a missed measurement")
-    p.add_argument("--use-alpha", action="store_true",
-                   help="use alpha (the file's alpha_deg column, or computed from the extracted / ground-truth "
-                        "tips) for the velocity prior and as a measurement")
-    p.add_argument("--size-model", default="range", choices=["range", "wing", "wing_alpha"],
-                   help="size model: fx b / range (default, SPEC 7.3); 'wing': the projected wing perpendicular "
-                        "to the track's heading, informed by alpha with its own sigma and blended with fx b / "
-                        "range while the heading is unknown (issue 14); 'wing_alpha': the wing direction from "
-                        "each alpha taken as exact (issue 6, for comparison)")
-    p.add_argument("--attitude-sigma-deg", type=float, default=1.0,
-                   help="intruder roll/yaw jitter assumed by alpha's noise model, deg (1.0)")
+    p.add_argument("--filter", choices=["tuned", "manual"], default="tuned",
+                   help="'tuned' (default): the filter `vsaa track-benchmark` chose on the suite's tune encounters "
+                        "and reports (wing size model with alpha, wingspan as a state, one process noise for every "
+                        "intruder, the tips' rounding noise for ground-truth tips or the detection chain's measured "
+                        "noise for automatic ones and for --measurements files, the alert rule chosen for that "
+                        "source; evaluation.tracking.encounters.TUNED_SETTINGS); 'manual': the options below (a "
+                        "file's alpha_deg column is read by --filter manual --use-alpha only)")
+    p.add_argument("--use-alpha", action="store_true", default=None,
+                   help="(--filter manual) use alpha (the file's alpha_deg column, or computed from the extracted / "
+                        "ground-truth tips) for the velocity prior and as a measurement")
+    p.add_argument("--size-model", default=None, choices=["range", "wing", "wing_alpha"],
+                   help="(--filter manual) size model: fx b / range (default, SPEC 7.3); 'wing': the projected wing "
+                        "perpendicular to the track's heading, informed by alpha with its own sigma and blended with "
+                        "fx b / range while the heading is unknown (issue 14); 'wing_alpha': the wing direction "
+                        "from each alpha taken as exact (issue 6, for comparison)")
+    p.add_argument("--attitude-sigma-deg", type=float, default=None,
+                   help="(--filter manual) intruder roll/yaw jitter assumed by alpha's noise model, deg (1.0)")
     _add_filter_options(p)
     p.set_defaults(func=run)
 
@@ -125,6 +140,11 @@ def register(subparsers, parents):
                    help="candidate floors of the filter's white-acceleration PSD (m^2/s^3, > 0; under it the "
                         "scenario's own intruder noise), chosen likewise on the tune encounters. Default: the "
                         "built-in 1e-5 (chosen so on 2026-12-24)")
+    p.add_argument("--process-noise", choices=["scenario", "fixed"], default=None,
+                   help="'fixed' (the tune choice, TUNED_SETTINGS): the filter's acceleration PSD is "
+                        "--accel-psd-floor itself for every encounter, the scenario's own intruder noise never read "
+                        "(one setting, as in flight); --accel-psd-floor then offers the candidate PSDs. 'scenario': "
+                        "each scenario's own intruder noise over the floor (a filter matched to each truth)")
     p.add_argument("--no-random-prior", action="store_true",
                    help="skip the textbook Monte Carlo consistency test (each run's prior wingspan and intruder "
                         "velocity drawn around the truth); default: run it, report its ANEES beside the deployed "
@@ -215,36 +235,57 @@ def _monocular_columns(meas, R_cw, camera, window_s):
             "mono_dcpa_over_b": [r.dcpa_over_b for r in res]}
 
 
-def run(args) -> int:
-    from vsaa.dataset import Dataset, atomic_write_text
+def _check_filter_flags(args):
+    """``--filter tuned`` sets every filter and alert option itself: one given by hand is refused by name (it
+    would be silently ignored otherwise); ``--filter manual`` fills the ones not given with their defaults."""
+    given = [k for k in MANUAL_DEFAULTS if getattr(args, k, None) is not None]
+    if args.filter == "tuned" and given:
+        flags = ", ".join("--" + k.replace("_", "-") for k in given)
+        raise ValueError(f"--filter: 'tuned' sets {flags} itself; add --filter manual to choose "
+                         f"{'it' if len(given) == 1 else 'them'} by hand")
+    for k, v in MANUAL_DEFAULTS.items():
+        if getattr(args, k, None) is None:
+            setattr(args, k, v)
 
-    from .io import dataset_inputs
-    from .risk import closest_approach
+
+def _alert_rule_text(ropt) -> str:
+    return (f"alert = p_nmac >= {ropt.alert_probability} for >= {ropt.alert_persistence_s} s, NMAC = horizontal < "
+            f"{ropt.nmac_horizontal_m:.2f} m and |vertical| < {ropt.nmac_vertical_m:.2f} m within {ropt.horizon_s} s")
+
+
+def _track_tuned(args, ds, inp, meas, idx):
+    """The tracking benchmark's tuned filter (:func:`evaluation.tracking.encounters.track_measurements`):
+    ground-truth tips as its ``gt_tips_wing`` source, every other measurement as its ``auto_det`` source (the
+    chain's measured noise of the dataset's camera), each with the alert rule chosen for that source."""
+    from .encounters import TUNED_ALERT_RULES, track_measurements, tuned_options
+    from .risk import RiskOptions
+
+    automatic = meas.source != "groundtruth_tips_rounded"
+    kind = "auto_det" if automatic else "gt_tips_wing"
+    p, persist = TUNED_ALERT_RULES[kind]
+    o = tuned_options(runs=1, prior_draw="fixed", horizon_s=args.horizon_s, risk_samples=args.samples,
+                      alert_probability=p, alert_persistence_s=persist, seed=0 if args.seed is None else int(args.seed))
+    tips = None if meas.tips_uv is None else np.asarray(meas.tips_uv, float)
+    res, _alpha_sigma, noise = track_measurements(meas.t_s, meas.z, tips, inp.R_cam_from_world[idx], ds.camera,
+                                               inp.cam_vel_ned_mps[idx], o, automatic=automatic)
+    ropt = RiskOptions(horizon_s=o.horizon_s, alert_probability=o.alert_probability,
+                       alert_persistence_s=o.alert_persistence_s, n_samples=o.risk_samples, seed=o.seed)
+    noise_text = (f"evaluation.detection.chain.ChainNoise of this camera (measured on the suite's tune encounters), "
+                  f"sigmas x {o.auto_noise_scale_for(ds.camera):g}, its span bias taken off" if automatic else
+                  "the tips' rounding to pixels and the intruder's attitude jitter (evaluation.tracking.rounding)")
+    return res, {"measurement_noise": noise_text, "filter_settings": o.to_dict(), "as_benchmark_source": kind,
+                 "risk_options": ropt.to_dict(), "alert_rule": _alert_rule_text(ropt),
+                 "use_alpha": tips is not None, "size_model": "wing",
+                 "alpha_source": ("evaluation.tracking.alpha_noise.alpha_with_sigma on the measured tips"
+                                  if tips is not None else None),
+                 "chain_noise": None if noise is None else dataclasses.asdict(noise)}
+
+
+def _track_manual(args, ds, inp, meas, idx):
+    """The filter built from the command line's own options (``--filter manual``)."""
     from .track import run_tracker
 
-    if not args.out:
-        raise ValueError("--out: required for `vsaa track` (the output CSV file)")
-    out = Path(args.out)
-    if out.suffix.lower() != ".csv":
-        raise ValueError(f"--out: {args.out!r} is not allowed; expected a .csv file name")
-    from vsaa.dataset import check_output_file
-    check_output_file(out)
-    check_output_file(out.with_suffix(".json"), "--out (its .json sidecar)")
     topt, ropt = _options(args)
-    ds = Dataset.open(args.dataset)
-    inp = dataset_inputs(ds)
-    meas, note = _select_measurements(args, ds)
-    pos = {int(f): i for i, f in enumerate(inp.frame)}
-    unknown = [int(f) for f in meas.frame if int(f) not in pos]
-    if unknown:
-        raise ValueError(f"measurements: frames {unknown[:5]} are not in dataset {ds.root} (frames "
-                         f"{int(inp.frame[0])}..{int(inp.frame[-1])})")
-    idx = np.array([pos[int(f)] for f in meas.frame])
-    dt_bad = np.abs(meas.t_s - inp.t_s[idx]) > 1e-3
-    if dt_bad.any():
-        i = int(np.argmax(dt_bad))
-        raise ValueError(f"measurements: frame {int(meas.frame[i])} has t_s = {meas.t_s[i]!r} but the dataset "
-                         f"says {inp.t_s[idx][i]!r} (a measurement file for another dataset?)")
     need_alpha = args.use_alpha or args.size_model in ("wing", "wing_alpha")
     alpha = meas.alpha_rad
     alpha_sigma = None
@@ -286,6 +327,45 @@ def run(args) -> int:
                       alpha_sigma_rad=alpha_sigma if need_alpha else None, sigma_size_px=sigma_size,
                       use_alpha_init=args.use_alpha, use_alpha_update=args.use_alpha, size_model=args.size_model,
                       options=topt, risk_options=ropt)
+    return res, {"measurement_noise": measurement_noise, "tracker_options": topt.to_dict(),
+                 "risk_options": ropt.to_dict(), "alert_rule": _alert_rule_text(ropt),
+                 "use_alpha": bool(args.use_alpha), "size_model": args.size_model,
+                 "alpha_source": alpha_source if need_alpha else None}
+
+
+def run(args) -> int:
+    from vsaa.dataset import Dataset, atomic_write_text
+
+    from .io import dataset_inputs
+    from .risk import closest_approach
+
+    if not args.out:
+        raise ValueError("--out: required for `vsaa track` (the output CSV file)")
+    out = Path(args.out)
+    if out.suffix.lower() != ".csv":
+        raise ValueError(f"--out: {args.out!r} is not allowed; expected a .csv file name")
+    from vsaa.dataset import check_output_file
+    check_output_file(out)
+    check_output_file(out.with_suffix(".json"), "--out (its .json sidecar)")
+    _check_filter_flags(args)
+    ds = Dataset.open(args.dataset)
+    inp = dataset_inputs(ds)
+    meas, note = _select_measurements(args, ds)
+    pos = {int(f): i for i, f in enumerate(inp.frame)}
+    unknown = [int(f) for f in meas.frame if int(f) not in pos]
+    if unknown:
+        raise ValueError(f"measurements: frames {unknown[:5]} are not in dataset {ds.root} (frames "
+                         f"{int(inp.frame[0])}..{int(inp.frame[-1])})")
+    idx = np.array([pos[int(f)] for f in meas.frame])
+    dt_bad = np.abs(meas.t_s - inp.t_s[idx]) > 1e-3
+    if dt_bad.any():
+        i = int(np.argmax(dt_bad))
+        raise ValueError(f"measurements: frame {int(meas.frame[i])} has t_s = {meas.t_s[i]!r} but the dataset "
+                         f"says {inp.t_s[idx][i]!r} (a measurement file for another dataset?)")
+    if args.filter == "tuned":
+        res, info = _track_tuned(args, ds, inp, meas, idx)
+    else:
+        res, info = _track_manual(args, ds, inp, meas, idx)
     df = pd.DataFrame({"frame": meas.frame, "t_s": meas.t_s})
     for j, c in enumerate(["n_m", "e_m", "d_m", "vn_mps", "ve_mps", "vd_mps"]):
         df[c] = res.x[:, j]
@@ -325,14 +405,9 @@ def run(args) -> int:
         summary.update({"mean_nees_velocity_by_finite_differences": float(np.nanmean(nees)) if ok.any() else None,
                         "median_abs_range_err_pct": float(np.nanmedian(np.abs(df["range_err_pct"])))})
     meta = {"command": "vsaa track", "dataset": str(ds.root), "dataset_id": ds.dataset_id,
-            "measurement_source": meas.source, "measurement_note": note, "measurement_noise": measurement_noise,
-            "camera": ds.camera.to_dict(), "tracker_options": topt.to_dict(),
-            "risk_options": ropt.to_dict(),
-            "alert_rule": f"alert = p_nmac >= {ropt.alert_probability} for >= {ropt.alert_persistence_s} s, NMAC = horizontal < "
-                          f"{ropt.nmac_horizontal_m:.2f} m and |vertical| < {ropt.nmac_vertical_m:.2f} m "
-                          f"within {ropt.horizon_s} s",
-            "use_alpha": bool(args.use_alpha), "size_model": args.size_model,
-            "alpha_source": alpha_source if need_alpha else None, "mono_window_s": args.mono_window_s, "columns": list(df.columns), "summary": summary,
+            "measurement_source": meas.source, "measurement_note": note, "filter": args.filter,
+            "camera": ds.camera.to_dict(), **info,
+            "mono_window_s": args.mono_window_s, "columns": list(df.columns), "summary": summary,
             "units": "metres, seconds, pixels; NED relative to the own camera centre"}
     out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out, df.to_csv(index=False))
@@ -371,6 +446,8 @@ def run_track_benchmark(args) -> int:
           "aspect_noise": not args.no_aspect_noise, "aspect_size_noise": not args.no_aspect_size_noise,
           "relinearise_threshold": args.relinearise_threshold,
           "auto_noise": args.auto_noise}
+    if args.process_noise:
+        kw["process_noise"] = args.process_noise
     if args.sources:
         kw["sources"] = tuple(args.sources)
     if args.rounding_model == "centroid":
@@ -398,6 +475,8 @@ def run_track_benchmark(args) -> int:
         cmd += " --size-noise-models " + " ".join(args.size_noise_models)
     if args.accel_psd_floor:
         cmd += " --accel-psd-floor " + " ".join(f"{x:g}" for x in args.accel_psd_floor)
+    if args.process_noise:
+        cmd += f" --process-noise {args.process_noise}"
     if args.no_random_prior:
         cmd += " --no-random-prior"
     if args.no_aspect_noise:

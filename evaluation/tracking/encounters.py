@@ -60,6 +60,7 @@ log = logging.getLogger("vsaa.track")
 __all__ = [
     "RANGE_BINS_M",
     "SOURCES",
+    "TUNED_ALERT_RULES",
     "TUNED_SETTINGS",
     "EncounterEvalOptions",
     "EncounterTruth",
@@ -73,6 +74,7 @@ __all__ = [
     "evaluate_run",
     "load_suite",
     "outcome",
+    "track_measurements",
     "tuned_options",
 ]
 
@@ -99,9 +101,16 @@ class EncounterEvalOptions:
     stop_before_cpa_s : float
         Last frame this long before CPA (default 1 s).
     accel_psd_m2ps3 : float
-        The filter's white-noise acceleration PSD; None = the scenario's intruder noise
-        (``accel_noise_mps2^2 / 100 Hz``) with a floor of ``accel_psd_floor``.
+        The filter's white-noise acceleration PSD; None = as ``process_noise`` says.
+    process_noise : {'scenario', 'fixed'}
+        Where the PSD comes from when ``accel_psd_m2ps3`` is None. 'scenario' (default): the scenario's own
+        intruder noise (``accel_noise_mps2^2 / 100 Hz``) with a floor of ``accel_psd_floor``: a filter matched
+        to each encounter's truth, the textbook setting of a consistency test. 'fixed': ``accel_psd_floor`` for
+        every encounter, the scenario's noise never read: one setting for all intruders, what a filter in flight
+        can know (tracking README, twelfth pass).
     accel_psd_floor : float
+        With ``process_noise = 'fixed'``: the PSD of every encounter (the tune choice, :data:`TUNED_SETTINGS`:
+        0.0025 m^2/s^3 of 1e-5 ... 0.01, twelfth pass). With 'scenario': the floor under the scenario's own noise.
         Default 1e-5 m^2/s^3: the floor chosen on the suite's tune encounters by `vsaa track-benchmark
         --accel-psd-floor 0.00001 0.00003 0.0001 0.0004 0.001 0.0025` (2026-12-24, ninth pass; 0.0025 from
         2026-12-23, 0.01 before; evaluation/tracking/README.md). It only acts where the scenario's own intruder
@@ -242,6 +251,7 @@ class EncounterEvalOptions:
     extend_to_cpa: bool = True
     stop_before_cpa_s: float = 1.0
     accel_psd_m2ps3: float | None = None
+    process_noise: str = "scenario"
     accel_psd_floor: float = 1e-5
     attitude_sigma_deg: float = 1.0
     alpha_inflation: float = 1.5
@@ -304,6 +314,8 @@ class EncounterEvalOptions:
                              "'attitude'")
         if self.size_noise_model == "attitude" and self.rounding_model != "tips":
             raise ValueError("size_noise_model: 'attitude' needs rounding_model = 'tips' (it uses the tips' geometry)")
+        if self.process_noise not in ("scenario", "fixed"):
+            raise ValueError(f"process_noise: {self.process_noise!r} is not allowed; expected 'scenario' or 'fixed'")
         if self.prior_draw not in ("fixed", "random"):
             raise ValueError(f"prior_draw: {self.prior_draw!r} is not allowed; expected 'fixed' or 'random'")
         if not (isinstance(self.intruder_speed_sigma_mps, (int, float)) and np.isfinite(self.intruder_speed_sigma_mps)
@@ -344,9 +356,17 @@ class EncounterEvalOptions:
 # (tracking README, fourth pass: the wingspan as a state, the size's attitude noise; the ninth pass's floor
 # 1e-5 m^2/s^3 is the default already; eleventh pass: the chain's noise x 1.5 for the automatic sources on
 # their 752x480 tune encounters' auto_det:sense ANEES, x 4 on the 1920x1080 tune crossing's, `make
-# track-benchmark` and `make track-benchmark-hd`). `make track-benchmark` offers them among its candidates.
-TUNED_SETTINGS = {"wingspan_model": "state", "size_noise_model": "attitude", "auto_noise_scale": 1.5,
-                  "auto_noise_scale_by_camera": (("hd1080_50", 4.0),)}
+# track-benchmark` and `make track-benchmark-hd`; twelfth pass: one process noise for every intruder, 0.0025
+# m^2/s^3 of the candidates 1e-5 ... 0.01, as a filter in flight cannot read each scenario's own intruder noise).
+# `make track-benchmark` offers them among its candidates.
+TUNED_SETTINGS = {"wingspan_model": "state", "size_noise_model": "attitude", "process_noise": "fixed",
+                  "accel_psd_floor": 0.0025, "auto_noise_scale": 1.5, "auto_noise_scale_by_camera": (("hd1080_50", 2.0),)}
+
+
+#: The alert rule (p(NMAC) threshold, persistence in s) that `vsaa track-benchmark` chose on the suite's tune
+#: encounters for the deployed sources (tracking README, twelfth pass): the wing model on tips rounded to pixels,
+#: and the detection chain (``auto_det:sense``). `vsaa track`'s default ``--filter tuned`` alerts by them.
+TUNED_ALERT_RULES = {"gt_tips_wing": (0.1, 2.0), "auto_det": (0.1, 1.0)}
 
 
 def tuned_options(**overrides) -> EncounterEvalOptions:
@@ -605,7 +625,9 @@ def _tracker_options(o: EncounterEvalOptions, truth: EncounterTruth, z) -> tuple
         v_prior = tuple(float(c) for c in v_true + rng.standard_normal(3) * np.array([o.intruder_speed_sigma_mps] * 2
                                                                                     + [_VERTICAL_SIGMA_MPS]))
     q = o.accel_psd_m2ps3
-    if q is None:
+    if q is None and o.process_noise == "fixed":
+        q = o.accel_psd_floor          # one PSD for every intruder: the scenario's own noise is not read
+    elif q is None:
         q = max(truth.info.get("accel_noise_mps2", 0.0) ** 2 / 100.0, o.accel_psd_floor)
     rounding = o.noise_scale / np.sqrt(12.0)
     # centroid = mean of two rounded tips: 1/24 px^2 per axis when their rounding errors are independent;
@@ -679,6 +701,58 @@ def _run_ekf(truth, z, tips, o: EncounterEvalOptions, *, size_model: str, risk: 
                       wing_base=o.plain_size_model, decorrelation_max=decorrelation, options=topt,
                       rounding=rounding, aspect_noise=o.aspect_noise, risk_options=risk)
     return out, alpha_sig
+
+
+def track_measurements(t_s, z, tips_uv, R_cam_from_world, camera: Camera, own_vel_ned_mps,
+                       o: EncounterEvalOptions, *, automatic: bool, chain_noise=None):
+    """The tracking benchmark's filter on one measured sequence, as a system would fly it (`vsaa track`).
+
+    The same code path as the benchmark's ``gt_tips_wing`` source (``automatic`` False: tips rounded to
+    pixels, their rounding and attitude noise model) or ``auto_det`` (``automatic`` True: the chain's measured
+    noise and span bias, :func:`auto_chain_noise`), with the wing size model; nothing of the truth is read.
+
+    Parameters
+    ----------
+    t_s : (N,) ndarray
+    z : (N, 3) ndarray
+        ``[u_px, v_px, span_px]`` per frame (NaN row: missed).
+    tips_uv : (N, 2, 2) ndarray or None
+        The tips the measurements come from (alpha and its sigma); None: the wing model without alpha.
+    R_cam_from_world : (N, 3, 3) ndarray
+    camera : vsaa.camera.Camera
+    own_vel_ned_mps : (N, 3) ndarray
+    o : EncounterEvalOptions
+        Its filter and alert settings (e.g. :func:`tuned_options`). The process noise must not come from a
+        scenario (``process_noise = 'fixed'`` or ``accel_psd_m2ps3`` set) and the prior must be the deployed
+        one (``prior_draw = 'fixed'``): a ``ValueError`` naming the option otherwise.
+    automatic : bool
+    chain_noise : evaluation.detection.chain.ChainNoise or None
+        With ``automatic``: the noise the filter is told (None: the camera's committed calibration, inflated
+        as ``o`` says).
+
+    Returns
+    -------
+    out : evaluation.tracking.track.TrackOutput
+    alpha_sigma_rad : (N,) ndarray or None
+    noise : ChainNoise or None
+        The chain noise flown (automatic only).
+    """
+    if o.accel_psd_m2ps3 is None and o.process_noise != "fixed":
+        raise ValueError(f"process_noise: {o.process_noise!r} reads each scenario's own intruder noise, which a "
+                         "measured sequence does not have; expected 'fixed' (or accel_psd_m2ps3 set)")
+    if o.prior_draw != "fixed":
+        raise ValueError(f"prior_draw: {o.prior_draw!r} draws the prior around the truth; expected 'fixed'")
+    t_s = np.asarray(t_s, dtype=np.float64)
+    n = len(t_s)
+    nan = np.full(n, np.nan)
+    seq = EncounterTruth(t_s, np.arange(n), np.asarray(R_cam_from_world, float), np.asarray(own_vel_ned_mps, float),
+                         np.full((n, 6), np.nan), np.full((n, 2, 2), np.nan) if tips_uv is None else tips_uv,
+                         nan, nan, nan, np.nan, np.nan, np.nan, np.nan, False, camera, {})
+    risk = RiskOptions(horizon_s=o.horizon_s, alert_probability=o.alert_probability,
+                       alert_persistence_s=o.alert_persistence_s, n_samples=o.risk_samples, seed=o.seed)
+    noise = auto_chain_noise(camera, o, chain_noise) if automatic else None
+    out, alpha_sig = _run_ekf(seq, np.asarray(z, float), tips_uv, o, size_model="wing", risk=risk, chain_noise=noise)
+    return out, alpha_sig, noise
 
 
 def _bauer(truth, z, o: EncounterEvalOptions):
