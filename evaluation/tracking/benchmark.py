@@ -380,7 +380,8 @@ def _consistency_rows(tasks, results) -> list[dict]:
         for r in encounter_table(st, ru, o).itertuples():
             rows.append({"noise_scale": float(o.noise_scale), "wingspan_model": o.wingspan_model,
                          "size_noise_model": o.size_noise_model, "accel_psd_floor": float(o.accel_psd_floor),
-                         "process_noise": o.process_noise, "prior_draw": o.prior_draw, "encounter": e.name, "role": e.role, "source": r.source,
+                         "process_noise": o.process_noise, "prior_draw": o.prior_draw, "encounter": e.name,
+                         "role": e.role, "source": r.source,
                          "anees": r.anees, "anees_lo95": r.anees_lo95, "anees_hi95": r.anees_hi95,
                          "anees_inside95": r.anees_inside95, "anis": r.anis})
     return rows

@@ -257,8 +257,7 @@ def _track_tuned(args, ds, inp, meas, idx):
     """The tracking benchmark's tuned filter (:func:`evaluation.tracking.encounters.track_measurements`):
     ground-truth tips as its ``gt_tips_wing`` source, every other measurement as its ``auto_det`` source (the
     chain's measured noise of the dataset's camera), each with the alert rule chosen for that source."""
-    from .encounters import TUNED_ALERT_RULES, track_measurements, tuned_options
-    from .risk import RiskOptions
+    from .encounters import TUNED_ALERT_RULES, risk_options, track_measurements, tuned_options
 
     automatic = meas.source != "groundtruth_tips_rounded"
     kind = "auto_det" if automatic else "gt_tips_wing"
@@ -268,8 +267,7 @@ def _track_tuned(args, ds, inp, meas, idx):
     tips = None if meas.tips_uv is None else np.asarray(meas.tips_uv, float)
     res, _alpha_sigma, noise = track_measurements(meas.t_s, meas.z, tips, inp.R_cam_from_world[idx], ds.camera,
                                                inp.cam_vel_ned_mps[idx], o, automatic=automatic)
-    ropt = RiskOptions(horizon_s=o.horizon_s, alert_probability=o.alert_probability,
-                       alert_persistence_s=o.alert_persistence_s, n_samples=o.risk_samples, seed=o.seed)
+    ropt = risk_options(o)
     noise_text = (f"evaluation.detection.chain.ChainNoise of this camera (measured on the suite's tune encounters), "
                   f"sigmas x {o.auto_noise_scale_for(ds.camera):g}, its span bias taken off" if automatic else
                   "the tips' rounding to pixels and the intruder's attitude jitter (evaluation.tracking.rounding)")

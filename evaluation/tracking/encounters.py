@@ -74,6 +74,7 @@ __all__ = [
     "evaluate_run",
     "load_suite",
     "outcome",
+    "risk_options",
     "track_measurements",
     "tuned_options",
 ]
@@ -615,6 +616,13 @@ def outcome(nmac: bool, tracked: bool, ttc_first_alert_s: float, lead_s: float) 
 
 # ------------------------------------------------------------------------------------------------------
 # sources
+def risk_options(o: EncounterEvalOptions) -> RiskOptions:
+    """The alert rule, horizon and p(NMAC) sampling of ``o`` as the risk assessor's options (one place for the
+    benchmark's runs, :func:`track_measurements` and `vsaa track`)."""
+    return RiskOptions(horizon_s=o.horizon_s, alert_probability=o.alert_probability,
+                       alert_persistence_s=o.alert_persistence_s, n_samples=o.risk_samples, seed=o.seed)
+
+
 def _tracker_options(o: EncounterEvalOptions, truth: EncounterTruth, z) -> tuple[TrackerOptions, np.ndarray]:
     b_prior, v_prior = o.wingspan_m, (0.0, 0.0, 0.0)
     if o.prior_draw == "random":  # textbook MC: the prior's mean drawn around the truth, per run (one draw per seed)
@@ -748,8 +756,7 @@ def track_measurements(t_s, z, tips_uv, R_cam_from_world, camera: Camera, own_ve
     seq = EncounterTruth(t_s, np.arange(n), np.asarray(R_cam_from_world, float), np.asarray(own_vel_ned_mps, float),
                          np.full((n, 6), np.nan), np.full((n, 2, 2), np.nan) if tips_uv is None else tips_uv,
                          nan, nan, nan, np.nan, np.nan, np.nan, np.nan, False, camera, {})
-    risk = RiskOptions(horizon_s=o.horizon_s, alert_probability=o.alert_probability,
-                       alert_persistence_s=o.alert_persistence_s, n_samples=o.risk_samples, seed=o.seed)
+    risk = risk_options(o)
     noise = auto_chain_noise(camera, o, chain_noise) if automatic else None
     out, alpha_sig = _run_ekf(seq, np.asarray(z, float), tips_uv, o, size_model="wing", risk=risk, chain_noise=noise)
     return out, alpha_sig, noise
@@ -804,8 +811,7 @@ def evaluate_run(truth: EncounterTruth, source: str, run: int, o: EncounterEvalO
     label = source_label or source
     if z is None:
         z, tips = tips_measurements(truth.tips_uv)
-    risk = RiskOptions(horizon_s=o.horizon_s, alert_probability=o.alert_probability,
-                       alert_persistence_s=o.alert_persistence_s, n_samples=o.risk_samples, seed=o.seed)
+    risk = risk_options(o)
     n = len(truth.t_s)
     if int(np.isfinite(z[:, 0]).sum()) < o.min_measurements:
         nan = np.full(n, np.nan)
