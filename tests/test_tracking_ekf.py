@@ -430,3 +430,51 @@ def test_aspect_size_noise_widens_the_wing_models_size_noise_only_while_the_head
     assert S[True, 0.5] == pytest.approx(S[False, 0.5], rel=1e-2)   # known heading: (1 - lam)^2 ~ 0
     with pytest.raises(ValueError, match="aspect_size_noise"):
         TrackerOptions(aspect_size_noise="yes")
+
+
+def test_an_imm_of_nearly_equal_process_models_is_the_single_filter():
+    """Two models whose PSDs differ by 1e-9 relative: mixing and reweighting change nothing, the probabilities
+    stay at one half."""
+    t, z, R, _X, v_own = _head_on(3, n=60)
+    one = run_tracker(t, z, R, CAM, own_vel_ned_mps=v_own, options=TrackerOptions(accel_psd_m2ps3=0.2),
+                      compute_risk=False)
+    bank = run_tracker(t, z, R, CAM, own_vel_ned_mps=v_own, compute_risk=False,
+                       options=TrackerOptions(accel_psd_m2ps3=0.2, accel_psd_models_m2ps3=(0.2, 0.2 * (1 + 1e-9))))
+    np.testing.assert_allclose(bank.x, one.x, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(bank.P, one.P, rtol=1e-6, atol=1e-9)
+    assert one.mode_prob is None and bank.mode_prob.shape == (60, 2)
+    np.testing.assert_allclose(bank.mode_prob, 0.5, atol=1e-6)
+
+
+def test_the_imm_finds_the_manoeuvring_intruder_and_stays_consistent():
+    """A quiet (1e-5) and a manoeuvring (2 m^2/s^3) model: an intruder flown with q = 2 ends with the manoeuvring
+    model the more probable, one at constant velocity with the quiet one. The combined estimate is never
+    overconfident (mean NEES below the 6 dof's upper range on both; a little conservative on the quiet one, as an
+    IMM is, from the manoeuvring model's share early in the track), where the quiet model alone diverges on the
+    manoeuvring intruder."""
+    def run(q_true, models, seed):
+        t, z, R, X, v_own = _head_on(seed, q=q_true)
+        opts = TrackerOptions(accel_psd_m2ps3=models[-1], accel_psd_models_m2ps3=models if len(models) > 1 else ())
+        out = run_tracker(t, z, R, CAM, own_vel_ned_mps=v_own, compute_risk=False, options=opts)
+        e = out.x - X
+        return out, np.einsum("ni,nij,nj->n", e, np.linalg.inv(out.P), e)[20:].mean()
+
+    p_end, nees = {}, {}
+    for q_true in (1e-9, 2.0):
+        ends, ns = [], []
+        for seed in range(12):
+            out, nn = run(q_true, (1e-5, 2.0), seed)
+            assert np.allclose(out.mode_prob[1:].sum(axis=1), 1.0)
+            ends.append(out.mode_prob[-20:, 1].mean())
+            ns.append(nn)
+        p_end[q_true], nees[q_true] = np.mean(ends), np.mean(ns)
+    assert p_end[2.0] > 0.6 and p_end[1e-9] < 0.4, p_end
+    assert 4.5 < nees[2.0] < 8.5 and 2.5 < nees[1e-9] < 8.5, nees
+    quiet_on_manoeuvre = np.mean([run(2.0, (1e-5,), s)[1] for s in range(12)])
+    assert quiet_on_manoeuvre > 100, quiet_on_manoeuvre
+
+
+@pytest.mark.parametrize("models", [(0.1,), (0.1, -1.0), (0.1, float("nan")), [0.1, 0.2], (0.1, True)])
+def test_the_process_model_bank_is_validated(models):
+    with pytest.raises(ValueError, match="accel_psd_models_m2ps3"):
+        TrackerOptions(accel_psd_models_m2ps3=models)

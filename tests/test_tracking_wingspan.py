@@ -221,6 +221,14 @@ def test_fixed_process_noise_never_reads_the_scenarios_intruder_noise():
     assert q[noisy.name, "fixed"] == q[quiet.name, "fixed"] == 4e-4
     with pytest.raises(ValueError, match="process_noise: 'known'"):
         EncounterEvalOptions(process_noise="known")
+    # the IMM: a quiet and a manoeuvring model, the same bank on every encounter
+    for e in (noisy, quiet):
+        truth = encounter_truth(e.scenario, seed=e.scenario.seed)
+        z, _ = tips_measurements(truth.tips_uv, np.array([0.13, -0.21]))
+        topt = _tracker_options(EncounterEvalOptions(runs=1, process_noise="imm", accel_psd_floor=1e-5), truth, z)[0]
+        assert topt.accel_psd_models_m2ps3 == (1e-5, 0.0025)
+    with pytest.raises(ValueError, match="accel_psd_manoeuvre"):
+        EncounterEvalOptions(process_noise="imm", accel_psd_manoeuvre=0.0)
 
 
 def test_track_benchmark_chooses_one_fixed_process_noise_on_tune(tmp_path):
@@ -238,3 +246,20 @@ def test_track_benchmark_chooses_one_fixed_process_noise_on_tune(tmp_path):
     md = (out / "tracking.md").read_text()
     assert f"process noise {best:g} m^2/s^3 for every encounter" in md and "--process-noise fixed" in md
     assert json.loads((out / "tracking.json").read_text())["options"]["process_noise"] == "fixed"
+
+
+def test_track_benchmark_flies_the_imm_when_asked(tmp_path):
+    """``--process-noise imm``: the quiet model's PSD is chosen among ``--accel-psd-floor`` on tune, the report
+    names the bank, and every ground-truth step carries the manoeuvring model's probability."""
+    from vsaa.cli import main
+
+    out = tmp_path / "rep"
+    assert main(["track-benchmark", str(SUITE), "--quick", "--only", "nmac-headon-straight-wvga",
+                 "converging-below-sinusoid-wvga", "--sources", "gt_tips_wing", "--process-noise", "imm",
+                 "--accel-psd-floor", "0.00001", "0.0004", "--accel-psd-manoeuvre", "0.01", "--risk-samples", "20",
+                 "--out", str(out), "-q"]) == 0
+    md = (out / "tracking.md").read_text()
+    assert "an IMM of a quiet model" in md and "manoeuvring one, 0.01 m^2/s^3" in md
+    steps = pd.read_csv(out / "steps.csv.gz")
+    p = steps.loc[steps.measured, "p_manoeuvre"]
+    assert p.notna().all() and ((p >= 0) & (p <= 1)).all()

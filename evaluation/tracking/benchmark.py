@@ -330,6 +330,9 @@ def write_report(out: Path, enc, bins, conf, goals, wing, tuning, notes, opts, s
              f"'{opts.size_noise_model}', "
              + (f"process noise {opts.accel_psd_floor:g} m^2/s^3 for every encounter (fixed: the scenario's own "
                 "intruder noise not read)" if opts.process_noise == "fixed" else
+                f"process noise an IMM of a quiet model, {opts.accel_psd_floor:g} m^2/s^3, and a manoeuvring one, "
+                f"{opts.accel_psd_manoeuvre:g} m^2/s^3 (the scenario's own intruder noise not read)"
+                if opts.process_noise == "imm" else
                 f"process-noise floor {opts.accel_psd_floor:g} m^2/s^3 under the scenario's own intruder noise")
              + ("." if noise_tuned == "given"
                 else " (candidates and their ANEES in `tuning_noise_scale.csv`)." if noise_tuned else

@@ -140,11 +140,16 @@ def register(subparsers, parents):
                    help="candidate floors of the filter's white-acceleration PSD (m^2/s^3, > 0; under it the "
                         "scenario's own intruder noise), chosen likewise on the tune encounters. Default: the "
                         "built-in 1e-5 (chosen so on 2026-12-24)")
-    p.add_argument("--process-noise", choices=["scenario", "fixed"], default=None,
+    p.add_argument("--accel-psd-manoeuvre", type=float, default=None, metavar="Q",
+                   help="with --process-noise imm: the manoeuvring model's PSD (m^2/s^3; default 0.0025); "
+                        "--accel-psd-floor then offers the quiet model's")
+    p.add_argument("--process-noise", choices=["scenario", "fixed", "imm"], default=None,
                    help="'fixed' (the tune choice, TUNED_SETTINGS): the filter's acceleration PSD is "
                         "--accel-psd-floor itself for every encounter, the scenario's own intruder noise never read "
                         "(one setting, as in flight); --accel-psd-floor then offers the candidate PSDs. 'scenario': "
-                        "each scenario's own intruder noise over the floor (a filter matched to each truth)")
+                        "each scenario's own intruder noise over the floor (a filter matched to each truth); "
+                        "'imm': an interacting multiple model of a quiet (--accel-psd-floor) and a manoeuvring "
+                        "(--accel-psd-manoeuvre) filter")
     p.add_argument("--no-random-prior", action="store_true",
                    help="skip the textbook Monte Carlo consistency test (each run's prior wingspan and intruder "
                         "velocity drawn around the truth); default: run it, report its ANEES beside the deployed "
@@ -446,6 +451,8 @@ def run_track_benchmark(args) -> int:
           "auto_noise": args.auto_noise}
     if args.process_noise:
         kw["process_noise"] = args.process_noise
+    if args.accel_psd_manoeuvre is not None:
+        kw["accel_psd_manoeuvre"] = args.accel_psd_manoeuvre
     if args.sources:
         kw["sources"] = tuple(args.sources)
     if args.rounding_model == "centroid":
@@ -475,6 +482,8 @@ def run_track_benchmark(args) -> int:
         cmd += " --accel-psd-floor " + " ".join(f"{x:g}" for x in args.accel_psd_floor)
     if args.process_noise:
         cmd += f" --process-noise {args.process_noise}"
+    if args.accel_psd_manoeuvre is not None:
+        cmd += f" --accel-psd-manoeuvre {args.accel_psd_manoeuvre:g}"
     if args.no_random_prior:
         cmd += " --no-random-prior"
     if args.no_aspect_noise:

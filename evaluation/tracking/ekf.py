@@ -80,6 +80,16 @@ class TrackerOptions:
         the iterated update (issue 14).
     accel_psd_m2ps3 : float
         White-noise acceleration PSD q of the intruder (m^2/s^3), > 0. Default 0.5.
+    accel_psd_models_m2ps3 : tuple of float
+        Empty (default): one process model, ``accel_psd_m2ps3``. Two or more PSDs (each > 0): `run_tracker`
+        flies an interacting multiple model (IMM; Bar-Shalom, Li & Kirubarajan 2001, 11.6) of constant-velocity
+        filters that differ only in their process noise (a quiet intruder and a manoeuvring one): each keeps its
+        own state, they are mixed before every step by the Markov chain below, reweighted by their innovations'
+        likelihoods, and the output is their probability-weighted combination. ``IntruderEKF`` itself always
+        flies ``accel_psd_m2ps3``.
+    model_switch_rate_per_s : float
+        With a model bank: the rate (1/s) at which the intruder may change from one model to another (``1 -
+        exp(-rate dt)`` per step, spread over the other models), > 0. Default 0.05.
     sigma_uv_px : float
         Standard deviation of the centroid pixel (u and v), > 0. Default 0.5 px.
     sigma_size_px : float
@@ -146,6 +156,8 @@ class TrackerOptions:
     wingspan_sigma_m: float = 0.0
     wingspan_consider: bool = False
     accel_psd_m2ps3: float = 0.5
+    accel_psd_models_m2ps3: tuple = ()
+    model_switch_rate_per_s: float = 0.05
     sigma_uv_px: float = 0.5
     sigma_size_px: float = 0.5
     sigma_alpha_deg: float = 3.0
@@ -169,7 +181,12 @@ class TrackerOptions:
         positive = ("wingspan_m", "accel_psd_m2ps3", "sigma_uv_px", "sigma_size_px", "sigma_alpha_deg",
                     "intruder_speed_sigma_mps", "intruder_vertical_sigma_mps",
                     "intruder_speed_prior_sigma_mps", "gate_nis", "alpha_gate_nis", "alpha_init_max_sigma_deg",
-                    "heading_blend_sigma_deg")
+                    "heading_blend_sigma_deg", "model_switch_rate_per_s")
+        qs = self.accel_psd_models_m2ps3
+        if not (isinstance(qs, tuple) and (len(qs) == 0 or len(qs) >= 2) and all(
+                isinstance(q, (int, float)) and not isinstance(q, bool) and np.isfinite(q) and q > 0 for q in qs)):
+            raise ValueError(f"accel_psd_models_m2ps3: {qs!r} is not allowed; expected () or a tuple of two or more "
+                             "finite PSDs > 0 (m^2/s^3)")
         for name in positive:
             val = getattr(self, name)
             if not (isinstance(val, (int, float)) and val > 0):
@@ -219,12 +236,16 @@ class UpdateResult:
         Normalised innovation squared ``y^T S^-1 y`` (NaN when no innovation was formed).
     dof : int
         Its degrees of freedom (measurement dimension).
+    log_likelihood : float
+        ``log N(y; 0, S)`` of the innovation at the prior (NaN when none was formed): the model's evidence in
+        an interacting-multiple-model bank (:func:`evaluation.tracking.track.run_tracker`).
     """
 
     ok: bool
     reason: str
     nis: float = float("nan")
     dof: int = 0
+    log_likelihood: float = float("nan")
 
 
 def fold_half_turn_rad(a):
@@ -908,8 +929,10 @@ class IntruderEKF:
         y = z - h0
         S, Sinv, nis = self._apply(y, H, Rm)
         self.y, self.S, self.H = y, S, H
+        sign, logdet = np.linalg.slogdet(2.0 * np.pi * S)
+        loglik = -0.5 * (nis + logdet) if sign > 0 else float("nan")
         if nis > self.options.gate_nis:
-            return UpdateResult(False, "gated", nis, 3)
+            return UpdateResult(False, "gated", nis, 3, loglik)
         plain = self.options.iterations == 1
         if not plain and self.dim_x == 7 and not self._consider and not self.options.iterated_wingspan:
             # span state: the plain update unless its step is far from linear (a long gap, close range)
@@ -959,7 +982,7 @@ class IntruderEKF:
             self.P = 0.5 * (self.P + self.P.T)
             self.x, self.K, self.H = xi, Ki, Hi
         self.nis = nis
-        return UpdateResult(True, "ok", nis, 3)
+        return UpdateResult(True, "ok", nis, 3, loglik)
 
     def update_alpha(self, alpha_rad: float, R_cam_from_world, own_vel_ned_mps,
                      sigma_rad: float | None = None) -> UpdateResult:

@@ -108,7 +108,12 @@ class EncounterEvalOptions:
         intruder noise (``accel_noise_mps2^2 / 100 Hz``) with a floor of ``accel_psd_floor``: a filter matched
         to each encounter's truth, the textbook setting of a consistency test. 'fixed': ``accel_psd_floor`` for
         every encounter, the scenario's noise never read: one setting for all intruders, what a filter in flight
-        can know (tracking README, twelfth pass).
+        can know (tracking README, twelfth pass). 'imm': an interacting multiple model of a quiet
+        (``accel_psd_floor``) and a manoeuvring (``accel_psd_manoeuvre``) constant-velocity filter
+        (``TrackerOptions.accel_psd_models_m2ps3``); the scenario's noise is not read either.
+    accel_psd_manoeuvre : float
+        The manoeuvring model's PSD with ``process_noise = 'imm'`` (default 0.0025 m^2/s^3, the single PSD the
+        tune encounters chose for 'fixed').
     accel_psd_floor : float
         With ``process_noise = 'fixed'``: the PSD of every encounter (the tune choice, :data:`TUNED_SETTINGS`:
         0.0025 m^2/s^3 of 1e-5 ... 0.01, twelfth pass). With 'scenario': the floor under the scenario's own noise.
@@ -254,6 +259,7 @@ class EncounterEvalOptions:
     accel_psd_m2ps3: float | None = None
     process_noise: str = "scenario"
     accel_psd_floor: float = 1e-5
+    accel_psd_manoeuvre: float = 0.0025
     attitude_sigma_deg: float = 1.0
     alpha_inflation: float = 1.5
     size_sigma_rel: float = 0.02
@@ -315,8 +321,9 @@ class EncounterEvalOptions:
                              "'attitude'")
         if self.size_noise_model == "attitude" and self.rounding_model != "tips":
             raise ValueError("size_noise_model: 'attitude' needs rounding_model = 'tips' (it uses the tips' geometry)")
-        if self.process_noise not in ("scenario", "fixed"):
-            raise ValueError(f"process_noise: {self.process_noise!r} is not allowed; expected 'scenario' or 'fixed'")
+        if self.process_noise not in ("scenario", "fixed", "imm"):
+            raise ValueError(f"process_noise: {self.process_noise!r} is not allowed; expected 'scenario', 'fixed' or "
+                             "'imm'")
         if self.prior_draw not in ("fixed", "random"):
             raise ValueError(f"prior_draw: {self.prior_draw!r} is not allowed; expected 'fixed' or 'random'")
         if not (isinstance(self.intruder_speed_sigma_mps, (int, float)) and np.isfinite(self.intruder_speed_sigma_mps)
@@ -332,7 +339,7 @@ class EncounterEvalOptions:
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"{name}: {v!r} is not allowed; expected a finite number >= 0")
         for name in ("horizon_s", "alert_lead_s", "mono_window_s", "wingspan_m", "noise_scale",
-                     "size_rounding_factor", "attitude_tau_s", "auto_noise_scale"):
+                     "size_rounding_factor", "attitude_tau_s", "auto_noise_scale", "accel_psd_manoeuvre"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: {v!r} is not allowed; expected a finite number > 0")
@@ -633,8 +640,11 @@ def _tracker_options(o: EncounterEvalOptions, truth: EncounterTruth, z) -> tuple
         v_prior = tuple(float(c) for c in v_true + rng.standard_normal(3) * np.array([o.intruder_speed_sigma_mps] * 2
                                                                                     + [_VERTICAL_SIGMA_MPS]))
     q = o.accel_psd_m2ps3
+    models = ()
     if q is None and o.process_noise == "fixed":
         q = o.accel_psd_floor          # one PSD for every intruder: the scenario's own noise is not read
+    elif q is None and o.process_noise == "imm":
+        q, models = o.accel_psd_manoeuvre, (float(o.accel_psd_floor), float(o.accel_psd_manoeuvre))
     elif q is None:
         q = max(truth.info.get("accel_noise_mps2", 0.0) ** 2 / 100.0, o.accel_psd_floor)
     rounding = o.noise_scale / np.sqrt(12.0)
@@ -650,7 +660,7 @@ def _tracker_options(o: EncounterEvalOptions, truth: EncounterTruth, z) -> tuple
                           iterated_wingspan=o.iterated_wingspan, relinearise_threshold=o.relinearise_threshold,
                           aspect_size_noise=bool(o.aspect_size_noise),
                           intruder_speed_sigma_mps=o.intruder_speed_sigma_mps,
-                          accel_psd_m2ps3=q,
+                          accel_psd_m2ps3=q, accel_psd_models_m2ps3=models,
                           sigma_uv_px=sig_uv, sigma_size_px=sig_sr)
     size = np.asarray(z)[:, 2]
     rel = o.size_sigma_rel if o.size_noise_model == "relative" else 0.0
@@ -731,7 +741,7 @@ def track_measurements(t_s, z, tips_uv, R_cam_from_world, camera: Camera, own_ve
     own_vel_ned_mps : (N, 3) ndarray
     o : EncounterEvalOptions
         Its filter and alert settings (e.g. :func:`tuned_options`). The process noise must not come from a
-        scenario (``process_noise = 'fixed'`` or ``accel_psd_m2ps3`` set) and the prior must be the deployed
+        scenario (``process_noise`` 'fixed' or 'imm', or ``accel_psd_m2ps3`` set) and the prior must be the deployed
         one (``prior_draw = 'fixed'``): a ``ValueError`` naming the option otherwise.
     automatic : bool
     chain_noise : evaluation.detection.chain.ChainNoise or None
@@ -745,9 +755,9 @@ def track_measurements(t_s, z, tips_uv, R_cam_from_world, camera: Camera, own_ve
     noise : ChainNoise or None
         The chain noise flown (automatic only).
     """
-    if o.accel_psd_m2ps3 is None and o.process_noise != "fixed":
+    if o.accel_psd_m2ps3 is None and o.process_noise == "scenario":
         raise ValueError(f"process_noise: {o.process_noise!r} reads each scenario's own intruder noise, which a "
-                         "measured sequence does not have; expected 'fixed' (or accel_psd_m2ps3 set)")
+                         "measured sequence does not have; expected 'fixed' or 'imm' (or accel_psd_m2ps3 set)")
     if o.prior_draw != "fixed":
         raise ValueError(f"prior_draw: {o.prior_draw!r} draws the prior around the truth; expected 'fixed'")
     t_s = np.asarray(t_s, dtype=np.float64)
@@ -835,6 +845,8 @@ def evaluate_run(truth: EncounterTruth, source: str, run: int, o: EncounterEvalO
              "alpha_sigma_deg": np.degrees(alpha_sig) if alpha_sig is not None else np.nan,
              "alpha_status": out.alpha_status, "alpha_nis": out.alpha_nis, "heading_weight": out.heading_weight,
              **los_normalised_errors(truth.x_true, out.x[:, :6], out.P[:, :6, :6])}
+    if out.mode_prob is not None:  # the IMM: the manoeuvring model's probability per step
+        extra["p_manoeuvre"] = out.mode_prob[:, -1]
     if out.x.shape[1] == 7:  # the wingspan (state or consider parameter): estimate and sigma per step
         extra["wingspan_m"] = out.x[:, 6]
         extra["wingspan_sigma_m"] = np.sqrt(np.clip(out.P[:, 6, 6], 0.0, None))

@@ -5,7 +5,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -56,6 +56,9 @@ class TrackOutput:
         ``"none"``, ``"init"``, ``"ok"``, ``"gated"``, ``"uninformative"``, ``"missed"``, ``"heading_undefined"``.
     heading_weight : (N,) ndarray
         Weight of the foreshortened wing in the ``"wing"`` size model (0 = plain model; NaN otherwise).
+    mode_prob : (N, M) ndarray or None
+        With an IMM bank (``TrackerOptions.accel_psd_models_m2ps3``, M models): each model's probability after
+        the step (NaN before initialisation); None without one.
     """
 
     t_s: np.ndarray
@@ -73,6 +76,7 @@ class TrackOutput:
     alpha_nis: np.ndarray = None
     alpha_status: list = None
     heading_weight: np.ndarray = None
+    mode_prob: np.ndarray = None
 
     @property
     def initialised(self) -> np.ndarray:
@@ -282,7 +286,17 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
     if not (np.isfinite(decorrelation_max) and decorrelation_max >= 1):
         raise ValueError(f"decorrelation_max: {decorrelation_max!r} is not allowed; expected a finite number >= 1")
 
-    ekf = IntruderEKF(camera, options)
+    qs = o_.accel_psd_models_m2ps3
+
+    def new_filters():
+        # one filter, or the IMM's bank: one per process model, each flying its own PSD
+        if not qs:
+            return [IntruderEKF(camera, o_)]
+        return [IntruderEKF(camera, replace(o_, accel_psd_m2ps3=q, accel_psd_models_m2ps3=())) for q in qs]
+
+    filters = new_filters()
+    ekf = filters[0]
+    out_f = IntruderEKF(camera, o_)     # holds the combined estimate of a bank (the output)
     risk = RiskAssessor(risk_options or RiskOptions(), ekf.dim_x)
     d = ekf.dim_x
     X = np.full((n, d), np.nan)
@@ -297,6 +311,8 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
     alpha_nis = np.full(n, np.nan)
     alpha_status = ["none"] * n
     heading_w = np.full(n, np.nan)
+    mode_p = np.full((n, len(qs)), np.nan) if qs else None
+    mu = np.full(len(qs), 1.0 / len(qs)) if qs else np.ones(1)
     R0 = ekf.R.copy()
     last_alpha_t = -np.inf
     n_gated = 0
@@ -307,18 +323,55 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
     own_disp = np.zeros((n, 3))  # own displacement since the first frame (trapezoid of the velocity)
     if n > 1:
         own_disp[1:] = np.cumsum(0.5 * (v_own[1:] + v_own[:-1]) * np.diff(t)[:, None], axis=0)
+
+    def filter_step(f, k, wing):
+        """One filter's predict and updates of step k (the track's bookkeeping is read, not changed)."""
+        f.R = R0.copy()  # per-step R (size sigma, decorrelation) starts from the options' one
+        if sigma_size_px is not None:
+            f.R[2, 2] = s_sig[k] ** 2
+        z_prev = f.hx(f.x, R[k - 1]) if decorrelation_max > 1 and k > 0 else None
+        f.predict(t[k] - t[k - 1], u_in[k - 1])
+        if rounding is not None and decorrelation_max > 1 and hist and (R[k] @ f.x[:3])[2] > 1e-6:
+            fac, var_jitter = _tip_rounding_factors(f, k, hist, t, R, v_own, own_disp, camera, rounding,
+                                                    decorrelation_max)
+            f.R = np.diag(np.diag(f.R) + np.diag(R0) * (fac - 1.0) + np.array([0.0, 0.0, var_jitter]))
+        elif z_prev is not None and (R[k] @ f.x[:3])[2] > 1e-6:
+            step_px = np.abs(f.hx(f.x, R[k]) - z_prev)
+            # a coordinate frozen for the whole track carries one frame's worth of information in all:
+            # the correlation length is at most the track's age
+            fac = np.clip(1.0 / np.maximum(step_px, 1e-12), 1.0, min(decorrelation_max, max(k - k_init, 1)))
+            f.R = np.diag(np.diag(f.R) + np.diag(R0) * (fac - 1.0))
+        n_asp = 0.0
+        if aspect_noise:  # frames over which the aspect's centroid offset (a 1/r^2 bias) stays correlated
+            rr_ = float(np.linalg.norm(f.x[:3]))
+            rdot = abs(float(f.x[:3] @ f.x[3:6])) / max(rr_, 1e-9)
+            tau_frames = rr_ / max(2.0 * rdot, 1e-9) / max(t[k] - t[k - 1], 1e-9)
+            n_asp = float(np.clip(tau_frames, 1.0, max(1.0, min(decorrelation_max, len(hist) + 1))))
+        if size_model == "wing":
+            # optionally wait for alpha before trusting the track's heading for the foreshortening
+            cap = 1.0 if (alpha is None or n_alpha_ok >= alpha_evidence) else 0.0
+            res = f.update(z[k], R[k], size_model="wing", own_vel_ned_mps=v_own[k], heading_weight_max=cap,
+                           wing_base=wing_base, aspect_frames=n_asp)
+        elif size_model == "broadside":
+            res = f.update(z[k], R[k], size_model="broadside", aspect_frames=n_asp)
+        else:
+            res = f.update(z[k], R[k], wing, aspect_frames=n_asp)
+        ra = None
+        if use_alpha_update and np.isfinite(alpha[k]) and t[k] - last_alpha_t >= alpha_min_interval_s - 1e-9:
+            ra = f.update_alpha(alpha[k], R[k], v_own[k], sigma_rad=a_sig[k])
+        return res, ra
+
     for k in range(n):
         if reinit_after_gated > 0 and n_gated >= reinit_after_gated:
-            ekf = IntruderEKF(camera, options)
-            R0 = ekf.R.copy()
+            filters = new_filters()
+            ekf = filters[0]
+            mu = np.full(len(qs), 1.0 / len(qs)) if qs else np.ones(1)
             n_gated = 0
             last_alpha_t = -np.inf
-        ekf.R = R0.copy()  # per-step R (size sigma, decorrelation) starts from the options' one
-        if sigma_size_px is not None:
-            ekf.R[2, 2] = s_sig[k] ** 2
-        z_prev = None
-        if decorrelation_max > 1 and ekf.initialised and k > 0:
-            z_prev = ekf.hx(ekf.x, R[k - 1])
+        for f in filters:
+            f.R = R0.copy()
+            if sigma_size_px is not None:
+                f.R[2, 2] = s_sig[k] ** 2
         wing = None
         if size_model == "wing_alpha" and np.isfinite(alpha[k]):
             wing = wing_direction_from_alpha(alpha[k], R[k])
@@ -326,12 +379,13 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
             a0 = None
             if use_alpha_init and alpha is not None and np.isfinite(alpha[k]) and a_sig[k] <= a_init_max:
                 a0 = alpha[k]
-            res = ekf.initialise(z[k], R[k], own_vel_ned_mps=v_own[k], alpha_rad=a0, wing_dir_world=wing,
-                                 alpha_sigma_rad=a_sig[k] if a0 is not None else None,
-                                 broadside=size_model == "broadside" or (size_model == "wing" and
-                                                                        wing_base == "broadside"))
+            broadside = size_model == "broadside" or (size_model == "wing" and wing_base == "broadside")
+            for f in filters:   # the same measurement initialises every model alike
+                res = f.initialise(z[k], R[k], own_vel_ned_mps=v_own[k], alpha_rad=a0, wing_dir_world=wing,
+                                   alpha_sigma_rad=a_sig[k] if a0 is not None else None, broadside=broadside)
             if not res.ok:
                 continue
+            mu = np.full(len(qs), 1.0 / len(qs)) if qs else np.ones(1)
             n_alpha_ok = 0
             if a0 is not None:
                 last_alpha_t = t[k]
@@ -343,52 +397,56 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
             updated[k] = True
             alpha_status[k] = "init" if a0 is not None else "none"
         else:
-            ekf.predict(t[k] - t[k - 1], u_in[k - 1])
-            if rounding is not None and decorrelation_max > 1 and hist and (R[k] @ ekf.x[:3])[2] > 1e-6:
-                f, var_jitter = _tip_rounding_factors(ekf, k, hist, t, R, v_own, own_disp, camera, rounding,
-                                                      decorrelation_max)
-                ekf.R = np.diag(np.diag(ekf.R) + np.diag(R0) * (f - 1.0) + np.array([0.0, 0.0, var_jitter]))
-            elif z_prev is not None and (R[k] @ ekf.x[:3])[2] > 1e-6:
-                step_px = np.abs(ekf.hx(ekf.x, R[k]) - z_prev)
-                # a coordinate frozen for the whole track carries one frame's worth of information in all:
-                # the correlation length is at most the track's age
-                f = np.clip(1.0 / np.maximum(step_px, 1e-12), 1.0, min(decorrelation_max, max(k - k_init, 1)))
-                base = np.diag(ekf.R).copy()
-                rnd = np.diag(R0).copy()
-                ekf.R = np.diag(base + rnd * (f - 1.0))
-            n_asp = 0.0
-            if aspect_noise:  # frames over which the aspect's centroid offset (a 1/r^2 bias) stays correlated
-                rr_ = float(np.linalg.norm(ekf.x[:3]))
-                rdot = abs(float(ekf.x[:3] @ ekf.x[3:6])) / max(rr_, 1e-9)
-                tau_frames = rr_ / max(2.0 * rdot, 1e-9) / max(t[k] - t[k - 1], 1e-9)
-                n_asp = float(np.clip(tau_frames, 1.0, max(1.0, min(decorrelation_max, len(hist) + 1))))
-            if size_model == "wing":
-                # optionally wait for alpha before trusting the track's heading for the foreshortening
-                cap = 1.0 if (alpha is None or n_alpha_ok >= alpha_evidence) else 0.0
-                res = ekf.update(z[k], R[k], size_model="wing", own_vel_ned_mps=v_own[k], heading_weight_max=cap,
-                                 wing_base=wing_base, aspect_frames=n_asp)
-                heading_w[k] = ekf.last_heading_weight
-            elif size_model == "broadside":
-                res = ekf.update(z[k], R[k], size_model="broadside", aspect_frames=n_asp)
-            else:
-                res = ekf.update(z[k], R[k], wing, aspect_frames=n_asp)
+            if qs:  # IMM mixing: each model starts the step from the mixture the Markov chain gives it
+                m = len(qs)
+                p_sw = 1.0 - np.exp(-o_.model_switch_rate_per_s * max(float(t[k] - t[k - 1]), 0.0))
+                trans = np.full((m, m), p_sw / (m - 1))
+                np.fill_diagonal(trans, 1.0 - p_sw)
+                c = trans.T @ mu
+                w = trans * mu[:, None] / np.maximum(c[None, :], 1e-300)    # w[i, j] = P(model i | now j)
+                xs = np.array([f.x for f in filters])
+                Ps = np.array([f.P for f in filters])
+                for j, f in enumerate(filters):
+                    x0 = w[:, j] @ xs
+                    dx = xs - x0
+                    f.x = x0
+                    f.P = np.einsum("i,ijk->jk", w[:, j], Ps + dx[:, :, None] * dx[:, None, :])
+            steps = [filter_step(f, k, wing) for f in filters]
+            if qs:
+                logl = np.array([r.log_likelihood if r.ok and np.isfinite(r.log_likelihood) else 0.0
+                                 for r, _ in steps])
+                if not any(r.ok for r, _ in steps):
+                    logl[:] = 0.0
+                post = c * np.exp(logl - np.max(logl))
+                mu = post / post.sum() if post.sum() > 0 else c
+            j_best = int(np.argmax(mu))
+            res, ra = steps[j_best]
+            heading_w[k] = filters[j_best].last_heading_weight if size_model == "wing" else np.nan
             reason[k] = res.reason
             updated[k] = res.ok
             if res.ok:
                 hist.append(k)
             nis[k] = res.nis if res.reason in ("ok", "gated") else np.nan
             n_gated = n_gated + 1 if res.reason == "gated" else (0 if res.ok else n_gated)
-            if use_alpha_update and np.isfinite(alpha[k]) and t[k] - last_alpha_t >= alpha_min_interval_s - 1e-9:
-                ra = ekf.update_alpha(alpha[k], R[k], v_own[k], sigma_rad=a_sig[k])
+            if ra is not None:
                 alpha_status[k] = ra.reason
                 alpha_nis[k] = ra.nis
                 if ra.ok:
                     last_alpha_t = t[k]
                     n_alpha_ok += 1
-        X[k], P[k] = ekf.x, ekf.P
-        rng_m[k], rsd[k] = ekf.range_m(), ekf.range_sigma_m()
+        if qs:  # the output: the models' probability-weighted combination
+            xs = np.array([f.x for f in filters])
+            xc = mu @ xs
+            dx = xs - xc
+            out_f.x = xc
+            out_f.P = np.einsum("i,ijk->jk", mu, np.array([f.P for f in filters]) + dx[:, :, None] * dx[:, None, :])
+            mode_p[k] = mu
+        else:
+            out_f = ekf
+        X[k], P[k] = out_f.x, out_f.P
+        rng_m[k], rsd[k] = out_f.range_m(), out_f.range_sigma_m()
         if compute_risk:
-            rr = risk.assess(ekf.x, ekf.P)
+            rr = risk.assess(out_f.x, out_f.P)
             tcpa[k], miss[k], pn[k] = rr.tcpa_s, rr.miss_m, rr.p_nmac
             if rr.alert:
                 above_since = t[k] if above_since is None else above_since
@@ -396,7 +454,7 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
             else:
                 above_since = None
         else:
-            tc, ms = closest_approach(ekf.x[:3], ekf.x[3:6])
+            tc, ms = closest_approach(out_f.x[:3], out_f.x[3:6])
             tcpa[k], miss[k] = float(tc), float(ms)
     return TrackOutput(t, X, P, nis, updated, reason, rng_m, rsd, tcpa, miss, pn, alert, alpha_nis, alpha_status,
-                       heading_w)
+                       heading_w, mode_p)
