@@ -325,10 +325,8 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
         own_disp[1:] = np.cumsum(0.5 * (v_own[1:] + v_own[:-1]) * np.diff(t)[:, None], axis=0)
 
     def filter_step(f, k, wing):
-        """One filter's predict and updates of step k (the track's bookkeeping is read, not changed)."""
-        f.R = R0.copy()  # per-step R (size sigma, decorrelation) starts from the options' one
-        if sigma_size_px is not None:
-            f.R[2, 2] = s_sig[k] ** 2
+        """One filter's predict and updates of step k (the track's bookkeeping is read, not changed; its R was
+        reset for the step at the loop's top)."""
         z_prev = f.hx(f.x, R[k - 1]) if decorrelation_max > 1 and k > 0 else None
         f.predict(t[k] - t[k - 1], u_in[k - 1])
         if rounding is not None and decorrelation_max > 1 and hist and (R[k] @ f.x[:3])[2] > 1e-6:
@@ -368,7 +366,7 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
             mu = np.full(len(qs), 1.0 / len(qs)) if qs else np.ones(1)
             n_gated = 0
             last_alpha_t = -np.inf
-        for f in filters:
+        for f in filters:  # per-step R (size sigma, decorrelation) starts from the options' one
             f.R = R0.copy()
             if sigma_size_px is not None:
                 f.R[2, 2] = s_sig[k] ** 2
