@@ -157,6 +157,19 @@ def _tip_rounding_factors(ekf, k, hist, t, R, v_own, own_disp, camera, ropt: Rou
     return f, var_jitter
 
 
+def _even(m: int) -> np.ndarray:
+    """Equal probabilities of an m-model bank (one weight 1 without a bank)."""
+    return np.full(m, 1.0 / m) if m else np.ones(1)
+
+
+def _moment_match(w, xs, Ps):
+    """Mean and covariance of the Gaussian mixture with weights ``w`` (M,), means ``xs`` (M, d), covariances
+    ``Ps`` (M, d, d): the IMM's mixing and its combined output."""
+    x = w @ xs
+    dx = xs - x
+    return x, np.einsum("i,ijk->jk", w, Ps + dx[:, :, None] * dx[:, None, :])
+
+
 def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=None, own_acc_ned_mps2=None,
                 alpha_rad=None, alpha_sigma_rad=None, sigma_size_px=None, use_alpha_init: bool = False,
                 use_alpha_update: bool = False,
@@ -312,7 +325,7 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
     alpha_status = ["none"] * n
     heading_w = np.full(n, np.nan)
     mode_p = np.full((n, len(qs)), np.nan) if qs else None
-    mu = np.full(len(qs), 1.0 / len(qs)) if qs else np.ones(1)
+    mu = _even(len(qs))
     R0 = ekf.R.copy()
     last_alpha_t = -np.inf
     n_gated = 0
@@ -363,7 +376,7 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
         if reinit_after_gated > 0 and n_gated >= reinit_after_gated:
             filters = new_filters()
             ekf = filters[0]
-            mu = np.full(len(qs), 1.0 / len(qs)) if qs else np.ones(1)
+            mu = _even(len(qs))
             n_gated = 0
             last_alpha_t = -np.inf
         for f in filters:  # per-step R (size sigma, decorrelation) starts from the options' one
@@ -383,7 +396,7 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
                                    alpha_sigma_rad=a_sig[k] if a0 is not None else None, broadside=broadside)
             if not res.ok:
                 continue
-            mu = np.full(len(qs), 1.0 / len(qs)) if qs else np.ones(1)
+            mu = _even(len(qs))
             n_alpha_ok = 0
             if a0 is not None:
                 last_alpha_t = t[k]
@@ -402,21 +415,18 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
                 np.fill_diagonal(trans, 1.0 - p_sw)
                 c = trans.T @ mu
                 w = trans * mu[:, None] / np.maximum(c[None, :], 1e-300)    # w[i, j] = P(model i | now j)
-                xs = np.array([f.x for f in filters])
-                Ps = np.array([f.P for f in filters])
+                xs, Ps = np.array([f.x for f in filters]), np.array([f.P for f in filters])
                 for j, f in enumerate(filters):
-                    x0 = w[:, j] @ xs
-                    dx = xs - x0
-                    f.x = x0
-                    f.P = np.einsum("i,ijk->jk", w[:, j], Ps + dx[:, :, None] * dx[:, None, :])
+                    f.x, f.P = _moment_match(w[:, j], xs, Ps)
             steps = [filter_step(f, k, wing) for f in filters]
             if qs:
-                logl = np.array([r.log_likelihood if r.ok and np.isfinite(r.log_likelihood) else 0.0
-                                 for r, _ in steps])
-                if not any(r.ok for r, _ in steps):
-                    logl[:] = 0.0
-                post = c * np.exp(logl - np.max(logl))
-                mu = post / post.sum() if post.sum() > 0 else c
+                # each model's evidence: its innovation's likelihood, gated or not (a gated model has a poor one);
+                # no innovation formed (a missed frame) leaves the chain's prior
+                logl = np.array([r.log_likelihood for r, _ in steps])
+                mu = c
+                if np.all(np.isfinite(logl)):
+                    post = c * np.exp(logl - np.max(logl))
+                    mu = post / post.sum()
             j_best = int(np.argmax(mu))
             res, ra = steps[j_best]
             heading_w[k] = filters[j_best].last_heading_weight if size_model == "wing" else np.nan
@@ -433,11 +443,7 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
                     last_alpha_t = t[k]
                     n_alpha_ok += 1
         if qs:  # the output: the models' probability-weighted combination
-            xs = np.array([f.x for f in filters])
-            xc = mu @ xs
-            dx = xs - xc
-            out_f.x = xc
-            out_f.P = np.einsum("i,ijk->jk", mu, np.array([f.P for f in filters]) + dx[:, :, None] * dx[:, None, :])
+            out_f.x, out_f.P = _moment_match(mu, np.array([f.x for f in filters]), np.array([f.P for f in filters]))
             mode_p[k] = mu
         else:
             out_f = ekf
