@@ -336,6 +336,20 @@ def test_calibrate_write(tmp_path, monkeypatch, capsys):
     assert doc["benchmark"] == str(out) and "UTC" in doc["measured"] and "enc-tune" in doc["measured"]
     assert "enc-judge" not in doc["measured"]
     assert doc["command"].startswith("python -m evaluation.detection.chain calibrate ") and "--write" in doc["command"]
+    # --exclude leaves a tune encounter out (named in the provenance); a name that is no tune encounter is refused
+    monkeypatch.setattr(chain, "_tuned_declarations", lambda out, s, method: {
+        "enc-tune": ("tune", _WVGA, det), "tail-tune": ("tune", _WVGA, det), "enc-judge": ("judge", _WVGA, det)})
+    assert chain.main(["calibrate", str(out), "--exclude", "tail-tune", "--write", str(target)]) == 0
+    left = json.loads(capsys.readouterr().out)
+    assert left["noise"] == printed["noise"] and left["tune_frames"] == len(e)
+    doc2 = json.loads(target.read_text(encoding="utf-8"))
+    assert "(enc-tune); left out: tail-tune" in doc2["measured"] and "--exclude tail-tune" in doc2["command"]
+    for bad in ("enc-judge", "nope"):
+        assert chain.main(["calibrate", str(out), "--exclude", bad]) == 2
+        err = capsys.readouterr().err
+        assert "--exclude" in err and bad in err and "tail-tune" in err, err
+    monkeypatch.setattr(chain, "_tuned_declarations", lambda out, s, method: {
+        "enc-tune": ("tune", _WVGA, det), "enc-judge": ("judge", _WVGA, det)})
     # a bare --write means the committed file: parsed to it, never written by this test
     written = []
     monkeypatch.setattr(chain, "write_chain_noise", lambda n, path, **kw: written.append(path))

@@ -138,6 +138,22 @@ def test_foreshortened_encounters_see_the_wing_from_the_side():
         assert not tr.nmac
 
 
+def test_the_suite_sees_an_intruder_from_behind_on_tune_and_judge():
+    """A tail view in both halves of the suite: the two overtakings (own faster, the intruder ahead and above),
+    whose line of sight stays within 20 deg of the intruder's own velocity on every rendered frame (where the window
+    reads ~0.6 of the span: the outer wing is not in the pixels, detection README "Seen from behind"); one
+    tune (own sinusoid), one judge (straight); both pass inside the NMAC volume."""
+    _, entries = load_suite(SUITE / "suite.toml")
+    tail = {e.name: e for e in entries if "overtaking" in e.tags}
+    assert {e.role for e in tail.values()} == {"tune", "judge"}, sorted(tail)
+    for name, e in tail.items():
+        tr = encounter_truth(e.scenario, extend_to_cpa=False)     # the rendered frames (to ~280 m)
+        rel, v_intr = tr.x_true[:, :3], tr.x_true[:, 3:6] + tr.own_vel_ned_mps
+        cos = np.einsum("ij,ij->i", rel, v_intr) / (np.linalg.norm(rel, axis=1) * np.linalg.norm(v_intr, axis=1))
+        assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 20.0, name
+        assert tr.nmac and e.scenario.intruder.speed_mps < e.scenario.own.speed_mps, name
+
+
 @pytest.mark.parametrize("name", ["oblique-above-converging-wvga", "oblique-below-crossing-wvga"])
 def test_oblique_wings_of_the_suite_are_foreshortened_by_a_few_percent_only(name):
     """Why the wing model cannot be much better than the plain (broadside) one on the oblique encounters: at

@@ -263,3 +263,28 @@ def test_track_benchmark_flies_the_imm_when_asked(tmp_path):
     steps = pd.read_csv(out / "steps.csv.gz")
     p = steps.loc[steps.measured, "p_manoeuvre"]
     assert p.notna().all() and ((p >= 0) & (p <= 1)).all()
+
+
+def test_auto_span_scale_sigma_widens_only_the_automatic_sources_wingspan_prior():
+    """``auto_span_scale_sigma`` carries the window's encounter-level span scale (the visible fraction of the
+    wing) in the wingspan state: the automatic source's prior sigma becomes hypot(0.35 m, 11 m x s); the
+    ground-truth tips' filter is untouched; a negative value is refused by name."""
+    from evaluation.detection.chain import ChainNoise
+    from evaluation.tracking.encounters import _run_ekf, risk_options, tuned_options
+
+    e = _entry("headon-above-straight-wvga")
+    truth = encounter_truth(e.scenario, seed=e.scenario.seed)
+    z, _ = tips_measurements(truth.tips_uv, np.array([0.13, -0.21]))
+    sig = {}
+    for s in (0.0, 0.2):
+        o = tuned_options(runs=1, auto_span_scale_sigma=s)
+        for auto in (False, True):
+            out, _ = _run_ekf(truth, z, truth.tips_uv, o, size_model="wing", risk=risk_options(o),
+                              chain_noise=ChainNoise() if auto else None)
+            k = int(np.argmax(np.isfinite(out.range_m)))
+            sig[s, auto] = float(np.sqrt(out.P[k][6, 6]))
+    assert sig[0.0, True] == pytest.approx(0.35, rel=0.1)
+    assert sig[0.2, True] == pytest.approx(np.hypot(0.35, 2.2), rel=0.1)
+    assert sig[0.0, False] == sig[0.2, False]
+    with pytest.raises(ValueError, match="auto_span_scale_sigma"):
+        EncounterEvalOptions(auto_span_scale_sigma=-0.1)

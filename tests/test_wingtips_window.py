@@ -168,6 +168,50 @@ def test_line_filter_follows_a_faint_wing():
     assert np.median(errs) <= 0.75 and sorted(errs)[-2] <= 1.0, errs    # 7 of 8 draws within 1 px
 
 
+def test_line_filter_searches_the_wings_offset_when_asked():
+    """Seen from behind, a high wing runs a pixel or two above the fuselage, which holds the blob's centre: the
+    line through the centre stops at the fuselage; with ``offsets_px`` the line two pixels up follows the wing to
+    its ends (eight noise draws). The default (through the centre) is what the window flies: the search was
+    measured on the suite's two overtakings and not adopted (detection README, "Seen from behind")."""
+    errs, short = [], []
+    for seed in range(8):
+        rng = np.random.default_rng(100 + seed)
+        img = rng.normal(0.0, 1.0, (41, 41))
+        img[18, 10:30] += 4.0          # the wing, two rows above the fuselage: ends at 9.5 and 29.5
+        img[19:22, 18:22] += 20.0      # the fuselage, seen from behind
+        a, b, snr = wing_line_extent(img, (19.5, 20.0), 20.0, k=3.0, theta_deg=0.0,
+                                     offsets_px=(-2.0, -1.0, 0.0, 1.0, 2.0))
+        assert snr > 6 and abs(a[1] - 18) < 0.01 and abs(b[1] - 18) < 0.01
+        errs.append(max(abs(a[0] - 9.5), abs(b[0] - 29.5)))
+        a0, b0, _ = wing_line_extent(img, (19.5, 20.0), 20.0, k=3.0, theta_deg=0.0)
+        short.append(b0[0] - a0[0])
+    assert np.median(errs) <= 1.25 and sorted(errs)[-2] <= 1.5, errs   # 7 of 8 draws: both ends within 1.5 px
+    assert max(short) < 8.0, short     # through the centre: the fuselage only
+    with pytest.raises(ValueError, match="offsets_px"):
+        wing_line_extent(img, (19.5, 20.0), 20.0, offsets_px=())
+
+
+def test_line_filter_cusum_end_follows_a_wing_with_gaps():
+    """A 20-px wing at 2 noise units per pixel (its profile ~3 units a sample, often below the 3-unit threshold):
+    the per-sample rule stops at the first gap; the change point of the cumulative sum (``end_drift``) finds
+    both ends (eight noise draws). Measured on the suite it lengthens every span and doubles their spread, so
+    the window does not fly it (detection README, "Seen from behind")."""
+    errs, thr = [], []
+    for seed in range(8):
+        rng = np.random.default_rng(seed)
+        img = rng.normal(0.0, 1.0, (41, 61))
+        img[20, 20:40] += 2.0          # ends at the pixel edges 19.5 and 39.5
+        img[20, 29:31] += 20.0         # the fuselage
+        a, b, _ = wing_line_extent(img, (29.5, 20.0), 20.0, k=3.0, theta_deg=0.0, end_drift=1.5)
+        errs.append(max(abs(a[0] - 19.5), abs(b[0] - 39.5)))
+        a, b, _ = wing_line_extent(img, (29.5, 20.0), 20.0, k=3.0, theta_deg=0.0)
+        thr.append(max(abs(a[0] - 19.5), abs(b[0] - 39.5)))
+    assert np.median(errs) <= 1.0 and sorted(errs)[-3] <= 1.0, errs     # 6 of 8 draws within a pixel
+    assert np.median(thr) > 5.0, thr
+    with pytest.raises(ValueError, match="end_drift"):
+        wing_line_extent(img, (29.5, 20.0), 20.0, end_drift=0.0)
+
+
 def test_window_validation():
     img = np.zeros((50, 50, 3), np.uint8)
     with pytest.raises(ValueError, match="centre_uv"):

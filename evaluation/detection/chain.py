@@ -968,8 +968,8 @@ _COMMITTED = Path("<the camera's committed file>")
 
 
 def main(argv=None) -> int:
-    """``python -m evaluation.detection.chain calibrate OUT [--suite S] [--method M] [--camera NAME] [--write
-    [PATH]]``: the noise of the automatic measurements measured on the tune encounters of one camera in a
+    """``python -m evaluation.detection.chain calibrate OUT [--suite S] [--method M] [--camera NAME] [--exclude
+    NAME ...] [--write [PATH]]``: the noise of the automatic measurements measured on the tune encounters of one camera in a
     benchmark folder (JSON on stdout; the per-frame errors of every encounter, judge and other cameras included
     for reporting only, to ``OUT/chain_errors.csv``). ``--write`` also writes the noise with its provenance to
     PATH (default: the camera's committed file in :data:`CHAIN_NOISE_FILES`, which the chain's users read),
@@ -988,6 +988,11 @@ def main(argv=None) -> int:
     c.add_argument("--camera", default=None, metavar="NAME",
                    help="measure on the tune encounters of this camera (its preset name, e.g. wvga_70, hd1080_50); "
                         "default: the one camera of the tune encounters (several: name one)")
+    c.add_argument("--exclude", nargs="+", default=(), metavar="NAME",
+                   help="tune encounters left out of the calibration (named in its provenance). The per-frame model "
+                        "(a bias line and white noise about it) cannot hold an error shared by every frame of an "
+                        "encounter: the tune overtaking, whose window reads 0.58 of the span at every range, would "
+                        "triple the span floor for every encounter (`make detect-calibrate` leaves it out)")
     c.add_argument("--write", nargs="?", type=Path, const=_COMMITTED, default=None, metavar="PATH",
                    help="also write the measured noise with its provenance to PATH (default: the camera's committed "
                         "file, evaluation/detection/chain_noise.json for wvga_70, chain_noise_hd1080_50.json for "
@@ -1030,7 +1035,12 @@ def _main(a, argv, load_suite) -> int:
         raise ValueError(f"out: no encounter in {a.out} has a declared {a.method} detection")
     e = pd.concat(errs, ignore_index=True)
     e.to_csv(a.out / "chain_errors.csv", index=False)
-    tune = e[e["role"] == "tune"]
+    tune_names = sorted(e.loc[e["role"] == "tune", "scenario"].unique())
+    unknown = [n for n in a.exclude if n not in tune_names]
+    if unknown:
+        raise ValueError(f"--exclude: {unknown} are not tune encounters with declared {a.method} detections in "
+                         f"{a.out}; those are {tune_names}")
+    tune = e[(e["role"] == "tune") & ~e["scenario"].isin(list(a.exclude))]
     if tune.empty:
         raise ValueError(f"suite: no tune encounter of {a.suite} has declared {a.method} detections in {a.out}; the "
                          "noise is measured on tune encounters only (the per-frame errors are in chain_errors.csv)")
@@ -1056,7 +1066,8 @@ def _main(a, argv, load_suite) -> int:
         when = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
         names = sorted(tune["scenario"].unique())
         write_chain_noise(noise, path, method=a.method, camera=camera, tune_frames=len(tune),
-                          measured=f"{when} calibration, tune encounters only ({', '.join(names)})",
+                          measured=f"{when} calibration, tune encounters only ({', '.join(names)})"
+                          + (f"; left out: {', '.join(sorted(a.exclude))}" if a.exclude else ""),
                           benchmark=str(a.out), command=shlex.join(["python", "-m", "evaluation.detection.chain",
                                                                     *argv]))
     json.dump({"method": a.method, "camera": camera, "tune_frames": len(tune), "noise": asdict(noise)}, sys.stdout,

@@ -97,6 +97,8 @@ class WindowOptions:
     smooth_bg_grey: float = 4.0
     symmetric_wings: bool = True
     asymmetry_ratio: float = 0.5
+    line_offsets_px: tuple = (0.0,)
+    line_end_drift: float | None = None
 
     def __post_init__(self):
         for name in ("pad_px", "min_half_px", "max_half_px", "min_area_px"):
@@ -153,7 +155,7 @@ def _bilinear(img: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def wing_line_extent(excess: np.ndarray, centre_uv, size_px: float, *, k: float = 3.0, theta_deg=None,
-                     max_tilt_deg: float = 45.0):
+                     max_tilt_deg: float = 45.0, offsets_px=(0.0,), end_drift=None):
     """Ends of the wing along a line through the blob: a matched filter for a wing thinner than a pixel.
 
     Far away the wing is a fraction of a pixel thick and its pixels sit at 1-3 noise units each: per
@@ -177,6 +179,16 @@ def wing_line_extent(excess: np.ndarray, centre_uv, size_px: float, *, k: float 
     theta_deg : float or None
         Fixed direction (degrees from the image rows, v down); None searches.
     max_tilt_deg : float
+    offsets_px : tuple of float
+        Offsets of the line from ``centre_uv`` across its direction (px, positive = +v for a level line)
+        searched with the direction, by the same score. Default (0,): through the centre. Seen from behind,
+        the high wing lies a pixel or so above the fuselage, which pulls the centre onto itself.
+    end_drift : float or None
+        None (default): each end where the profile first stays below ``level + k noise`` (one sample, or the
+        mean of the next two). A number ``d`` (noise units): each end is the maximum of the cumulative sum of
+        ``p - level - d noise`` outwards from the centre, the likelihood-ratio change point of a step of
+        ``2 d`` noise units (CUSUM, Page 1954): a wing at 3-5 noise units per sample with gaps, which a
+        per-sample threshold leaves at its first gap, is followed to where it really ends.
 
     Returns
     -------
@@ -191,6 +203,9 @@ def wing_line_extent(excess: np.ndarray, centre_uv, size_px: float, *, k: float 
     cross = np.array([-0.5, 0.0, 0.5])
     off = max(size_px / 2.0, 2.0) + 4.0
     thetas = [float(theta_deg)] if theta_deg is not None else list(np.arange(-max_tilt_deg, max_tilt_deg + 1e-9, 5.0))
+    offsets = [float(x) for x in offsets_px]
+    if not offsets or not all(np.isfinite(offsets)):
+        raise ValueError(f"offsets_px: {offsets_px!r} is not allowed; expected one or more finite offsets (px)")
     best = None
     for th in thetas:
         c, sn = np.cos(np.radians(th)), np.sin(np.radians(th))
@@ -200,20 +215,30 @@ def wing_line_extent(excess: np.ndarray, centre_uv, size_px: float, *, k: float 
             vv = cv_ + s[:, None] * sn + (t0 + cross[None, :]) * c
             return _bilinear(excess, uu, vv).sum(axis=1)
 
-        p = prof(0.0)
-        # the wing, not the bright fuselage (which every direction crosses), decides the direction
-        centre_sum = p[(np.abs(s) >= 1.5) & (np.abs(s) <= max(size_px, 4.0) / 2)].sum()
-        if best is None or centre_sum > best[0]:
-            best = (centre_sum, th, p, np.concatenate([prof(off), prof(-off)]))
-    _, th, p, bgp = best
+        for t0 in offsets:
+            p = prof(t0)
+            # the wing, not the bright fuselage (which every direction crosses), decides the direction
+            centre_sum = p[(np.abs(s) >= 1.5) & (np.abs(s) <= max(size_px, 4.0) / 2)].sum()
+            if best is None or centre_sum > best[0]:
+                best = (centre_sum, th, t0, p, np.concatenate([prof(t0 + off), prof(t0 - off)]))
+    _, th, t0, p, bgp = best
     level = float(np.median(bgp))
     noise = 1.4826 * float(np.median(np.abs(bgp - level))) + 1e-6
     thr = level + k * noise
+    if end_drift is not None:
+        if not (np.isfinite(end_drift) and end_drift > 0):
+            raise ValueError(f"end_drift: {end_drift!r} is not allowed; expected None or a finite number > 0 "
+                             "(noise units)")
+        thr = level + float(end_drift) * noise
     i0 = L  # s = 0
     ends = []
     for step in (-1, +1):
         i = i0
-        while 0 <= i + 2 * step < len(p) and 0 <= i + step < len(p):
+        if end_drift is not None:
+            out = p[i0 + 1:] if step > 0 else p[i0 - 1::-1]
+            csum = np.concatenate([[0.0], np.cumsum(out - thr)])
+            i = i0 + step * int(np.argmax(csum))
+        while end_drift is None and 0 <= i + 2 * step < len(p) and 0 <= i + step < len(p):
             a, b = p[i + step], p[i + 2 * step]
             if a > thr or (0.5 * (a + b) > thr and a > level + 0.5 * (thr - level)):
                 i += step
@@ -226,8 +251,9 @@ def wing_line_extent(excess: np.ndarray, centre_uv, size_px: float, *, k: float 
             frac = float(np.clip((p[i] - thr) / (p[i] - p[j]), 0.0, 1.0))
         ends.append(s[i] + step * frac)
     c, sn = np.cos(np.radians(th)), np.sin(np.radians(th))
-    a = np.array([cu + ends[0] * c, cv_ + ends[0] * sn])
-    b = np.array([cu + ends[1] * c, cv_ + ends[1] * sn])
+    ou, ov = cu - t0 * sn, cv_ + t0 * c        # the chosen line's point abreast of the centre
+    a = np.array([ou + ends[0] * c, ov + ends[0] * sn])
+    b = np.array([ou + ends[1] * c, ov + ends[1] * sn])
     sel = (s >= ends[0] - 0.5) & (s <= ends[1] + 0.5)
     snr = float((p[sel] - level).sum() / (noise * np.sqrt(max(sel.sum(), 1))))
     left, right = (a, b) if a[0] <= b[0] else (b, a)
@@ -373,7 +399,8 @@ def _window_blob(img, c, size, half, o: WindowOptions, upper: bool = True) -> Wi
         if np.hypot(*(right - left)) >= 4.0:
             theta = float(np.degrees(np.arctan2(right[1] - left[1], right[0] - left[0])))
             theta = (theta + 90.0) % 180.0 - 90.0
-        la, lb, lsnr = wing_line_extent(excess, cen_w, max(size, 2.0), k=o.k_extend, theta_deg=theta)
+        la, lb, lsnr = wing_line_extent(excess, cen_w, max(size, 2.0), k=o.k_extend, theta_deg=theta,
+                                        offsets_px=o.line_offsets_px, end_drift=o.line_end_drift)
         line_span = float(np.hypot(*(lb - la)))
         cap = o.max_size_ratio * max(size, 1.0) if upper else 2.0 * (2 * half + 1)
         if lsnr >= o.min_snr and np.hypot(*(right - left)) < line_span <= cap:

@@ -165,6 +165,10 @@ def register(subparsers, parents):
     p.add_argument("--auto-noise-method", default="sense", metavar="METHOD",
                    help="the detector whose auto_det chain chooses --auto-noise-scales (default sense, the one the "
                         "chain noise is calibrated on)")
+    p.add_argument("--auto-span-scale-sigma", type=float, default=0.0, metavar="S",
+                   help="the automatic sources' encounter-level relative sigma of the span's scale (the visible "
+                        "fraction of the wing), flown as a wider wingspan prior, hypot(0.35 m, 11 m x S); default 0 "
+                        "(none; measured, not chosen: tracking README, thirteenth pass)")
     p.add_argument("--no-aspect-noise", action="store_true",
                    help="leave out the plain size model's centroid aspect noise (the tip midpoint's offset for a "
                         "wing of unknown direction, ~1 px inside 100 m; default: on)")
@@ -448,7 +452,7 @@ def run_track_benchmark(args) -> int:
           "wingspan_m": args.wingspan_m, "rounding_model": args.rounding_model,
           "aspect_noise": not args.no_aspect_noise, "aspect_size_noise": not args.no_aspect_size_noise,
           "relinearise_threshold": args.relinearise_threshold,
-          "auto_noise": args.auto_noise}
+          "auto_noise": args.auto_noise, "auto_span_scale_sigma": args.auto_span_scale_sigma}
     if args.process_noise:
         kw["process_noise"] = args.process_noise
     if args.accel_psd_manoeuvre is not None:
@@ -494,6 +498,8 @@ def run_track_benchmark(args) -> int:
         cmd += f" --auto-noise {args.auto_noise}"
     if args.relinearise_threshold != 1.0:
         cmd += f" --relinearise-threshold {args.relinearise_threshold:g}"
+    if args.auto_span_scale_sigma:
+        cmd += f" --auto-span-scale-sigma {args.auto_span_scale_sigma:g}"
     if args.auto_noise_scales:
         cmd += " --auto-noise-scales " + " ".join(f"{x:g}" for x in args.auto_noise_scales)
         if args.auto_noise_method != "sense":

@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import itertools
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -249,6 +249,14 @@ class EncounterEvalOptions:
         ``(camera preset name, scale)`` pairs that override ``auto_noise_scale`` for that camera's datasets
         (:meth:`auto_noise_scale_for`; default none). The window's errors last longer at one resolution than at
         another (tracking README, eleventh pass: 1.5 at 752x480 / 70 deg, 4 at 1920x1080 / 50 deg).
+    auto_span_scale_sigma : float
+        With the chain's noise (``auto_det``, ``auto_tips``): an encounter-level relative sigma of the measured
+        span's scale, flown as a wider wingspan prior, ``hypot(wingspan_sigma_m, wingspan_m * s)`` (default 0:
+        none). The window's span error has a part shared by every frame of an encounter, which no per-frame
+        sigma represents: the visible fraction of the wing (~0.6 seen from behind on both overtakings, 0.93-1.15
+        elsewhere; detection README, "Seen from behind"). In the span model the wingspan and that fraction are
+        one factor, so the wingspan state carries it, and own manoeuvres can observe it. Measured, not chosen
+        (tracking README, thirteenth pass): it rescues the tune overtaking, and costs the head-on NMAC.
     seed : int
         Seed of the risk Monte Carlo.
     """
@@ -294,6 +302,7 @@ class EncounterEvalOptions:
     auto_noise: str = "chain"
     auto_noise_scale: float = 1.0
     auto_noise_scale_by_camera: tuple = ()
+    auto_span_scale_sigma: float = 0.0
     seed: int = 0
 
     def __post_init__(self):
@@ -334,7 +343,7 @@ class EncounterEvalOptions:
             raise ValueError(f"plain_size_model: {self.plain_size_model!r} is not allowed; expected 'broadside' or "
                              "'range'")
         for name in ("stop_before_cpa_s", "accel_psd_floor", "attitude_sigma_deg", "size_sigma_rel",
-                     "decorrelation_max_s"):
+                     "decorrelation_max_s", "auto_span_scale_sigma"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"{name}: {v!r} is not allowed; expected a finite number >= 0")
@@ -373,8 +382,10 @@ TUNED_SETTINGS = {"wingspan_model": "state", "size_noise_model": "attitude", "pr
 
 #: The alert rule (p(NMAC) threshold, persistence in s) that `vsaa track-benchmark` chose on the suite's tune
 #: encounters for the deployed sources (tracking README, twelfth pass): the wing model on tips rounded to pixels,
-#: and the detection chain (``auto_det:sense``). `vsaa track`'s default ``--filter tuned`` alerts by them.
-TUNED_ALERT_RULES = {"gt_tips_wing": (0.1, 2.0), "auto_det": (0.1, 1.0)}
+#: and the detection chain (``auto_det:sense``). `vsaa track`'s default ``--filter tuned`` alerts by them. The
+#: thirteenth pass's tune overtaking (a third tune NMAC) moved the wing model's from (0.1, 2 s) to (0.2, 0.5 s): both
+#: alert all 12 tune NMAC runs in time with no bad outcome; the tie goes to the longer median warning (34.0 s).
+TUNED_ALERT_RULES = {"gt_tips_wing": (0.2, 0.5), "auto_det": (0.1, 1.0)}
 
 
 def tuned_options(**overrides) -> EncounterEvalOptions:
@@ -709,6 +720,9 @@ def _run_ekf(truth, z, tips, o: EncounterEvalOptions, *, size_model: str, risk: 
     if chain_noise is not None:
         kw = chain_noise.tracker_kwargs(np.asarray(z)[:, 2], topt)
         topt, sig_s = kw["options"], kw["sigma_size_px"]
+        if o.auto_span_scale_sigma > 0:   # the span's encounter-level scale error, carried by the wingspan state
+            topt = replace(topt, wingspan_sigma_m=float(np.hypot(topt.wingspan_sigma_m,
+                                                                 topt.wingspan_m * o.auto_span_scale_sigma)))
         if alpha_sig is not None:  # the window's alpha is no better than either model says
             alpha_sig = np.fmax(alpha_sig, kw["alpha_sigma_rad"])
             alpha_sig = np.where(alpha_sig > np.radians(o.alpha_max_sigma_deg), np.inf, alpha_sig)
