@@ -224,6 +224,12 @@ def test_window_validation():
         WindowOptions(k_low=5.0, k_high=4.0)
     with pytest.raises(TypeError):
         WindowOptions(bogus=1)
+    for bad in ((), (0.0, np.nan), [0.0]):
+        with pytest.raises(ValueError, match="line_offsets_px"):
+            WindowOptions(line_offsets_px=bad)
+    for bad in (0.0, -1.0, np.inf, True):
+        with pytest.raises(ValueError, match="line_end_drift"):
+            WindowOptions(line_end_drift=bad)
     with pytest.raises(TypeError, match="WindowOptions"):
         extract_wingtips_in_window(img, (20, 20), 4.0, options=ExtractOptions())
     r = extract_wingtips_in_window(img, (20, 20), 4.0)      # flat image: nothing there

@@ -76,6 +76,14 @@ class WindowOptions:
         When one tip lies closer to the wing root (the blob's brightest pixel) than ``asymmetry_ratio``
         times the other, that wing has faded into the background (a white wing against haze): mirror the
         visible one about the root (a far aircraft projects affinely, the root is the tips' midpoint).
+    line_offsets_px : tuple of float
+        Offsets across the wing line searched with its direction (:func:`wing_line_extent` ``offsets_px``).
+        Default (0,): the line through the blob's centre. Measured on the suite's tune encounters with -1.5 ...
+        1.5 px: no better (detection README, "Seen from behind").
+    line_end_drift : float or None
+        The line's ends by CUSUM change point at this drift (noise units; :func:`wing_line_extent`
+        ``end_drift``) instead of the per-sample threshold ``k_extend``. Default None. Measured at 1.5 and 2:
+        every span read longer and their spread doubled (detection README, "Seen from behind").
     """
 
     size_factor: float = 2.5
@@ -121,6 +129,14 @@ class WindowOptions:
             raise ValueError(f"min_span_px: {self.min_span_px!r}; expected a finite number >= 0")
         if not self.max_size_ratio >= 1:
             raise ValueError(f"max_size_ratio: {self.max_size_ratio!r}; expected >= 1")
+        offs = self.line_offsets_px
+        if not (isinstance(offs, tuple) and offs and all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                         and np.isfinite(x) for x in offs)):
+            raise ValueError(f"line_offsets_px: {offs!r} is not allowed; expected a non-empty tuple of finite offsets "
+                             "(px)")
+        d = self.line_end_drift
+        if d is not None and not (isinstance(d, (int, float)) and not isinstance(d, bool) and np.isfinite(d) and d > 0):
+            raise ValueError(f"line_end_drift: {d!r} is not allowed; expected None or a finite number > 0 (noise units)")
 
 
 def window_half_px(size_px: float, o: WindowOptions) -> int:
