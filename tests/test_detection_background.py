@@ -237,6 +237,31 @@ def test_match_frames_counts_one_declaration_per_aircraft():
     assert set(tab["background"]) == {"sky", "all", "real:sky"}
 
 
+def test_a_candidates_blob_box_is_what_aot_matches():
+    """A near aircraft (18 x 10 px box) found by a 1 px core with its 18.5 px span: the core-high box stays under
+    AOT's 0.2 extended IoU (ignored, not matched); joined with the detector's blob box it matches. A blob box far
+    from the truth makes the joined box a false positive, and a NaN box falls back to the core box. A blob that is
+    only the fuselage (1 px wide) does not shrink the core's box."""
+    truth = pd.DataFrame({"frame": [0], "t_s": [0.0], "has_intruder": True, "visible": True, "left": 302.5,
+                          "top": 180.5, "width": 18.0, "height": 10.0, "range_m": 320.0, "span_px": 18.7,
+                          "extent_px": 18.0, "is_above_horizon": 1, "background": "sky",
+                          "real_background": "sky", "tcpa_s": 5.0})
+    d = _cands([(0, 312, 186, 1, 11.4, 18.48)])
+    assert classify_candidates(truth, d)["cls"].tolist() == ["ignore"]
+    boxed = d.assign(box_left=303.5, box_top=182.5, box_width=17.0, box_height=6.0)
+    assert classify_candidates(truth, boxed)["cls"].tolist() == ["match"]
+    assert match_frames(truth, boxed)["matched"].iloc[0]
+    far = d.assign(box_left=100.5, box_top=50.5, box_width=17.0, box_height=6.0)
+    assert classify_candidates(truth, far)["cls"].tolist() == ["fp"]
+    nan = d.assign(box_left=np.nan, box_top=np.nan, box_width=np.nan, box_height=np.nan)
+    assert classify_candidates(truth, nan)["cls"].tolist() == ["ignore"]
+    from evaluation.detection.metrics import _boxes
+
+    np.testing.assert_allclose(_boxes(boxed)[0], [312 - 18.48 / 2, 182.5, 18.48, 6.0])   # the core box is wider
+    small = _cands([(0, 959, 504, 2, 1.9, 2.0)]).assign(box_left=958.5, box_top=502.5, box_width=1.0, box_height=2.0)
+    np.testing.assert_allclose(_boxes(small)[0], [958.0, 502.5, 2.0, 2.5])
+
+
 def test_aot_export_keeps_the_geometric_label_and_adds_the_real_one():
     from vsaa.dataset import Dataset
     from vsaa.export.aot import aot_groundtruth, validate_aot_groundtruth

@@ -122,8 +122,9 @@ def test_detect_wingtips_and_track_from_detections(bench, tmp_path):
     assert "declared" in p.stdout
     df = pd.read_csv(out)
     assert list(df.columns) == ["frame", "candidate_id", "u", "v", "size_px", "score", "above_horizon", "detected",
-                                "span_px", "merged_into"]
-    assert df["span_px"].isna().all()          # plain SZTAKI does not estimate the span
+                                "span_px", "box_left", "box_top", "box_width", "box_height", "merged_into"]
+    assert df["span_px"].isna().all()          # plain SZTAKI does not estimate the span, nor its blob's box
+    assert df[["box_left", "box_top", "box_width", "box_height"]].isna().all().all()
     # one declaration per blob; a merged member names its declaration, on the same frame
     m = df[df["merged_into"] >= 0]
     reps = df.set_index(["frame", "candidate_id"])

@@ -27,6 +27,8 @@ def _assert_same(det, gray, uv, line):
     b = det.isolation_reference(gray, uv, line)
     np.testing.assert_array_equal(a[1], b[1])                       # isolated
     np.testing.assert_array_equal(a[2], b[2])                       # span_px, NaN where not isolated
+    np.testing.assert_array_equal(a[3], b[3])                       # box_px, NaN where not isolated
+    np.testing.assert_array_equal(np.isnan(a[3]).any(axis=1), np.isnan(a[2]))
     np.testing.assert_allclose(a[0], b[0], rtol=RTOL, atol=1e-12)   # spread
     return a
 
@@ -69,7 +71,7 @@ def test_isolation_matches_reference_on_fixture_renders(name):
         uv = np.array(uv, float)
         line = horizon_line(ds.K, R)
         for ln in (line, None):
-            _spread, iso, _span = _assert_same(det, gray, uv, ln)
+            _spread, iso, _span, _box = _assert_same(det, gray, uv, ln)
             n_iso += int(iso.sum())
             n_all += len(uv)
     assert n_all > 200 and n_iso > 0       # isolated blobs were compared, not only fall-backs
@@ -89,7 +91,7 @@ def test_isolation_matches_reference_at_borders_and_skyline():
              np.array([np.nan, 1.0, 0.0])]
     iso_any = False
     for line in lines:
-        _, iso, _span = _assert_same(det, gray, uv, line)
+        _, iso, _span, _box = _assert_same(det, gray, uv, line)
         iso_any |= bool(iso[0])
     assert iso_any          # the aircraft above the ridge is isolated under some line (the test compares it)
     # a larger window for the thin wing (isolation_px 48) and a small one only (isolation_px 16)
@@ -137,6 +139,7 @@ def test_confirmed_detector_output_unchanged_against_reference_isolation():
                                                                          y.detected)
             assert x.score == pytest.approx(y.score, rel=RTOL, abs=1e-12)
             assert x.span_px == y.span_px or (np.isnan(x.span_px) and np.isnan(y.span_px))
+            np.testing.assert_array_equal(x.box_px, y.box_px)
 
 
 @pytest.mark.parametrize("shape", [(480, 752), (40, 33), (31, 50)])
@@ -179,3 +182,21 @@ def test_directional_contrast_matches_reference_bit_for_bit():
         assert a.shape == b.shape == (len(cores), 4, len(vs))
         np.testing.assert_array_equal(a, b)
         assert directional_contrast(gray, vs[:0], us[:0], cores, pad).shape == (len(cores), 4, 0)
+
+
+def test_isolation_reports_the_blobs_box_in_frame_pixels():
+    """The isolated blob's box (left, top, width, height) with pixel edges, as the truth's boxes: the aircraft
+    above the ridge (2 x 6 px), the one cut by the frame's left border (clipped there), the long thin wing (40 x 1
+    px, the large window); NaN where nothing is isolated."""
+    rng = np.random.default_rng(5)
+    img, _sky_row, v_air = _ridge(rng)
+    gray = img.astype(np.float32)
+    uv = np.array([[200.0, v_air + 0.5], [1.0, 40.5], [120.0, 60.0], [150.0, 150.0]])
+    det = make_detector("sztaki_confirmed", isolation_px=48)
+    _spread, iso, span, box = det.isolation(gray, uv, None)
+    assert iso[:3].all()
+    np.testing.assert_array_equal(box[0], [196.5, v_air - 0.5, 6.0, 2.0])
+    np.testing.assert_array_equal(box[1], [-0.5, 39.5, 4.0, 2.0])
+    np.testing.assert_array_equal(box[2], [99.5, 59.5, 40.0, 1.0])
+    assert span[2] == 40.0
+    assert np.isnan(box[3]).all() and np.isnan(span[3])      # textured ridge: no isolated blob

@@ -64,3 +64,23 @@ def test_detect_writes_the_merged_table_and_it_scores_as_the_unmerged_one(tmp_pa
     p = tmp_path / "old.csv"
     unmerged.to_csv(p, index=False)
     assert (read_detections(p, ds)["merged_into"] == -1).all()
+
+
+def test_two_cores_of_one_blob_box_merge_and_distinct_boxes_do_not():
+    """Two declared cores 28 px apart on one 50 px aircraft, each reporting that blob's box: out of the span
+    rule's reach (0.5 x 50 + 2 px), merged by the box rule; two blobs side by side, each with its own box
+    reaching past the other's centre on one side only, stay two; NaN boxes fall back to the span rule."""
+    from evaluation.detection.merge import merge_duplicates
+
+    box = {"box_left": 292.5, "box_top": 38.5, "box_width": 50.0, "box_height": 13.0}
+    d = pd.DataFrame([(2, 0, 330.0, 44.0, 6.0, 5.0, 50.0), (2, 1, 302.0, 42.0, 4.0, 4.0, 50.0)],
+                     columns=["frame", "candidate_id", "u", "v", "size_px", "score", "span_px"]).assign(**box)
+    assert merge_duplicates(d.assign(box_left=np.nan)).tolist() == [True, True]       # the span rule alone
+    keep, owner = merge_duplicates(d, return_owner=True)
+    assert keep.tolist() == [True, False] and owner.tolist() == [0, 0]
+    # a small blob whose centre lies in a large neighbour's box, but not the other way round
+    e = pd.DataFrame([(0, 0, 100.0, 50.0, 3.0, 9.0, 30.0, 84.5, 44.5, 35.0, 11.0),
+                      (0, 1, 118.0, 50.0, 2.0, 8.0, 4.0, 115.5, 48.5, 5.0, 3.0)],
+                     columns=["frame", "candidate_id", "u", "v", "size_px", "score", "span_px", "box_left",
+                              "box_top", "box_width", "box_height"])
+    assert merge_duplicates(e).tolist() == [True, True]

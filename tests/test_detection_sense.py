@@ -8,7 +8,7 @@ import pytest
 from evaluation.detection.base import FrameContext
 from evaluation.detection.merge import declared_members
 from evaluation.detection.registry import METHODS, make_detector
-from evaluation.detection.sense import SenseDetector, SenseOptions
+from evaluation.detection.sense import SenseDetector, SenseOptions, ring_warmth_grey
 from evaluation.detection.terrain_change import TerrainChangeOptions
 
 FIXTURES = Path(__file__).parent / "fixtures"
@@ -76,7 +76,8 @@ def test_below_the_horizon_it_is_terrain_change_in_units_of_its_operating_point(
 def test_above_the_horizon_it_is_sztaki_confirmed_and_declares_the_encounter_fixtures_intruder():
     """The tiny FlightGear encounter (the Cessna above the horizon line, 38-52 px of span): the fused
     stage's candidates on or above the line are sztaki_confirmed's, scores divided by sky_declare
-    (line_declare on the line), and the intruder of the last frame is declared."""
+    (line_declare on the line, and above it where terrain's colour surrounds them), and the intruder of the
+    last frame is declared."""
     import cv2
 
     from vsaa.dataset import Dataset
@@ -86,6 +87,11 @@ def test_above_the_horizon_it_is_sztaki_confirmed_and_declares_the_encounter_fix
     fused, _ = _dataset_run("sense", ds, sky_declare=sky_dec, line_declare=line_dec)
     conf, _ = _dataset_run("sztaki_confirmed", ds)
     conf = conf[conf["above_horizon"] >= 0].copy()
+    # above the line against terrain's colour (ring_warmth_grey >= terrain_warmth_grey): on the line
+    for f, g in conf[conf["above_horizon"] == 1].groupby("frame"):
+        w = ring_warmth_grey(ds.read_frame(int(f)), g[["u", "v"]].to_numpy(float))
+        conf.loc[g.index[w >= SenseOptions().terrain_warmth_grey], "above_horizon"] = 0
+    assert (conf["above_horizon"] == 1).any()
     conf["score"] = conf["score"] / np.where(conf["above_horizon"] == 1, sky_dec, line_dec)
     fused_sky = fused[fused["above_horizon"] >= 0]
     key = ["frame", "u", "v", "size_px", "above_horizon"]
@@ -128,3 +134,96 @@ def test_without_attitude_it_is_the_sky_part_alone():
         assert sorted((c.u, c.v) for c in r.candidates) == sorted((c.u, c.v) for c in q.candidates)
         np.testing.assert_allclose(sorted(c.score for c in r.candidates),
                                    sorted(c.score / SenseOptions().line_declare for c in q.candidates))
+
+
+def _warm_same_grey(rgb):
+    """``rgb`` (H, W, 3) uint8 tinted warm -- red and green up, blue down, as terrain's colour differs from
+    the sky's -- with OpenCV's grey unchanged, bit for bit (green nudged where rounding moved it)."""
+    import cv2
+
+    g0 = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(int)
+    t = np.clip(rgb.astype(int) + np.array([8, 8, -62]), 0, 255)
+    for _ in range(12):
+        d = g0 - cv2.cvtColor(t.astype(np.uint8), cv2.COLOR_RGB2GRAY).astype(int)
+        if not d.any():
+            break
+        t[..., 1] = np.clip(t[..., 1] + np.sign(d), 0, 255)
+    out = t.astype(np.uint8)
+    assert (cv2.cvtColor(out, cv2.COLOR_RGB2GRAY) == g0).all()
+    return out
+
+
+def test_ring_warmth_reads_sky_cold_and_terrain_warm_and_none_without_colour():
+    H, W = 60, 80
+    img = np.empty((H, W, 3), np.uint8)
+    img[:] = (150, 172, 195)                  # clear sky: blue above red and green
+    img[30:, :] = (147, 140, 88)              # a green-brown hillside below row 30
+    uv = np.array([[40.0, 10.0], [40.0, 48.0], [0.0, 0.0], [79.0, 59.0]])
+    w = ring_warmth_grey(img, uv)
+    assert w.shape == (4,)
+    np.testing.assert_allclose(w[[0, 2]], 0.5 * (150 + 172) - 195)      # the border is edge-padded
+    np.testing.assert_allclose(w[[1, 3]], 0.5 * (147 + 140) - 88)
+    # the same in 16 bits and in floats in [0, 1]
+    np.testing.assert_allclose(ring_warmth_grey(img.astype(np.uint16) * 257, uv), w, atol=1e-9)
+    np.testing.assert_allclose(ring_warmth_grey(img / 255.0, uv), w, atol=1e-9)
+    # a candidate on the slope's edge: the annulus' median decides (more than half of it is sky at row 26)
+    assert ring_warmth_grey(img, [[40.0, 26.0]])[0] < 0
+    assert ring_warmth_grey(img[..., 0], uv) is None      # grey: no colour to read
+    assert len(ring_warmth_grey(img, np.zeros((0, 2)))) == 0
+
+
+def test_warmth_options_validated():
+    for bad, match in (({"terrain_warmth_grey": "20"}, "terrain_warmth_grey"),
+                       ({"terrain_warmth_grey": 300.0}, "terrain_warmth_grey"),
+                       ({"warmth_ring_px": (9.0, 5.0)}, "warmth_ring_px"),
+                       ({"warmth_ring_px": (5.0,)}, "warmth_ring_px"),
+                       ({"warmth_ring_px": (5.0, 40.0)}, "warmth_ring_px")):
+        with pytest.raises(ValueError, match=match):
+            SenseOptions(**bad)
+    assert SenseOptions(terrain_warmth_grey=None).terrain_warmth_grey is None
+
+
+@pytest.mark.skipif(not (FIXTURES / "encounter" / "metadata.json").is_file(), reason="encounter fixture missing")
+def test_terrain_coloured_surroundings_above_the_line_are_scored_as_on_the_line():
+    """The tiny FlightGear encounter, its frames tinted warm with the grey unchanged bit for bit: the sky part
+    sees the same pixels, so every candidate is where it was; those above the line (1), now with terrain's
+    colour around them, are on the line (0) with their score rescaled from sky_declare to line_declare; the
+    untinted frames keep them above (the sky's colour); grey frames skip the test; off, the tint changes
+    nothing."""
+    import cv2
+
+    from vsaa.dataset import Dataset
+
+    ds = Dataset.open(FIXTURES / "encounter")
+    frames = [ds.read_frame(int(f)) for f in ds.frames]
+    ctxs = [FrameContext(frame=int(f), t_s=float(k), K=ds.K, R_cam_from_world=ds.cam_from_world(int(f)).R,
+                         t_cam_from_world=ds.cam_from_world(int(f)).t) for k, f in enumerate(ds.frames)]
+    warm = [_warm_same_grey(f) for f in frames]
+    o = SenseOptions()
+
+    def key(res):
+        return [sorted((c.u, c.v, c.size_px) for c in r.candidates) for r in res]
+
+    plain = _run(SenseDetector(o), frames, ctxs)
+    tinted = _run(SenseDetector(o), warm, ctxs)
+    assert key(plain) == key(tinted)
+    n_up = 0
+    for rp, rt in zip(plain, tinted):
+        by = {(c.u, c.v, c.size_px): c for c in rt.candidates}
+        for c in rp.candidates:
+            t = by[(c.u, c.v, c.size_px)]
+            if c.above_horizon == 1:
+                n_up += 1
+                assert t.above_horizon == 0
+                np.testing.assert_allclose(t.score, c.score * o.sky_declare / o.line_declare, rtol=1e-12)
+                assert t.detected == (t.score >= 1.0)
+            else:
+                assert (t.above_horizon, t.score) == (c.above_horizon, c.score)
+    assert n_up > 0                      # the intruder against the sky, at least
+    def table(res):
+        return [[(c.u, c.v, c.score, c.above_horizon) for c in r.candidates] for r in res]
+
+    off = SenseOptions(terrain_warmth_grey=None)
+    assert table(_run(SenseDetector(off), warm, ctxs)) == table(_run(SenseDetector(off), frames, ctxs))
+    grey = [cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) for f in warm]
+    assert table(_run(SenseDetector(o), grey, ctxs)) == table(_run(SenseDetector(off), grey, ctxs))

@@ -43,6 +43,10 @@ class Candidate:
     span_px : float
         Estimated wingtip span (extent of the candidate's blob along its major axis), px; NaN where the
         detector does not estimate it (``size_px`` is the filter's core, often far smaller).
+    box_px : (float, float, float, float)
+        The candidate's blob as an axis-aligned box ``(left, top, width, height)``, frame pixels with pixel
+        edges (a pixel centred at integer ``u`` spans ``u - 0.5 .. u + 0.5``; the truth's box is given the same
+        way); NaN where the detector has no blob (then the metric builds a box from ``size_px`` and ``span_px``).
     """
 
     u: float
@@ -52,6 +56,7 @@ class Candidate:
     above_horizon: int = 0
     detected: bool = False
     span_px: float = float("nan")
+    box_px: tuple = (float("nan"),) * 4
 
 
 @dataclass(frozen=True)
@@ -254,7 +259,8 @@ class Detector(abc.ABC):
             line = horizon_line(ctx.K, ctx.R_cam_from_world)
             uv = np.array([[c.u, c.v] for c in cands])
             side = horizon_side(uv, line, np.array([0.5 * c.size_px + 1.0 for c in cands]))
-            cands = [Candidate(c.u, c.v, c.size_px, c.score, int(s), c.detected, c.span_px) for c, s in zip(cands, side)]
+            cands = [Candidate(c.u, c.v, c.size_px, c.score, int(s), c.detected, c.span_px, c.box_px)
+                     for c, s in zip(cands, side)]
         ok = reason in ("ok", "warming_up")
         return FrameDetections(ctx.frame, ok, reason, tuple(cands), time.perf_counter() - t0)
 

@@ -353,6 +353,17 @@ def _sky_normal(line) -> np.ndarray:
     return np.array([0.0, -1.0])
 
 
+def _blob_box_px(blob: np.ndarray, ui: int, vi: int, Rw: int, shape) -> tuple:
+    """Axis-aligned bounding box ``(left, top, width, height)`` in frame pixels (pixel edges: a pixel centred
+    at integer ``u`` spans ``u - 0.5 .. u + 0.5``) of a blob mask cut from the window of half-size ``Rw``
+    centred on pixel ``(ui, vi)``; clipped to the frame of ``shape`` (H, W) (the window is edge-padded there)."""
+    vs, us = np.nonzero(blob)
+    H, W = shape
+    c0, c1 = max(ui - Rw + int(us.min()), 0), min(ui - Rw + int(us.max()), W - 1)
+    r0, r1 = max(vi - Rw + int(vs.min()), 0), min(vi - Rw + int(vs.max()), H - 1)
+    return (c0 - 0.5, r0 - 0.5, float(c1 - c0 + 1), float(r1 - r0 + 1))
+
+
 def _blob_span_px(blob: np.ndarray) -> float:
     """Extent in px of a blob mask ((h, w) bool ndarray) along its major axis, end pixels included."""
     vs, us = np.nonzero(blob)
@@ -499,6 +510,9 @@ class ConfirmedDetector(Detector):
             then the whole annulus decides, as without the test).
         span_px : (M,) ndarray
             Extent of that blob along its major axis, px (NaN: no blob at the candidate, or not isolated).
+        box_px : (M, 4) ndarray
+            That blob's axis-aligned bounding box ``(left, top, width, height)`` in frame pixels, pixel edges
+            (NaN where the span is NaN): the candidate's box for AOT's matching.
 
         Notes
         -----
@@ -520,6 +534,7 @@ class ConfirmedDetector(Detector):
             geo[Rw] = (np.arange(-Rw, Rw + 1), (rr >= r0) & (rr <= r1) & (xx * n[0] + yy * n[1] > 0))
         M = len(uv)
         spread, iso, span = np.empty(M), np.zeros(M, bool), np.full(M, np.nan)
+        box = np.full((M, 4), np.nan)
         grow = np.ones((5, 5), np.uint8)
         for i, (u, v) in enumerate(uv):
             ui, vi = min(max(int(round(u)), 0), W - 1), min(max(int(round(v)), 0), H - 1)  # noqa: RUF046 (np.clip's values)
@@ -550,7 +565,8 @@ class ConfirmedDetector(Detector):
                         spread[i], blob = again[0], again[2]
             if iso[i] and blob is not None:
                 span[i] = _blob_span_px(blob)
-        return spread, iso, span
+                box[i] = _blob_box_px(blob, ui, vi, Rw, (H, W))
+        return spread, iso, span, box
 
     def isolation_reference(self, gray: np.ndarray, uv: np.ndarray, line=None):
         """The NumPy reference of :meth:`isolation` (the implementation before the compiled fit and the
@@ -574,6 +590,7 @@ class ConfirmedDetector(Detector):
             geo[Rw] = (xx, yy, (rr >= r0) & (rr <= r1) & (xx * n[0] + yy * n[1] > 0))
         M = len(uv)
         spread, iso, span = np.empty(M), np.zeros(M, bool), np.full(M, np.nan)
+        box = np.full((M, 4), np.nan)
         grow = np.ones((5, 5), np.uint8)
         for i, (u, v) in enumerate(uv):
             ui, vi = int(np.clip(round(u), 0, W - 1)), int(np.clip(round(v), 0, H - 1))
@@ -598,7 +615,8 @@ class ConfirmedDetector(Detector):
                         spread[i], blob = again[0], again[2]
             if iso[i] and blob is not None:
                 span[i] = _blob_span_px(blob)
-        return spread, iso, span
+                box[i] = _blob_box_px(blob, ui, vi, Rw, (H, W))
+        return spread, iso, span, box
 
     def ring_spread(self, gray: np.ndarray, uv: np.ndarray, size_px=None) -> np.ndarray:
         """(M,) spread of the grey in the annulus ``ring_px`` around each position of ``uv`` ((M, 2) ndarray):
@@ -652,6 +670,7 @@ class ConfirmedDetector(Detector):
         s = np.array([x.score for x in c], float)
         size = np.array([x.size_px for x in c], float)
         span = np.full(len(c), np.nan)
+        box = np.full((len(c), 4), np.nan)
         o = self.options
         # above the horizon line and on it (the skyline is there)
         sky = np.array([x.above_horizon >= 0 for x in c], bool)
@@ -664,9 +683,10 @@ class ConfirmedDetector(Detector):
                 line = None
                 if ctx.K is not None and ctx.R_cam_from_world is not None:
                     line = horizon_line(ctx.K, ctx.R_cam_from_world)
-                spread_sky, iso, span_sky = self.isolation(gray, uv[sky], line)
+                spread_sky, iso, span_sky, box_sky = self.isolation(gray, uv[sky], line)
                 spread = np.where(iso, spread_sky, spread)
                 span[sky] = span_sky
+                box[sky] = box_sky
             s[sky] *= np.minimum(1.0, (o.ring_mad_max / np.maximum(spread, 1e-6)) ** 2)
         S = self.support(uv, s, ctx, size, span)
         k = self.options.min_hits
@@ -674,9 +694,11 @@ class ConfirmedDetector(Detector):
         conf = np.minimum(S[:, 0], -np.sort(-S, axis=1)[:, k - 1]) if len(c) else np.zeros(0)
         self._hist.append((uv, s, None if ctx.R_cam_from_world is None else np.asarray(ctx.R_cam_from_world, float)))
         # the fields set directly (what dataclasses.replace gives for the plain Candidate, without its overhead)
-        cands = [Candidate(x.u, x.v, x.size_px, float(v), x.above_horizon, bool(v >= self._declare), float(b))
+        cands = [Candidate(x.u, x.v, x.size_px, float(v), x.above_horizon, bool(v >= self._declare), float(b),
+                           tuple(map(float, bx)))
                  if type(x) is Candidate else
-                 dataclasses.replace(x, score=float(v), detected=bool(v >= self._declare), span_px=float(b))
-                 for x, v, b in zip(c, conf, span)]
+                 dataclasses.replace(x, score=float(v), detected=bool(v >= self._declare), span_px=float(b),
+                                     box_px=tuple(map(float, bx)))
+                 for x, v, b, bx in zip(c, conf, span, box)]
         cands.sort(key=lambda x: -x.score)
         return FrameDetections(res.frame, res.ok, res.reason, tuple(cands), res.seconds + time.perf_counter() - t0)

@@ -5,8 +5,9 @@ merged_into`` (``candidate_id`` 0.. per frame in decreasing score; ``detected`` 
 declared at the detector's operating point, one per blob: declared candidates on one blob, such as the
 two wing halves of a near aircraft, are merged (:mod:`.merge`), the best kept ``detected`` and the others
 kept as rows with ``detected`` 0 and ``merged_into`` the kept one's ``candidate_id``, -1 on every other
-row; ``span_px`` the detector's wingtip-span estimate, NaN where it has none; both optional on reading; a
-frame without candidates has no row). The scoring (:mod:`.metrics`) rebuilds the declarations as the
+row; ``span_px`` the detector's wingtip-span estimate, NaN where it has none; ``box_left, box_top, box_width,
+box_height`` the candidate's blob as a box in frame pixels with pixel edges (the truth's convention), NaN
+where the detector has none; all optional on reading; a frame without candidates has no row). The scoring (:mod:`.metrics`) rebuilds the declarations as the
 detector made them from ``detected`` and ``merged_into`` and merges them itself, so a merged and an
 unmerged file score the same. A JSON sidecar beside the CSV
 records the method, its options, the code version (:func:`code_version`), the attitude source, and per frame the status and processing time.
@@ -34,7 +35,9 @@ DETECTION_COLUMNS = ["frame", "candidate_id", "u", "v", "size_px", "score", "abo
 # span_px: written when the detector estimates it (the confirmation stage), NaN otherwise; merged_into: the
 # candidate_id of the declaration a declared duplicate was merged into (.merge), -1 elsewhere. Optional on
 # reading (NaN / -1 when absent: a file written before the merge)
-OPTIONAL_COLUMNS = ["span_px", "merged_into"]
+BOX_COLUMNS = ["box_left", "box_top", "box_width", "box_height"]
+# box_*: the candidate's blob box (Candidate.box_px), NaN where the detector has none (optional on reading: NaN)
+OPTIONAL_COLUMNS = ["span_px", *BOX_COLUMNS, "merged_into"]
 
 
 # scoring, reporting and the command line: their changes do not change a detection
@@ -139,9 +142,10 @@ def detect_dataset(ds, method: str, *, options: dict | None = None, attitude: st
         status.append(res.reason)
         secs.append(res.seconds)
         for i, c in enumerate(res.candidates):
-            rows.append((int(f), i, c.u, c.v, c.size_px, c.score, c.above_horizon, int(c.detected), c.span_px))
+            rows.append((int(f), i, c.u, c.v, c.size_px, c.score, c.above_horizon, int(c.detected), c.span_px,
+                         *c.box_px))
     # one declaration per blob: the other declared members stay as rows, detected 0, merged_into set
-    table = merge_declared(pd.DataFrame(rows, columns=DETECTION_COLUMNS + ["span_px"]), MERGE_PAD_PX)
+    table = merge_declared(pd.DataFrame(rows, columns=DETECTION_COLUMNS + ["span_px", *BOX_COLUMNS]), MERGE_PAD_PX)
     info = {"method": method, "options": dataclasses.asdict(det.options), "code_version": code_version(),
             "merge_pad_px": MERGE_PAD_PX,
             "attitude": attitude,
@@ -181,8 +185,9 @@ def read_detections(path, ds=None) -> pd.DataFrame:
     if missing:
         raise ValueError(f"{path}: missing columns {missing}; a detections file has {DETECTION_COLUMNS}")
     df["detected"] = df["detected"].astype(int).astype(bool)
-    if "span_px" not in df.columns:
-        df["span_px"] = np.nan
+    for col in ("span_px", *BOX_COLUMNS):
+        if col not in df.columns:
+            df[col] = np.nan
     df["merged_into"] = (pd.to_numeric(df["merged_into"], errors="coerce").fillna(-1).astype(np.int64)
                          if "merged_into" in df.columns else np.full(len(df), -1, np.int64))
     if ds is not None:

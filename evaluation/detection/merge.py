@@ -27,8 +27,10 @@ def merge_duplicates(det: pd.DataFrame, selected=None, pad_px: float = MERGE_PAD
     Per frame, the selected candidates are visited best score first; each one kept removes every
     later candidate whose centre lies within ``0.5 max(extent_a, extent_b) + pad_px`` of its own, the
     extent of a candidate being ``max(span_px, size_px)`` (the blob's span estimate where the detector
-    gives one, else its size). So the wing halves and the fuselage of one near aircraft, declared
-    separately, give one declaration (the best); two candidates farther apart than their blobs stay.
+    gives one, else its size), or whose centres lie each inside the other's blob box (``box_*`` columns,
+    grown by ``pad_px``; where both have one: two cores of one blob report its box). So the wing halves and
+    the fuselage of one near aircraft, declared separately, give one declaration (the best); two candidates
+    farther apart than their blobs stay.
     Greedy merging in score order is threshold-consistent: merging the candidates above a threshold
     gives the same survivors as merging all candidates and then applying the threshold. The kept
     candidates are pairwise out of each other's reach, so merging them again keeps them all.
@@ -36,7 +38,8 @@ def merge_duplicates(det: pd.DataFrame, selected=None, pad_px: float = MERGE_PAD
     Parameters
     ----------
     det : DataFrame
-        ``frame, u, v, size_px, score`` (``span_px`` optional, NaN where unknown).
+        ``frame, u, v, size_px, score`` (``span_px`` and ``box_left, box_top, box_width, box_height``
+        optional, NaN where unknown).
     selected : (N,) bool array_like or None
         The declared candidates (None: every row).
     pad_px : float
@@ -80,11 +83,19 @@ def merge_duplicates(det: pd.DataFrame, selected=None, pad_px: float = MERGE_PAD
     size = det["size_px"].to_numpy(float)
     span = det["span_px"].to_numpy(float) if "span_px" in det.columns else np.full(n, np.nan)
     extent = np.fmax(np.nan_to_num(span, nan=0.0), np.nan_to_num(size, nan=0.0))
+    cols = ["box_left", "box_top", "box_width", "box_height"]
+    box = det[cols].to_numpy(float) if all(c in det.columns for c in cols) else None
     for a, b in zip(starts[multi], ends[multi]):
         g = idx[a:b]                      # best score first
         dist = np.hypot(u[g, None] - u[None, g], v[g, None] - v[None, g])
         reach = 0.5 * np.maximum(extent[g, None], extent[None, g]) + pad_px
         near = dist <= reach
+        if box is not None:
+            x0, y0, w, h = (box[g, i] for i in range(4))       # NaN boxes compare False: no merge by box
+            # inside[i, j]: candidate j's centre inside candidate i's box grown by the pad
+            inside = ((u[None, g] >= x0[:, None] - pad_px) & (u[None, g] <= (x0 + w)[:, None] + pad_px)
+                      & (v[None, g] >= y0[:, None] - pad_px) & (v[None, g] <= (y0 + h)[:, None] + pad_px))
+            near |= inside & inside.T
         alive = np.ones(len(g), bool)
         for k in range(len(g)):
             if alive[k]:

@@ -6,7 +6,9 @@ a false positive; in between it is ignored. A candidate's box is centred on ``(u
 ``size_px`` wide, or as wide as the detector's span estimate ``span_px`` where it has one that is larger (our
 detectors report a blob core and, some of them, the blob's major-axis extent, not a box: a near aircraft's core
 is a few pixels of its 40-90 px wing, whose box the core square cannot reach an IoU of 0.2 with). The truth's box
-is the exact mask's bounding box.
+is the exact mask's bounding box. A detector that reports its blob's box (``box_*`` columns: the confirmation
+stage's isolated blob, so ``sztaki_confirmed`` and ``sense`` on and above the horizon line) is matched by the
+smallest box holding that box and the core's, as AOT's detectors are matched by theirs.
 
 Per frame (intruder datasets): ``visible`` (non-empty mask), ``range_m``, ``span_px`` (wingtip span),
 ``extent_px`` (larger side of the mask's box: the apparent size), ``background`` (``sky`` / ``horizon``
@@ -285,14 +287,24 @@ def truth_table(ds, *, real_background=True, contrast=True) -> pd.DataFrame:
 
 
 def _boxes(det):
-    """(N, 4) candidate boxes (left, top, width, height): ``size_px`` high, as wide as ``span_px`` where that is
-    known and larger (the module docstring), else square."""
+    """(N, 4) candidate boxes (left, top, width, height): ``size_px`` high and as wide as ``span_px`` where that
+    is known and larger (the module docstring), else square; joined with the detector's blob box (``box_*``
+    columns: the smallest box holding both) where it reports one (an isolated blob can be a part of the
+    aircraft, its fuselage, narrower than the core's reach)."""
     s = np.maximum(det["size_px"].to_numpy(float), 1.0)
     w = s
     if "span_px" in det.columns:
         sp = det["span_px"].to_numpy(float)
         w = np.where(np.isfinite(sp) & (sp > s), sp, s)
-    return np.stack([det["u"].to_numpy(float) - w / 2, det["v"].to_numpy(float) - s / 2, w, s], -1)
+    out = np.stack([det["u"].to_numpy(float) - w / 2, det["v"].to_numpy(float) - s / 2, w, s], -1)
+    cols = ["box_left", "box_top", "box_width", "box_height"]
+    if all(c in det.columns for c in cols):
+        b = det[cols].to_numpy(float)
+        has = np.all(np.isfinite(b), axis=1) & (b[:, 2] > 0) & (b[:, 3] > 0)
+        lo = np.minimum(out[has, :2], b[has, :2])
+        hi = np.maximum(out[has, :2] + out[has, 2:], b[has, :2] + b[has, 2:])
+        out[has] = np.concatenate([lo, hi - lo], axis=1)
+    return out
 
 
 def classify_candidates(truth: pd.DataFrame, det: pd.DataFrame, options: MetricOptions | None = None) -> pd.DataFrame:
