@@ -15,7 +15,10 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-__all__ = ["MERGE_PAD_PX", "declared_members", "merge_declared", "merge_duplicates"]
+__all__ = ["BOX_COLUMNS", "MERGE_PAD_PX", "declared_members", "merge_declared", "merge_duplicates"]
+
+# a candidate's blob box in the detections table (Candidate.box_px; NaN where the detector has none)
+BOX_COLUMNS = ["box_left", "box_top", "box_width", "box_height"]
 
 # slack of the merge beyond the kept candidate's half extent (8-connected neighbours, rounded centres)
 MERGE_PAD_PX = 2.0
@@ -83,8 +86,7 @@ def merge_duplicates(det: pd.DataFrame, selected=None, pad_px: float = MERGE_PAD
     size = det["size_px"].to_numpy(float)
     span = det["span_px"].to_numpy(float) if "span_px" in det.columns else np.full(n, np.nan)
     extent = np.fmax(np.nan_to_num(span, nan=0.0), np.nan_to_num(size, nan=0.0))
-    cols = ["box_left", "box_top", "box_width", "box_height"]
-    box = det[cols].to_numpy(float) if all(c in det.columns for c in cols) else None
+    box = det[BOX_COLUMNS].to_numpy(float) if all(c in det.columns for c in BOX_COLUMNS) else None
     for a, b in zip(starts[multi], ends[multi]):
         g = idx[a:b]                      # best score first
         dist = np.hypot(u[g, None] - u[None, g], v[g, None] - v[None, g])

@@ -50,7 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from .merge import MERGE_PAD_PX, declared_members, merge_duplicates
+from .merge import BOX_COLUMNS, MERGE_PAD_PX, declared_members, merge_duplicates
 
 __all__ = [
     "MetricOptions",
@@ -297,9 +297,8 @@ def _boxes(det):
         sp = det["span_px"].to_numpy(float)
         w = np.where(np.isfinite(sp) & (sp > s), sp, s)
     out = np.stack([det["u"].to_numpy(float) - w / 2, det["v"].to_numpy(float) - s / 2, w, s], -1)
-    cols = ["box_left", "box_top", "box_width", "box_height"]
-    if all(c in det.columns for c in cols):
-        b = det[cols].to_numpy(float)
+    if all(c in det.columns for c in BOX_COLUMNS):
+        b = det[BOX_COLUMNS].to_numpy(float)
         has = np.all(np.isfinite(b), axis=1) & (b[:, 2] > 0) & (b[:, 3] > 0)
         lo = np.minimum(out[has, :2], b[has, :2])
         hi = np.maximum(out[has, :2] + out[has, 2:], b[has, :2] + b[has, 2:])

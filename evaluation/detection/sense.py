@@ -53,7 +53,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .base import Candidate, Detector, FrameContext, FrameDetections, as_gray, horizon_line, horizon_side
-from .confirm import ConfirmedDetector, ConfirmOptions
+from .confirm import ConfirmedDetector, ConfirmOptions, _window_grid
 from .terrain_change import TerrainChangeDetector, TerrainChangeOptions
 
 __all__ = ["SenseDetector", "SenseOptions", "ring_warmth_grey"]
@@ -144,8 +144,7 @@ def ring_warmth_grey(image, uv, ring_px=(5.0, 9.0)):
     scale = 1.0 if a.dtype == np.uint8 else (1.0 / 257.0 if a.dtype == np.uint16 else 255.0)
     r0, r1 = float(ring_px[0]), float(ring_px[1])
     R = int(np.ceil(r1))
-    yy, xx = np.mgrid[-R:R + 1, -R:R + 1]
-    rr = np.hypot(yy, xx)
+    rr = _window_grid(R)[2]                 # the confirmation stage's annulus geometry
     dy, dx = np.nonzero((rr >= r0) & (rr <= r1))
     dy, dx = dy - R, dx - R
     H, W = a.shape[:2]
