@@ -1,16 +1,17 @@
 """The detections file (``vsaa detect --out detections.csv``) and running a detector over a dataset.
 
-One row per candidate: ``frame, candidate_id, u, v, size_px, score, above_horizon, detected, span_px,
-box_left, box_top, box_width, box_height, merged_into`` (``candidate_id`` 0.. per frame in decreasing score; ``detected`` 1 for the candidates
-declared at the detector's operating point, one per blob: declared candidates on one blob, such as the
-two wing halves of a near aircraft, are merged (:mod:`.merge`), the best kept ``detected`` and the others
-kept as rows with ``detected`` 0 and ``merged_into`` the kept one's ``candidate_id``, -1 on every other
+One row per candidate: ``frame, candidate_id, u, v, size_px, score, above_horizon, detected, span_px, box_left,
+box_top, box_width, box_height, merged_into`` (``candidate_id`` 0.. per frame in decreasing score; ``detected``
+1 for the candidates declared at the detector's operating point, one per blob: declared candidates on one blob,
+such as the two wing halves of a near aircraft, are merged (:mod:`.merge`), the best kept ``detected`` and the
+others kept as rows with ``detected`` 0 and ``merged_into`` the kept one's ``candidate_id``, -1 on every other
 row; ``span_px`` the detector's wingtip-span estimate, NaN where it has none; ``box_left, box_top, box_width,
-box_height`` the candidate's blob as a box in frame pixels with pixel edges (the truth's convention), NaN
-where the detector has none; all optional on reading; a frame without candidates has no row). The scoring
-(:mod:`.metrics`) rebuilds the declarations as the detector made them from ``detected`` and ``merged_into`` and merges them itself, so a merged and an
-unmerged file score the same. A JSON sidecar beside the CSV
-records the method, its options, the code version (:func:`code_version`), the attitude source, and per frame the status and processing time.
+box_height`` the candidate's blob as a box in frame pixels with pixel edges (the truth's convention), NaN where
+the detector has none; all optional on reading; a frame without candidates has no row). The scoring
+(:mod:`.metrics`) rebuilds the declarations as the detector made them from ``detected`` and ``merged_into`` and
+merges them itself, so a merged and an unmerged file score the same. A JSON sidecar beside the CSV records the
+method, its options, the code version (:func:`code_version`), the attitude source, and per frame the status and
+processing time.
 """
 
 from __future__ import annotations

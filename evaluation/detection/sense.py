@@ -26,19 +26,19 @@ tune frames the sky-backed candidates read -39 to 4 grey levels and the terrain-
 nothing between; 20 is the middle of that gap (evaluation/detection/README.md, "Terrain above the line").
 Grey frames carry no colour: the test is skipped there.
 
-**Scores.** The parts score on different scales (confirmed blob contrast, noise units of the change), and
-the benchmark tunes one threshold per side of the horizon line (above = ``above_horizon == 1``; on the
-line and below together), so each candidate's score is divided by its part's operating point:
-``score / sky_declare`` above the line, ``score / line_declare`` on it (sky-part candidates within half
-their size of the line, and those above it with terrain's colour around them), ``z / terrain_declare`` below it; a candidate is declared from 1 up. The
-defaults are the benchmark's tuned point of 2026-12-23 (thresholds from the *tune* scenarios only, the
-lowest with no false positive on their 257 frames; evaluation/detection/README.md): first run with
-``sztaki_confirmed``'s own tuned thresholds of 2026-12-15 (above 4.99, below 10.48) and terrain_change's
-(6.97) as units, the tuned point came out at 1.428 above the line and 1.015 on and below it, so the
-defaults were 4.99 x 1.428, 10.48 x 1.015 and 6.97 x 1.015. On 2026-12-24, with the terrain-coloured
-candidates above the line moved to the line's operating point (above), the tune frames' highest sky-side
-false positive fell from 0.994 (a Ko'olau slope) to 0.691 (a sky candidate of the near miss head-on), so
-``sky_declare`` became 7.13 x 0.6912 = 4.93 (just above it: that candidate stays undeclared).
+**Scores.** The parts score on different scales (confirmed blob contrast, noise units of the change), and the
+benchmark tunes one threshold per side of the horizon line (above = ``above_horizon == 1``; on the line and
+below together), so each candidate's score is divided by its part's operating point: ``score / sky_declare``
+above the line, ``score / line_declare`` on it (sky-part candidates within half their size of the line, and
+those above it with terrain's colour around them), ``z / terrain_declare`` below it; a candidate is declared
+from 1 up. The defaults are the benchmark's tuned point of 2026-12-23 (thresholds from the *tune* scenarios
+only, the lowest with no false positive on their 257 frames; evaluation/detection/README.md): first run with
+``sztaki_confirmed``'s own tuned thresholds of 2026-12-15 (above 4.99, below 10.48) and terrain_change's (6.97)
+as units, the tuned point came out at 1.428 above the line and 1.015 on and below it, so the defaults were 4.99
+x 1.428, 10.48 x 1.015 and 6.97 x 1.015. On 2026-12-24, with the terrain-coloured candidates above the line
+moved to the line's operating point (above), the tune frames' highest sky-side false positive fell from 0.994 (a
+Ko'olau slope) to 0.691 (a sky candidate of the near miss head-on), so ``sky_declare`` became 7.13 x 0.6912 =
+4.93 (just above it: that candidate stays undeclared).
 
 Without an attitude there is no horizon line and no ground warp: every sky-part candidate is "on the
 line" (``above_horizon`` 0) and the terrain part returns nothing (reason of the frame: the sky part's).
