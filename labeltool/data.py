@@ -228,6 +228,9 @@ class LabelDataset:
         p = Path(path)
         if not p.is_file():
             raise ValueError(f"--detections: {str(path)!r} is not a file")
+        from vsaa.dataset import check_sidecar_dataset
+
+        check_sidecar_dataset(p, self.metadata.get("dataset_id", self.root.name), "--detections")
         df = pd.read_csv(p)
         need = ["frame", "u", "v", "size_px", "score", "detected"]
         missing = [c for c in need if c not in df.columns]

@@ -145,6 +145,20 @@ def test_detect_wingtips_and_track_from_detections(bench, tmp_path):
     meta = json.loads(trk.with_suffix(".json").read_text())
     assert meta["measurement_source"] == "detections+wingtips" and "regions of interest" in meta["measurement_note"]
     assert meta["measurement_noise"].startswith("evaluation.detection.chain.ChainNoise")
+    # a track without a single measurement says so, and its summary holds no NaN (strict JSON)
+    p = vsaa("track", ds, "--source", "frames", "--detections", none, "--out", trk, "-q")
+    assert "never initialised (0 of 3 frames measured" in p.stderr
+    summary = json.loads(trk.with_suffix(".json").read_text(), parse_constant=lambda c: pytest.fail(c))["summary"]
+    assert summary["updates"] == 0 and summary["median_abs_range_err_pct"] is None
+    # detections of another dataset with the same frame numbers: refused by their sidecar's dataset_id
+    other = tmp_path / "other.csv"
+    vsaa("detect", bench / "datasets" / "tiny-converging-judge", "--method", "sztaki", "--out", other,
+         "--no-progress", "-q")
+    assert set(pd.read_csv(other)["frame"]) <= set(df["frame"])
+    for cmd in (("wingtips", ds, "--detections", other, "--out", tips),
+                ("track", ds, "--source", "frames", "--detections", other, "--out", trk)):
+        bad = vsaa(*cmd, check=False)
+        assert bad.returncode == 2 and "another dataset" in bad.stderr and "tiny-converging-judge" in bad.stderr
     # ego-motion from the images (thesis-2 five-point solver) instead of the ground-truth attitude
     est = tmp_path / "est.csv"
     vsaa("detect", ds, "--method", "cmo_hmm", "--attitude", "estimated", "--out", est, "--no-progress", "-q")

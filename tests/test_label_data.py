@@ -92,6 +92,16 @@ def test_detections_file_checked(tmp_path):
     other = _detections_file(tmp_path / "other.csv", BOXES)   # frames 2, 3 are not in this dataset
     with pytest.raises(ValueError, match="not in"):
         LabelDataset(ds.root, detections=other)
+    # the same frame numbers, but `vsaa detect`'s sidecar says they were detected on another dataset
+    mine = _detections_file(tmp_path / "mine.csv", BOXES[:2])
+    mine.with_suffix(".json").write_text(json.dumps({"method": "sense", "dataset_id": "ds"}))
+    assert set(LabelDataset(ds.root, detections=mine).detections) == {0, 1}
+    mine.with_suffix(".json").write_text(json.dumps({"method": "sense", "dataset_id": "headon-s7-0123"}))
+    with pytest.raises(ValueError, match="another dataset.*'headon-s7-0123'.*'ds'"):
+        LabelDataset(ds.root, detections=mine)
+    mine.with_suffix(".json").write_text("[1, 2]")
+    with pytest.raises(ValueError, match="mine.json: expected a JSON object"):
+        LabelDataset(ds.root, detections=mine)
 
 
 def test_crop_options_validated():

@@ -227,6 +227,11 @@ def test_track_benchmark_command(tmp_path, capsys):
         assert (out / f).is_file(), f
     assert main(["track-benchmark", str(SUITE), "--only", "nope", "--out", str(out)]) == 2
     assert "nope" in capsys.readouterr().err
+    # a mistyped --bench-dir is refused before anything is written, not run as if no detections existed
+    for bad, why in ((tmp_path / "nowhere", "is not a folder"), (tmp_path, "holds neither datasets/ nor detections/")):
+        fresh = tmp_path / "fresh"
+        assert main(["track-benchmark", str(SUITE), "--bench-dir", str(bad), "--out", str(fresh)]) == 2
+        assert why in capsys.readouterr().err and not fresh.exists()
 
 
 def test_automatic_sources_on_a_rendered_dataset_say_not_tracked_and_use_its_own_scenario(tmp_path):

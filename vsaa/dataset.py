@@ -39,6 +39,7 @@ __all__ = [
     "DatasetError",
     "atomic_write_bytes",
     "atomic_write_text",
+    "check_sidecar_dataset",
     "frame_name",
     "remove_stale_temp_files",
     "sha256_file",
@@ -194,6 +195,36 @@ def read_json_object(path) -> dict:
     if not isinstance(obj, dict):
         raise DatasetError(f"{path}: expected a JSON object, found {type(obj).__name__}")
     return obj
+
+
+def check_sidecar_dataset(path, dataset_id: str, arg: str) -> None:
+    """Refuse a derived CSV (``vsaa detect``'s, ...) whose JSON sidecar records another dataset.
+
+    A file of another dataset can hold the very same frame numbers (every dataset counts from 0), so the
+    frame check cannot see it; the sidecar's ``dataset_id`` can. A CSV without a sidecar, or a sidecar
+    without ``dataset_id`` (a file made by hand), passes.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV; its sidecar is the same name with ``.json``.
+    dataset_id : str
+        The dataset the file is given with (:attr:`Dataset.dataset_id`).
+    arg : str
+        The argument the file came from, for the message (``"--detections"``).
+
+    Raises
+    ------
+    DatasetError
+        The sidecar is not a JSON object, or names another ``dataset_id``.
+    """
+    side = Path(path).with_suffix(".json")
+    if not side.is_file():
+        return
+    theirs = read_json_object(side).get("dataset_id")
+    if theirs is not None and str(theirs) != str(dataset_id):
+        raise DatasetError(f"{arg}: {path} was made from another dataset: its sidecar {side.name} records "
+                           f"dataset_id {str(theirs)!r}, this dataset is {str(dataset_id)!r}")
 
 
 def read_csv_checked(path, what: str = "CSV", **kw) -> pd.DataFrame:

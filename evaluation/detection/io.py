@@ -176,7 +176,8 @@ def read_detections(path, ds=None) -> pd.DataFrame:
     Raises
     ------
     ValueError
-        A missing column, or frames not in the dataset, naming the file.
+        A missing column, or (with ``ds``) frames not in the dataset or a sidecar naming another dataset,
+        naming the file.
     """
     path = Path(path)
     if not path.is_file():
@@ -192,6 +193,9 @@ def read_detections(path, ds=None) -> pd.DataFrame:
     df["merged_into"] = (pd.to_numeric(df["merged_into"], errors="coerce").fillna(-1).astype(np.int64)
                          if "merged_into" in df.columns else np.full(len(df), -1, np.int64))
     if ds is not None:
+        from vsaa.dataset import check_sidecar_dataset
+
+        check_sidecar_dataset(path, ds.dataset_id, "--detections")   # same frame numbers, another dataset
         bad = sorted(set(df["frame"].astype(int)) - {int(f) for f in ds.frames})
         if bad:
             raise ValueError(f"{path}: frames {bad[:5]} are not in dataset {ds.root} (detections of another "

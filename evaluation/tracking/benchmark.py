@@ -646,10 +646,24 @@ def run_track_benchmark(suite, out, opts: EncounterEvalOptions | None = None, *,
     Returns
     -------
     files, confusion table
+
+    Raises
+    ------
+    ValueError
+        ``bench_dir`` is not a folder, or holds neither ``datasets/`` nor ``detections/`` (checked before
+        ``out`` is made); a bad suite, ``only`` name or candidate list.
     """
     from vsaa.dataset import atomic_write_text
 
     opts = opts or EncounterEvalOptions()
+    if bench_dir is not None:
+        b = Path(bench_dir)
+        if not b.is_dir():
+            raise ValueError(f"bench_dir (--bench-dir): {str(bench_dir)!r} is not a folder; expected a `vsaa benchmark` "
+                             "output folder (datasets/<name>/frames, detections/<method>/<name>.csv)")
+        if not (b / "datasets").is_dir() and not (b / "detections").is_dir():
+            raise ValueError(f"bench_dir (--bench-dir): {str(bench_dir)!r} holds neither datasets/ nor detections/; "
+                             "expected a `vsaa benchmark` output folder")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     suite_name, entries = load_suite(suite)

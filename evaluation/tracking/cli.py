@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -409,8 +410,10 @@ def run(args) -> int:
             if ok.any():
                 nees[ok] = np.einsum("ni,nij,nj->n", e[ok], np.linalg.inv(res.P[ok][:, :6, :6]), e[ok])
         df["nees"] = nees
+        err = np.abs(df["range_err_pct"].to_numpy(float))
+        err = err[np.isfinite(err)]      # none while the filter never initialised: None, not NaN (strict JSON)
         summary.update({"mean_nees_velocity_by_finite_differences": float(np.nanmean(nees)) if ok.any() else None,
-                        "median_abs_range_err_pct": float(np.nanmedian(np.abs(df["range_err_pct"])))})
+                        "median_abs_range_err_pct": float(np.median(err)) if len(err) else None})
     meta = {"command": "vsaa track", "dataset": str(ds.root), "dataset_id": ds.dataset_id,
             "measurement_source": meas.source, "measurement_note": note, "filter": args.filter,
             "camera": ds.camera.to_dict(), **info,
@@ -421,6 +424,10 @@ def run(args) -> int:
     atomic_write_text(out.with_suffix(".json"), json.dumps(meta, indent=2, default=float))
     if not getattr(args, "quiet", False):
         print(f"wrote {out} ({len(df)} frames, measurements: {meas.source})")
+    if not init.any():
+        # a file of NaN states is not a track: say so on stderr (also under -q), the rows say why per frame
+        print(f"vsaa track: warning: the filter never initialised ({len(df) - summary['missed']} of {len(df)} "
+              f"frames measured; {note or meas.source}): {out} holds no track", file=sys.stderr)
     return 0
 
 
