@@ -203,7 +203,7 @@ detect-chain: $(STAMP) ## The automatic chain (issue 13 item 5): sztaki_confirme
 	$(PY) -m evaluation.detection.chain calibrate reports/suite-chain --method sztaki_confirmed
 
 detect-calibrate: $(STAMP) ## Recalibrate the chain's noise per camera on the tune encounters' sense detections (rewrites evaluation/detection/chain_noise*.json; needs reports/suite-fg and reports/suite-hd)
-	$(PY) -m evaluation.detection.chain calibrate reports/suite-fg --method sense --camera wvga_70 --exclude overtaking-above-sinusoid-wvga --write
+	$(PY) -m evaluation.detection.chain calibrate reports/suite-fg --method sense --camera wvga_70 --write
 	$(PY) -m evaluation.detection.chain calibrate reports/suite-hd --suite datasets/suite/suite-hd.toml --method sense --camera hd1080_50 --write
 
 detect-silhouette: $(STAMP) assets ## The c172p's wing nose-on vs tail-on, one zoomed frame each (why the chain reads ~0.6 of the span from behind) -> reports/silhouette

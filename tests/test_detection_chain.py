@@ -205,6 +205,35 @@ def _synthetic_errors(seed=3, n=4000):
                          "dv_px": rng.normal(0, 1.2, 2 * n), "alpha_err_deg": rng.normal(0, 20, 2 * n)})
 
 
+def test_calibrate_noise_measures_the_share_of_the_span_read_from_behind():
+    """Frames seen from behind read ~half the span at every range: left out of the per-frame noise (whose floor
+    they would inflate for every encounter), they measure ``tail_span_fraction`` by their true aspect."""
+    rng = np.random.default_rng(5)
+    e = _synthetic_errors().assign(tail_cos=np.cos(np.radians(rng.uniform(140, 180, 8000))))   # nose-on-ish
+    true = rng.uniform(6, 20, 300)
+    behind = pd.DataFrame({"span_meas_px": 0.5 * true + rng.normal(0, 0.5, 300), "span_true_px": true,
+                           "du_px": rng.normal(0, 1.2, 300), "dv_px": rng.normal(0, 1.2, 300),
+                           "alpha_err_deg": rng.normal(0, 20, 300),
+                           "tail_cos": np.cos(np.radians(rng.uniform(2, 18, 300)))})
+    between = behind.assign(tail_cos=np.cos(np.radians(30.0)), span_meas_px=0.1 * behind.span_true_px)
+    ref = calibrate_noise(e, rel_from_px=24.0, alpha_span_edges_px=(12.0, 32.0))
+    assert ref.tail_span_fraction == 1.0 and ref.tail_cone_deg == (20.0, 45.0)   # no frame from behind: whole
+    n = calibrate_noise(pd.concat([e, behind, between]), rel_from_px=24.0, alpha_span_edges_px=(12.0, 32.0))
+    assert n.tail_span_fraction == pytest.approx(0.5, abs=0.03)
+    # the noise is the other frames' alone: the frames inside the outer cone (45 deg) do not enter it
+    assert (n.sigma_size_floor_px, n.span_bias_px, n.span_bias_slope) == (
+        ref.sigma_size_floor_px, ref.span_bias_px, ref.span_bias_slope)
+    # without the aspect column (an older errors table) every frame is noise, as before
+    mixed = calibrate_noise(pd.concat([e, behind]).drop(columns="tail_cos"), rel_from_px=24.0,
+                            alpha_span_edges_px=(12.0, 32.0))
+    assert mixed.sigma_size_floor_px > ref.sigma_size_floor_px
+    # too few frames from behind to measure: a span read whole (1)
+    few = calibrate_noise(pd.concat([e, behind.head(3)]), rel_from_px=24.0, alpha_span_edges_px=(12.0, 32.0))
+    assert few.tail_span_fraction == 1.0
+    with pytest.raises(ValueError, match="tail_cone_deg"):
+        calibrate_noise(e, tail_cone_deg=(45.0, 20.0))
+
+
 def test_committed_noise_file_is_todays_calibration():
     import json
 
@@ -215,9 +244,10 @@ def test_committed_noise_file_is_todays_calibration():
     assert ChainNoise() == ChainNoise(sigma_size_floor_px=1.55, sigma_size_rel=0.041, rel_from_px=24.0,
                                       sigma_uv_px=0.49, alpha_span_edges_px=(12.0, 24.0, 32.0),
                                       sigma_alpha_deg=(39.8, 18.5, 18.5, 7.0), span_bias_px=1.12,
-                                      span_bias_slope=0.0071)
+                                      span_bias_slope=0.0071, tail_span_fraction=0.483, tail_cone_deg=(20.0, 45.0))
     doc = json.loads(CHAIN_NOISE_FILE.read_text(encoding="utf-8"))
-    assert doc["method"] == "sense" and doc["tune_frames"] == 151
+    # 151 frames measured the noise, the tune overtaking's 85 seen from behind the tail fraction
+    assert doc["method"] == "sense" and doc["tune_frames"] == 236 and "85 frames left out" in doc["measured"]
     assert "tune encounters only" in doc["measured"] and "calibrate" in doc["command"]
     assert doc["camera"] == "wvga_70"   # measured on the 752x480 / 70 deg tune encounters
     # chain.py scores and reports only: the file and the module stay out of the detections' code version
@@ -273,6 +303,14 @@ def test_noise_file_rejects_bad_files(tmp_path):
     old = {k: v for k, v in good["noise"].items() if k not in ("span_bias_px", "span_bias_slope")}
     n_old = load_chain_noise(write("old.json", {**good, "noise": old}))
     assert n_old.span_bias_px == 0.0 and n_old.span_bias_slope == 0.0
+    # ... and before the tail fraction, a span read whole from every side
+    old = {k: v for k, v in good["noise"].items() if k not in ("tail_span_fraction", "tail_cone_deg")}
+    n_old = load_chain_noise(write("old_tail.json", {**good, "noise": old}))
+    assert n_old.tail_span_fraction == 1.0 and n_old.tail_cone_deg == (20.0, 45.0)
+    with pytest.raises(ValueError, match=r"tail_span_fraction: 0\.0 is not allowed.*\(0, 1\.5\]"):
+        load_chain_noise(write("tail0.json", {**good, "noise": {**good["noise"], "tail_span_fraction": 0.0}}))
+    with pytest.raises(ValueError, match=r"tail_cone_deg: \(50\.0, 40\.0\) is not allowed"):
+        load_chain_noise(write("cone.json", {**good, "noise": {**good["noise"], "tail_cone_deg": [50.0, 40.0]}}))
     with pytest.raises(ValueError, match="span_bias_px.*expected a number"):
         load_chain_noise(write("bias.json", {**good, "noise": {**good["noise"], "span_bias_px": "1"}}))
     with pytest.raises(ValueError, match="sigma_size_floor_px"):   # ChainNoise's own check
@@ -350,6 +388,16 @@ def test_calibrate_write(tmp_path, monkeypatch, capsys):
         assert "--exclude" in err and bad in err and "tail-tune" in err, err
     monkeypatch.setattr(chain, "_tuned_declarations", lambda out, s, method: {
         "enc-tune": ("tune", _WVGA, det), "enc-judge": ("judge", _WVGA, det)})
+    # frames seen from behind (their true aspect) measure the tail fraction, and the provenance counts them
+    behind = e.assign(tail_cos=np.where(np.arange(len(e)) < 40, np.cos(np.radians(10.0)), -0.9),
+                      span_meas_px=np.where(np.arange(len(e)) < 40, 0.6 * e.span_true_px, e.span_meas_px))
+    monkeypatch.setattr(chain, "measurement_errors", lambda ds, d: behind.copy())
+    assert chain.main(["calibrate", str(out), "--write", str(target)]) == 0
+    tail = json.loads(capsys.readouterr().out)
+    assert tail["noise"]["tail_span_fraction"] == pytest.approx(0.6, abs=0.05)
+    assert "seen from behind: 40 frames left out of the noise, 40 of them" in json.loads(
+        target.read_text(encoding="utf-8"))["measured"]
+    monkeypatch.setattr(chain, "measurement_errors", lambda ds, d: e.copy())
     # a bare --write means the committed file: parsed to it, never written by this test
     written = []
     monkeypatch.setattr(chain, "write_chain_noise", lambda n, path, **kw: written.append(path))

@@ -18,6 +18,7 @@ from vsaa.camera import preset
 from vsaa.conventions import BODY_FROM_CAM_FORWARD, world_from_body_rotation
 
 CAM = preset("hd1080_50")
+WVGA = preset("wvga_70")
 
 
 def _R_cw(roll_deg=5.0, pitch_deg=-3.0, yaw_deg=20.0):
@@ -478,3 +479,93 @@ def test_the_imm_finds_the_manoeuvring_intruder_and_stays_consistent():
 def test_the_process_model_bank_is_validated(models):
     with pytest.raises(ValueError, match="accel_psd_models_m2ps3"):
         TrackerOptions(accel_psd_models_m2ps3=models)
+
+
+# --- seen from behind: the measured share of the span (the automatic chain's tail fraction) -------------------
+
+
+def test_tail_view_weight_and_span_scale():
+    from evaluation.tracking.ekf import tail_span_scale, tail_view_weight
+
+    p = np.array([500.0, 0.0, -20.0])
+    along = np.array([25.0, 0.0, 0.0])      # flying away from the camera: seen from behind
+    assert tail_view_weight(p, along) == pytest.approx(1.0)
+    assert tail_view_weight(p, -along) == 0.0                      # nose-on
+    assert tail_view_weight(p, np.array([0.0, 25.0, 0.0])) == 0.0   # broadside
+    def at(deg):
+        return tail_view_weight(np.array([1.0, 0.0, 0.0]), 25.0 * np.array([np.cos(np.radians(deg)),
+                                                                           np.sin(np.radians(deg)), 0.0]))
+    assert at(19.0) == 1.0 and at(46.0) == 0.0 and 0.0 < at(40.0) < at(30.0) < at(25.0) < 1.0
+    assert tail_view_weight(p, np.array([3.0, 0.0, 0.0])) == 0.0   # too slow to have a known heading
+    with pytest.raises(ValueError, match="cone_deg"):
+        tail_view_weight(p, along, (45.0, 20.0))
+    x = np.concatenate([p, along - np.array([40.0, 0.0, 0.0])])     # relative velocity; own 40 m/s north
+    v_own = np.array([40.0, 0.0, 0.0])
+    assert tail_span_scale(x, v_own, 0.48) == pytest.approx(0.48)
+    assert tail_span_scale(x, v_own, 1.0) == 1.0
+    assert tail_span_scale(np.concatenate([p, -along - v_own]), v_own, 0.48) == 1.0   # nose-on: whole span
+    for bad in (0.0, -0.5, 2.0, np.nan):
+        with pytest.raises(ValueError, match="fraction"):
+            tail_span_scale(x, v_own, bad)
+
+
+def test_update_size_scale_scales_the_predicted_size_and_its_jacobian():
+    R = _R_cw(0, 0, 0)
+    f = IntruderEKF(CAM, TrackerOptions())
+    x0 = np.array([800.0, 10.0, -30.0, -15.0, 0.0, 0.0])
+    z_true = measurement_function(x0, R, CAM, 11.0)
+    f.initialise(z_true, R)
+    f.x = x0.copy()
+    h = f.hx(f.x, R)
+    res = f.update(z_true * np.array([1.0, 1.0, 0.5]), R, size_scale=0.5)
+    assert res.ok
+    # the measurement reads half the size the model predicts: no size innovation, the state stays put
+    assert abs(f.y[2]) < 1e-9 and np.allclose(f.x[:3], x0[:3], atol=1e-6)
+    np.testing.assert_allclose(f.H[2], 0.5 * measurement_jacobian(x0, R, CAM, 11.0)[2], rtol=1e-9)
+    assert h[2] == pytest.approx(z_true[2])
+    for bad in (0.0, -1.0, np.inf):
+        with pytest.raises(ValueError, match="size_scale"):
+            f.update(z_true, R, size_scale=bad)
+
+
+def _overtaking(seed, n=150, rate=5.0, fraction=0.5):
+    """Own aircraft north at 40 m/s overtaking an intruder 700 m ahead at 30 m/s, 30 m above, through the
+    752x480 / 70 deg camera (spans 8-14 px): the camera sees it from behind, and the measurement reads
+    ``fraction`` of its span."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / rate
+    R = np.repeat(_R_cw(0, 0, 0)[None], n, 0)
+    v_own = np.tile([40.0, 0.0, 0.0], (n, 1))
+    X = np.zeros((n, 6))
+    X[:, :3] = np.array([700.0, 8.0, -30.0]) + np.outer(t, [-10.0, 0.0, 0.0])
+    X[:, 3:] = [-10.0, 0.0, 0.0]
+    z = np.array([measurement_function(x, R[0], WVGA, 11.0) for x in X]) * np.array([1.0, 1.0, fraction])
+    z += rng.normal(0, [0.5, 0.5, 1.5], z.shape)     # the automatic chain's noise, not the rounding's
+    return t, z, R, X, v_own
+
+
+def test_the_tail_fraction_takes_the_range_bias_of_a_tail_view_off_and_leaves_other_views_alone():
+    # the state learns "from behind" from its own heading after a few frames; the chain's size noise (~20 % at
+    # these spans) leaves the range it first read from the whole span loose enough for the updates to move it
+    opts = TrackerOptions(accel_psd_m2ps3=0.01)
+    err = {}
+    for frac in (1.0, 0.5):
+        e = []
+        for seed in range(3):
+            t, z, R, X, v_own = _overtaking(seed)
+            out = run_tracker(t, z, R, WVGA, own_vel_ned_mps=v_own, tail_span_fraction=frac, options=opts,
+                              sigma_size_px=np.full(len(t), 1.5), compute_risk=False)
+            tr = np.linalg.norm(X[:, :3], axis=1)
+            e.append(np.median(np.abs(out.range_m - tr)[75:] / tr[75:]))
+        err[frac] = float(np.median(e))
+    assert err[1.0] > 0.5      # half the span read as the whole wing: the intruder ~twice as far
+    assert err[0.5] < 0.1
+    # nose-on (a head-on closure): the fraction changes nothing, bit for bit
+    t, z, R, X, v_own = _head_on(0)
+    a = run_tracker(t, z, R, CAM, own_vel_ned_mps=v_own, options=TrackerOptions(accel_psd_m2ps3=0.2),
+                    compute_risk=False)
+    b = run_tracker(t, z, R, CAM, own_vel_ned_mps=v_own, options=TrackerOptions(accel_psd_m2ps3=0.2),
+                    compute_risk=False, tail_span_fraction=0.5)
+    np.testing.assert_array_equal(a.x, b.x)
+    with pytest.raises(ValueError, match="fraction"):
+        run_tracker(t, z, R, CAM, own_vel_ned_mps=v_own, tail_span_fraction=0.0)

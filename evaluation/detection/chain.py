@@ -113,6 +113,19 @@ class ChainNoise:
         16-24 px; at 1920x1080 / 50 deg from -0.2 px at 6-8 px (the far, thinnest outer wing lost) to +0.9 px
         at 16-24 px, on the tune and the judge encounter alike. Measured by :func:`calibrate_noise` (a
         Theil-Sen line, ``span_bias="linear"``); a file without it means 0.
+    tail_span_fraction : float
+        The share of the (bias-corrected) span the window reads when the intruder is seen from behind, inside
+        the inner cone of ``tail_cone_deg`` about its track: the median of corrected / true span over such tune
+        frames (:func:`calibrate_noise`). Seen from behind and below, a high wing is edge-on and lit like the
+        haze, and the window reads the fuselage and the inner wing (detection README, "Seen from behind"). The
+        tracker scales its predicted span by it at the state's aspect (:func:`evaluation.tracking.ekf.tail_span_scale`).
+        0.483 on the 752x480 tune overtaking (85 frames, 15-18 deg off its track, from behind and below); 1 where
+        no such frame was measured (the 1920x1080 calibration, a file written before the field existed): the
+        span read whole from every side.
+    tail_cone_deg : (2,) tuple of float
+        (inner, outer) half-angles (deg) about the intruder's track, seen from behind: the fraction holds fully
+        inside the inner cone and not at all outside the outer (a smoothstep between). Tune frames inside the
+        outer cone are left out of the other fields' fit (they read the fraction, not the noise).
     """
 
     sigma_size_floor_px: float = 1.55
@@ -123,8 +136,18 @@ class ChainNoise:
     sigma_alpha_deg: tuple = (39.8, 18.5, 18.5, 7.0)
     span_bias_px: float = 1.12
     span_bias_slope: float = 0.0071
+    tail_span_fraction: float = 0.483
+    tail_cone_deg: tuple = (20.0, 45.0)
 
     def __post_init__(self):
+        if not (isinstance(self.tail_span_fraction, (int, float)) and not isinstance(self.tail_span_fraction, bool)
+                and np.isfinite(self.tail_span_fraction) and 0 < self.tail_span_fraction <= 1.5):
+            raise ValueError(f"tail_span_fraction: {self.tail_span_fraction!r} is not allowed; expected a number in "
+                             "(0, 1.5] (the share of the span read from behind; 1: as from elsewhere)")
+        c = np.asarray(self.tail_cone_deg, dtype=np.float64).reshape(-1)
+        if c.shape != (2,) or not (0 <= c[0] < c[1] < 90):
+            raise ValueError(f"tail_cone_deg: {self.tail_cone_deg!r} is not allowed; expected (inner, outer) degrees "
+                             "with 0 <= inner < outer < 90")
         if not np.isfinite(self.span_bias_px) or abs(self.span_bias_px) >= self.rel_from_px:
             raise ValueError(f"span_bias_px: {self.span_bias_px!r} is not allowed; expected a finite number of "
                              f"pixels below rel_from_px={self.rel_from_px!r} in magnitude")
@@ -207,7 +230,8 @@ class ChainNoise:
         Returns
         -------
         dict
-            ``sigma_size_px``, ``alpha_sigma_rad`` ((N,) each) and ``options``.
+            ``sigma_size_px``, ``alpha_sigma_rad`` ((N,) each), ``options``, ``tail_span_fraction`` and
+            ``tail_cone_deg``.
         """
         from dataclasses import replace
 
@@ -217,12 +241,14 @@ class ChainNoise:
         s = np.where(np.isfinite(s), s, self.rel_from_px)
         base = options if options is not None else TrackerOptions()
         return {"sigma_size_px": self.sigma_size_px(s), "alpha_sigma_rad": self.sigma_alpha_rad(s),
-                "options": replace(base, sigma_uv_px=self.sigma_uv_px)}
+                "options": replace(base, sigma_uv_px=self.sigma_uv_px),
+                "tail_span_fraction": float(self.tail_span_fraction), "tail_cone_deg": tuple(self.tail_cone_deg)}
 
 
 #: :class:`ChainNoise` fields a calibration file may lack (added since the first files), with the value such a
 #: file meant (no span bias was measured before 2026-12-24).
-_OPTIONAL_NOISE_KEYS = {"span_bias_px": 0.0, "span_bias_slope": 0.0}
+_OPTIONAL_NOISE_KEYS = {"span_bias_px": 0.0, "span_bias_slope": 0.0, "tail_span_fraction": 1.0,
+                        "tail_cone_deg": (20.0, 45.0)}
 
 
 def _noise_path(path) -> Path:
@@ -288,7 +314,7 @@ def load_chain_noise(path=None) -> ChainNoise:
             kw[k] = _OPTIONAL_NOISE_KEYS[k]
             continue
         v = noise[k]
-        if k in ("alpha_span_edges_px", "sigma_alpha_deg"):
+        if k in ("alpha_span_edges_px", "sigma_alpha_deg", "tail_cone_deg"):
             if not (isinstance(v, list) and all(isnum(x) for x in v)):
                 raise ValueError(f"{p}: noise.{k}: {v!r}; expected a list of numbers")
             kw[k] = tuple(float(x) for x in v)
@@ -743,7 +769,9 @@ def measurement_errors(ds, detections: pd.DataFrame, *, options=None) -> pd.Data
     -------
     DataFrame
         ``frame, span_meas_px, span_true_px, du_px, dv_px, alpha_err_deg`` (the tips' midpoint minus the
-        true one; alpha folded to [-90, 90), NaN where either alpha is not estimable).
+        true one; alpha folded to [-90, 90), NaN where either alpha is not estimable) and ``tail_cos``, the
+        true aspect: the cosine between the line of sight and the intruder's ground velocity (+1 seen from
+        behind, -1 nose-on; NaN without intruder ground truth).
     """
     from evaluation.tracking.io import alpha_from_tips, dataset_inputs
 
@@ -759,15 +787,22 @@ def measurement_errors(ds, detections: pd.DataFrame, *, options=None) -> pd.Data
     ok = np.isfinite(meas.z[:, 0])
     mid = tips_true.mean(axis=1)
     da = (np.degrees(a_meas - a_true) + 90.0) % 180.0 - 90.0
+    # the true aspect: cosine between the line of sight and the intruder's ground velocity (+1 seen from behind)
+    tail_cos = np.full(len(idx), np.nan)
+    if inp.x_true is not None:
+        p = inp.x_true[idx, :3]
+        v = inp.x_true[idx, 3:6] + inp.cam_vel_ned_mps[idx]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            tail_cos = np.einsum("ij,ij->i", p, v) / (np.linalg.norm(p, axis=1) * np.linalg.norm(v, axis=1))
     return pd.DataFrame({"frame": meas.frame[ok], "span_meas_px": meas.z[ok, 2],
                          "span_true_px": np.linalg.norm(tips_true[ok, 1] - tips_true[ok, 0], axis=1),
                          "du_px": meas.z[ok, 0] - mid[ok, 0], "dv_px": meas.z[ok, 1] - mid[ok, 1],
-                         "alpha_err_deg": da[ok]})
+                         "alpha_err_deg": da[ok], "tail_cos": tail_cos[ok]})
 
 
 def calibrate_noise(errors: pd.DataFrame, *, rel_from_px: float = 24.0,
                     alpha_span_edges_px=(12.0, 24.0, 32.0), min_bin_frames: int = 5,
-                    span_bias: str = "linear") -> ChainNoise:
+                    span_bias: str = "linear", tail_cone_deg=(20.0, 45.0)) -> ChainNoise:
     """The automatic measurements' noise from per-frame errors (:func:`measurement_errors`; tune frames only).
 
     ``span_bias`` says how the span's bias is measured on the frames below ``rel_from_px``, the size sigmas
@@ -781,6 +816,13 @@ def calibrate_noise(errors: pd.DataFrame, *, rel_from_px: float = 24.0,
     estimate); with fewer large spans (>= ``rel_from_px``) than that, the relative size sigma is
     ``floor / rel_from_px`` (the floor's share at the boundary) instead of a MAD of a frame or two.
 
+    Frames seen from behind (``tail_cos``, the true aspect of :func:`measurement_errors`, inside the outer cone of
+    ``tail_cone_deg``) are left out of all of that: their window reads a share of the span at every range, an
+    error shared by the encounter's frames, which the per-frame model would read as a floor and a slope for
+    every encounter. Those inside the inner cone measure that share instead, ``tail_span_fraction``: the median
+    of the bias-corrected span over the true one (1 with fewer than ``min_bin_frames`` such frames, or without
+    the ``tail_cos`` column).
+
     Raises
     ------
     ValueError
@@ -791,6 +833,15 @@ def calibrate_noise(errors: pd.DataFrame, *, rel_from_px: float = 24.0,
     missing = [c for c in need if c not in errors.columns]
     if missing:
         raise ValueError(f"errors: missing columns {missing}; expected {need} (from measurement_errors)")
+    cone = tuple(float(c) for c in np.asarray(tail_cone_deg, dtype=np.float64).reshape(-1))
+    if len(cone) != 2 or not (0 <= cone[0] < cone[1] < 90):
+        raise ValueError(f"tail_cone_deg: {tail_cone_deg!r} is not allowed; expected (inner, outer) degrees with "
+                         "0 <= inner < outer < 90")
+    tail = None
+    if "tail_cos" in errors.columns:
+        c = errors["tail_cos"].to_numpy(np.float64)
+        tail = errors[np.isfinite(c) & (c >= np.cos(np.radians(cone[0])))]
+        errors = errors[~(np.isfinite(c) & (c >= np.cos(np.radians(cone[1]))))]
     s = errors["span_meas_px"].to_numpy(np.float64)
     ds_px = s - errors["span_true_px"].to_numpy(np.float64)
     small = s < rel_from_px
@@ -833,9 +884,15 @@ def calibrate_noise(errors: pd.DataFrame, *, rel_from_px: float = 24.0,
             sig_a.append(sig_a[-1])
             continue
         sig_a.append(round(float(np.sqrt(np.mean(v ** 2))), 1))
-    return ChainNoise(sigma_size_floor_px=round(floor, 2), sigma_size_rel=round(rel_sd, 3), rel_from_px=rel_from_px,
-                      sigma_uv_px=round(uv, 2), alpha_span_edges_px=tuple(float(e) for e in edges),
-                      sigma_alpha_deg=tuple(sig_a), span_bias_px=bias, span_bias_slope=slope)
+    noise = ChainNoise(sigma_size_floor_px=round(floor, 2), sigma_size_rel=round(rel_sd, 3), rel_from_px=rel_from_px,
+                       sigma_uv_px=round(uv, 2), alpha_span_edges_px=tuple(float(e) for e in edges),
+                       sigma_alpha_deg=tuple(sig_a), span_bias_px=bias, span_bias_slope=slope,
+                       tail_span_fraction=1.0, tail_cone_deg=cone)   # 1 unless frames from behind measure it
+    if tail is not None and len(tail) >= max(1, int(min_bin_frames)):
+        ratio = noise.corrected_span_px(tail["span_meas_px"].to_numpy(np.float64)) / tail["span_true_px"].to_numpy(
+            np.float64)
+        noise = replace(noise, tail_span_fraction=round(float(np.clip(np.median(ratio), 0.05, 1.5)), 3))
+    return noise
 
 
 def _tuned_declarations(out: Path, suite, method: str) -> dict:
@@ -989,10 +1046,9 @@ def main(argv=None) -> int:
                    help="measure on the tune encounters of this camera (its preset name, e.g. wvga_70, hd1080_50); "
                         "default: the one camera of the tune encounters (several: name one)")
     c.add_argument("--exclude", nargs="+", default=(), metavar="NAME",
-                   help="tune encounters left out of the calibration (named in its provenance). The per-frame model "
-                        "(a bias line and white noise about it) cannot hold an error shared by every frame of an "
-                        "encounter: the tune overtaking, whose window reads 0.58 of the span at every range, would "
-                        "triple the span floor for every encounter (`make detect-calibrate` leaves it out)")
+                   help="tune encounters left out of the calibration (named in its provenance). Frames seen from "
+                        "behind need no such help: they are left out of the per-frame noise and measure the tail "
+                        "fraction by their true aspect (calibrate_noise)")
     c.add_argument("--write", nargs="?", type=Path, const=_COMMITTED, default=None, metavar="PATH",
                    help="also write the measured noise with its provenance to PATH (default: the camera's committed "
                         "file, evaluation/detection/chain_noise.json for wvga_70, chain_noise_hd1080_50.json for "
@@ -1056,6 +1112,11 @@ def _main(a, argv, load_suite) -> int:
                          f"{a.out}; cameras there: {cams}")
     tune = tune[tune["camera"] == camera]
     noise = calibrate_noise(tune)
+    tc = tune["tail_cos"].to_numpy(np.float64) if "tail_cos" in tune.columns else np.full(len(tune), np.nan)
+    n_in = int(np.sum(np.isfinite(tc) & (tc >= np.cos(np.radians(noise.tail_cone_deg[0])))))
+    n_out = int(np.sum(np.isfinite(tc) & (tc >= np.cos(np.radians(noise.tail_cone_deg[1])))))
+    behind = (f"; seen from behind: {n_out} frames left out of the noise, {n_in} of them (inside "
+              f"{noise.tail_cone_deg[0]:g} deg of the track) measured tail_span_fraction" if n_out else "")
     if a.write is not None:
         path = a.write
         if path == _COMMITTED:
@@ -1067,7 +1128,7 @@ def _main(a, argv, load_suite) -> int:
         names = sorted(tune["scenario"].unique())
         write_chain_noise(noise, path, method=a.method, camera=camera, tune_frames=len(tune),
                           measured=f"{when} calibration, tune encounters only ({', '.join(names)})"
-                          + (f"; left out: {', '.join(sorted(a.exclude))}" if a.exclude else ""),
+                          + (f"; left out: {', '.join(sorted(a.exclude))}" if a.exclude else "") + behind,
                           benchmark=str(a.out), command=shlex.join(["python", "-m", "evaluation.detection.chain",
                                                                     *argv]))
     json.dump({"method": a.method, "camera": camera, "tune_frames": len(tune), "noise": asdict(noise)}, sys.stdout,

@@ -57,6 +57,8 @@ __all__ = [
     "measurement_jacobian",
     "process_matrices",
     "size_heading_derivative",
+    "tail_span_scale",
+    "tail_view_weight",
     "wing_direction_from_alpha",
     "wing_direction_from_state",
 ]
@@ -388,6 +390,84 @@ def _heading_terms(x, own_vel_ned_mps):
     dw = np.array([-np.cos(psi), -np.sin(psi), 0.0])
     dpsi = np.array([-vi[1] / h2, vi[0] / h2]) if h2 > 0 else np.zeros(2)
     return w, dw, dpsi, h2
+
+
+#: Below this ground speed (m/s) the intruder's heading, and so its aspect, is taken as unknown.
+TAIL_MIN_SPEED_MPS = 5.0
+
+
+def _check_cone(cone_deg):
+    c = tuple(float(v) for v in np.asarray(cone_deg, dtype=np.float64).reshape(-1))
+    if len(c) != 2 or not (0.0 <= c[0] < c[1] < 90.0):
+        raise ValueError(f"cone_deg: {cone_deg!r} is not allowed; expected (inner, outer) degrees with "
+                         "0 <= inner < outer < 90")
+    return c
+
+
+def tail_view_weight(p_ned_m, v_intruder_ned_mps, cone_deg=(20.0, 45.0)) -> float:
+    """How much the intruder is seen from behind: 1 inside the inner cone about its track, 0 outside the outer.
+
+    The angle is between the line of sight ``p`` (own camera to intruder) and the intruder's ground velocity:
+    0 deg when the camera looks along its track from behind (an overtaking), 180 deg nose-on. Between the two
+    cones the weight falls smoothly (a cubic smoothstep in the angle's cosine).
+
+    Parameters
+    ----------
+    p_ned_m : (3,) ndarray
+        Intruder position relative to the camera (NED, m).
+    v_intruder_ned_mps : (3,) ndarray
+        The intruder's ground velocity (NED, m/s).
+    cone_deg : (2,) tuple of float
+        (inner, outer) half-angles, 0 <= inner < outer < 90.
+
+    Returns
+    -------
+    float in [0, 1]; 0 where the line of sight or the ground speed (< :data:`TAIL_MIN_SPEED_MPS`) is too short
+    to define the aspect.
+    """
+    inner, outer = _check_cone(cone_deg)
+    p = np.asarray(p_ned_m, dtype=np.float64).reshape(3)
+    v = np.asarray(v_intruder_ned_mps, dtype=np.float64).reshape(3)
+    r, sp = float(np.linalg.norm(p)), float(np.linalg.norm(v))
+    if not (np.isfinite(r) and np.isfinite(sp)) or r < 1e-6 or sp < TAIL_MIN_SPEED_MPS:
+        return 0.0
+    c = float(p @ v) / (r * sp)
+    c_in, c_out = np.cos(np.radians(inner)), np.cos(np.radians(outer))
+    g = float(np.clip((c - c_out) / (c_in - c_out), 0.0, 1.0))
+    return g * g * (3.0 - 2.0 * g)
+
+
+def tail_span_scale(x, own_vel_ned_mps, fraction: float, cone_deg=(20.0, 45.0)) -> float:
+    """The share of the span an image measurement reads at the state's aspect: ``1 - (1 - fraction) w``.
+
+    ``w`` is :func:`tail_view_weight` of the state's line of sight and its ground velocity (``x[3:6]`` plus
+    the own velocity). Seen from behind and below, a high wing is edge-on and lit like the haze: the
+    automatic chain's window reads the fuselage and the inner wing, ~0.6 of the span at every range
+    (detection README, "Seen from behind"); ``fraction`` is that share as calibrated
+    (:attr:`evaluation.detection.chain.ChainNoise.tail_span_fraction`). Ground-truth tips read the whole wing:
+    fraction 1, scale 1.
+
+    Parameters
+    ----------
+    x : (6,) or (7,) ndarray
+        State (relative position and velocity, NED; optionally the wingspan).
+    own_vel_ned_mps : (3,) ndarray
+    fraction : float
+        In (0, 1.5].
+    cone_deg : (2,) tuple of float
+
+    Returns
+    -------
+    float
+    """
+    f = float(fraction)
+    if not (np.isfinite(f) and 0.0 < f <= 1.5):
+        raise ValueError(f"fraction: {fraction!r} is not allowed; expected a number in (0, 1.5]")
+    if f == 1.0:
+        return 1.0
+    x = np.asarray(x, dtype=np.float64)
+    w = tail_view_weight(x[:3], x[3:6] + np.asarray(own_vel_ned_mps, dtype=np.float64).reshape(3), cone_deg)
+    return 1.0 - (1.0 - f) * w
 
 
 def broadside_direction_world(p_ned_m):
@@ -829,7 +909,7 @@ class IntruderEKF:
 
     def update(self, z, R_cam_from_world, wing_dir_world=None, *, size_model: str = "range",
                own_vel_ned_mps=None, R=None, heading_weight_max: float = 1.0,
-               wing_base: str = "range", aspect_frames: float = 0.0) -> UpdateResult:
+               wing_base: str = "range", aspect_frames: float = 0.0, size_scale: float = 1.0) -> UpdateResult:
         """Measurement update with ``z = [u_px, v_px, size_px]`` (NaN anywhere = missed detection).
 
         Parameters
@@ -859,6 +939,10 @@ class IntruderEKF:
             tip midpoint's offset for a wing of unknown direction) times this factor, the number of frames
             that offset stays correlated over (a slowly varying bias; see :func:`~.track.run_tracker`);
             the ``'wing'`` model gets its base model's share, ``(1 - lam)^2`` of it. 0 (default): off.
+        size_scale : float
+            The share of the modelled size the measurement reads (> 0; :func:`tail_span_scale`): the predicted
+            size and its Jacobian row are multiplied by it, the scale held fixed within the update (as the
+            wing direction is). Default 1.
 
         Returns
         -------
@@ -904,6 +988,18 @@ class IntruderEKF:
             def model(xx, R_cw):
                 return self.hx(xx, R_cw, wing_dir_world), self.HJacobian(xx, R_cw, wing_dir_world)
         self.last_heading_weight = lam if size_model == "wing" else float("nan")
+        k_size = float(size_scale)
+        if not (np.isfinite(k_size) and k_size > 0):
+            raise ValueError(f"size_scale: {size_scale!r} is not allowed; expected a finite number > 0")
+        if k_size != 1.0:
+            unscaled = model
+
+            def model(xx, R_cw):
+                h_, H_ = unscaled(xx, R_cw)
+                h_, H_ = np.array(h_, dtype=np.float64), np.array(H_, dtype=np.float64)
+                h_[2] *= k_size
+                H_[2] *= k_size
+                return h_, H_
         if not self.initialised:
             raise ValueError("update: the filter is not initialised; call initialise() first")
         if not (np.isfinite(aspect_frames) and aspect_frames >= 0):

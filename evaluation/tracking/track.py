@@ -15,6 +15,7 @@ from .ekf import (
     IntruderEKF,
     TrackerOptions,
     heading_sigma_rad,
+    tail_span_scale,
     wing_direction_from_alpha,
     wing_direction_from_state,
 )
@@ -176,6 +177,7 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
                 size_model: str = "range", alpha_min_interval_s: float = 0.0, reinit_after_gated: int = 0,
                 alpha_evidence: int = 0, wing_base: str = "range", decorrelation_max: float = 1.0,
                 rounding: RoundingOptions | None = None, aspect_noise: bool = False,
+                tail_span_fraction: float = 1.0, tail_cone_deg=(20.0, 45.0),
                 options: TrackerOptions | None = None, risk_options: RiskOptions | None = None,
                 compute_risk: bool = True) -> TrackOutput:
     """Filter a whole sequence.
@@ -251,6 +253,12 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
         wing of unknown direction, ~1 px inside 100 m). It is a slowly varying bias, not white: its variance is
         multiplied by the frames it stays correlated over, the time its ``1 / r^2`` level takes to change,
         ``r / (2 |r_dot|)``, in frames, clipped to [1, min(decorrelation_max, the track's age)]. Default False.
+    tail_span_fraction, tail_cone_deg : float, (2,) tuple of float
+        The share of the span the measurements read when the intruder is seen from behind, and the cones
+        (inner, outer half-angles about its track, deg) where that holds fully / not at all: each update's
+        predicted size is scaled by :func:`~evaluation.tracking.ekf.tail_span_scale` of the predicted state.
+        The automatic chain's calibration gives them (``ChainNoise.tracker_kwargs``; the window reads ~0.6 of a
+        high wing seen from behind and below). Default 1: off (ground-truth tips read the whole wing).
     reinit_after_gated : int
         > 0: after this many consecutive gated measurements the track is dropped and re-initialised from
         the next measurement (reason ``"reinit"``); 0 (default) never.
@@ -298,6 +306,7 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
     u_in = own_acceleration_inputs(t, own_vel_ned_mps, own_acc_ned_mps2)
     if not (np.isfinite(decorrelation_max) and decorrelation_max >= 1):
         raise ValueError(f"decorrelation_max: {decorrelation_max!r} is not allowed; expected a finite number >= 1")
+    tail_span_scale(np.zeros(6), np.zeros(3), tail_span_fraction, tail_cone_deg)   # validates both, up front
 
     qs = o_.accel_psd_models_m2ps3
 
@@ -358,15 +367,19 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
             rdot = abs(float(f.x[:3] @ f.x[3:6])) / max(rr_, 1e-9)
             tau_frames = rr_ / max(2.0 * rdot, 1e-9) / max(t[k] - t[k - 1], 1e-9)
             n_asp = float(np.clip(tau_frames, 1.0, max(1.0, min(decorrelation_max, len(hist) + 1))))
+        # seen from behind, the measurement reads part of the span (the predicted state's aspect). The track's
+        # range, read from the whole span until its heading says "from behind", is left to the updates: scaling
+        # it about the camera at the switch was measured on the tune overtaking and lost (tracking README)
+        k_size = tail_span_scale(f.x, v_own[k], tail_span_fraction, tail_cone_deg)
         if size_model == "wing":
             # optionally wait for alpha before trusting the track's heading for the foreshortening
             cap = 1.0 if (alpha is None or n_alpha_ok >= alpha_evidence) else 0.0
             res = f.update(z[k], R[k], size_model="wing", own_vel_ned_mps=v_own[k], heading_weight_max=cap,
-                           wing_base=wing_base, aspect_frames=n_asp)
+                           wing_base=wing_base, aspect_frames=n_asp, size_scale=k_size)
         elif size_model == "broadside":
-            res = f.update(z[k], R[k], size_model="broadside", aspect_frames=n_asp)
+            res = f.update(z[k], R[k], size_model="broadside", aspect_frames=n_asp, size_scale=k_size)
         else:
-            res = f.update(z[k], R[k], wing, aspect_frames=n_asp)
+            res = f.update(z[k], R[k], wing, aspect_frames=n_asp, size_scale=k_size)
         ra = None
         if use_alpha_update and np.isfinite(alpha[k]) and t[k] - last_alpha_t >= alpha_min_interval_s - 1e-9:
             ra = f.update_alpha(alpha[k], R[k], v_own[k], sigma_rad=a_sig[k])
