@@ -569,3 +569,5 @@ def test_the_tail_fraction_takes_the_range_bias_of_a_tail_view_off_and_leaves_ot
     np.testing.assert_array_equal(a.x, b.x)
     with pytest.raises(ValueError, match="fraction"):
         run_tracker(t, z, R, CAM, own_vel_ned_mps=v_own, tail_span_fraction=0.0)
+    with pytest.raises(ValueError, match="cone_deg"):   # checked even where the fraction (1) leaves it unused
+        run_tracker(t, z, R, CAM, own_vel_ned_mps=v_own, tail_cone_deg=(45.0, 20.0))

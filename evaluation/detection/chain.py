@@ -144,10 +144,9 @@ class ChainNoise:
                 and np.isfinite(self.tail_span_fraction) and 0 < self.tail_span_fraction <= 1.5):
             raise ValueError(f"tail_span_fraction: {self.tail_span_fraction!r} is not allowed; expected a number in "
                              "(0, 1.5] (the share of the span read from behind; 1: as from elsewhere)")
-        c = np.asarray(self.tail_cone_deg, dtype=np.float64).reshape(-1)
-        if c.shape != (2,) or not (0 <= c[0] < c[1] < 90):
-            raise ValueError(f"tail_cone_deg: {self.tail_cone_deg!r} is not allowed; expected (inner, outer) degrees "
-                             "with 0 <= inner < outer < 90")
+        from evaluation.tracking.ekf import check_tail_cone_deg
+
+        check_tail_cone_deg(self.tail_cone_deg, "tail_cone_deg")
         if not np.isfinite(self.span_bias_px) or abs(self.span_bias_px) >= self.rel_from_px:
             raise ValueError(f"span_bias_px: {self.span_bias_px!r} is not allowed; expected a finite number of "
                              f"pixels below rel_from_px={self.rel_from_px!r} in magnitude")
@@ -833,10 +832,9 @@ def calibrate_noise(errors: pd.DataFrame, *, rel_from_px: float = 24.0,
     missing = [c for c in need if c not in errors.columns]
     if missing:
         raise ValueError(f"errors: missing columns {missing}; expected {need} (from measurement_errors)")
-    cone = tuple(float(c) for c in np.asarray(tail_cone_deg, dtype=np.float64).reshape(-1))
-    if len(cone) != 2 or not (0 <= cone[0] < cone[1] < 90):
-        raise ValueError(f"tail_cone_deg: {tail_cone_deg!r} is not allowed; expected (inner, outer) degrees with "
-                         "0 <= inner < outer < 90")
+    from evaluation.tracking.ekf import check_tail_cone_deg
+
+    cone = check_tail_cone_deg(tail_cone_deg, "tail_cone_deg")
     tail = None
     if "tail_cos" in errors.columns:
         c = errors["tail_cos"].to_numpy(np.float64)

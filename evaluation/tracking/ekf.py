@@ -50,6 +50,7 @@ __all__ = [
     "blended_size_measurement",
     "broadside_direction_world",
     "camera_yaw_rad",
+    "check_tail_cone_deg",
     "fold_half_turn_rad",
     "heading_blend_weight",
     "heading_sigma_rad",
@@ -396,10 +397,15 @@ def _heading_terms(x, own_vel_ned_mps):
 TAIL_MIN_SPEED_MPS = 5.0
 
 
-def _check_cone(cone_deg):
-    c = tuple(float(v) for v in np.asarray(cone_deg, dtype=np.float64).reshape(-1))
+def check_tail_cone_deg(cone_deg, name: str = "cone_deg") -> tuple:
+    """``(inner, outer)`` half-angles (deg) of the tail-view cones as floats; ValueError naming ``name`` unless
+    ``0 <= inner < outer < 90``."""
+    try:
+        c = tuple(float(v) for v in np.asarray(cone_deg, dtype=np.float64).reshape(-1))
+    except (TypeError, ValueError):
+        c = ()
     if len(c) != 2 or not (0.0 <= c[0] < c[1] < 90.0):
-        raise ValueError(f"cone_deg: {cone_deg!r} is not allowed; expected (inner, outer) degrees with "
+        raise ValueError(f"{name}: {cone_deg!r} is not allowed; expected (inner, outer) degrees with "
                          "0 <= inner < outer < 90")
     return c
 
@@ -425,7 +431,7 @@ def tail_view_weight(p_ned_m, v_intruder_ned_mps, cone_deg=(20.0, 45.0)) -> floa
     float in [0, 1]; 0 where the line of sight or the ground speed (< :data:`TAIL_MIN_SPEED_MPS`) is too short
     to define the aspect.
     """
-    inner, outer = _check_cone(cone_deg)
+    inner, outer = check_tail_cone_deg(cone_deg)
     p = np.asarray(p_ned_m, dtype=np.float64).reshape(3)
     v = np.asarray(v_intruder_ned_mps, dtype=np.float64).reshape(3)
     r, sp = float(np.linalg.norm(p)), float(np.linalg.norm(v))
@@ -463,6 +469,7 @@ def tail_span_scale(x, own_vel_ned_mps, fraction: float, cone_deg=(20.0, 45.0)) 
     f = float(fraction)
     if not (np.isfinite(f) and 0.0 < f <= 1.5):
         raise ValueError(f"fraction: {fraction!r} is not allowed; expected a number in (0, 1.5]")
+    check_tail_cone_deg(cone_deg)
     if f == 1.0:
         return 1.0
     x = np.asarray(x, dtype=np.float64)
