@@ -43,7 +43,7 @@ from .io import best_detections
 
 __all__ = ["CHAIN_NOISE_FILE", "CHAIN_NOISE_FILES", "ChainNoise", "ChainOptions", "calibrate_noise",
            "calibrated_chain_noise", "chain_noise_file_for_camera", "choose_mirror_reading", "default_chain_tracker", "load_chain_noise", "measurement_errors",
-           "measurements_from_detections", "mirror_comparison", "mirror_summary", "run_chain", "write_chain_noise"]
+           "measurements_from_detections", "mirror_comparison", "mirror_summary", "run_chain", "seen_from_behind", "write_chain_noise"]
 
 #: The committed calibration of :class:`ChainNoise` (read by :func:`load_chain_noise`, written by
 #: ``python -m evaluation.detection.chain calibrate OUT --write``).
@@ -799,6 +799,17 @@ def measurement_errors(ds, detections: pd.DataFrame, *, options=None) -> pd.Data
                          "alpha_err_deg": da[ok], "tail_cos": tail_cos[ok]})
 
 
+def seen_from_behind(errors: pd.DataFrame, cone_deg=(20.0, 45.0)) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) bool masks of the frames of ``errors`` (:func:`measurement_errors`) seen from behind within the inner
+    / the outer cone of ``cone_deg`` about the intruder's track, by their true aspect ``tail_cos``; all False
+    without that column."""
+    if "tail_cos" not in errors.columns:
+        return np.zeros(len(errors), bool), np.zeros(len(errors), bool)
+    c = errors["tail_cos"].to_numpy(np.float64)
+    ok = np.isfinite(c)
+    return (ok & (c >= np.cos(np.radians(cone_deg[0]))), ok & (c >= np.cos(np.radians(cone_deg[1]))))
+
+
 def calibrate_noise(errors: pd.DataFrame, *, rel_from_px: float = 24.0,
                     alpha_span_edges_px=(12.0, 24.0, 32.0), min_bin_frames: int = 5,
                     span_bias: str = "linear", tail_cone_deg=(20.0, 45.0)) -> ChainNoise:
@@ -835,11 +846,9 @@ def calibrate_noise(errors: pd.DataFrame, *, rel_from_px: float = 24.0,
     from evaluation.tracking.ekf import check_tail_cone_deg
 
     cone = check_tail_cone_deg(tail_cone_deg, "tail_cone_deg")
-    tail = None
-    if "tail_cos" in errors.columns:
-        c = errors["tail_cos"].to_numpy(np.float64)
-        tail = errors[np.isfinite(c) & (c >= np.cos(np.radians(cone[0])))]
-        errors = errors[~(np.isfinite(c) & (c >= np.cos(np.radians(cone[1]))))]
+    inner, outer = seen_from_behind(errors, cone)
+    tail = errors[inner] if "tail_cos" in errors.columns else None
+    errors = errors[~outer]
     s = errors["span_meas_px"].to_numpy(np.float64)
     ds_px = s - errors["span_true_px"].to_numpy(np.float64)
     small = s < rel_from_px
@@ -1110,9 +1119,7 @@ def _main(a, argv, load_suite) -> int:
                          f"{a.out}; cameras there: {cams}")
     tune = tune[tune["camera"] == camera]
     noise = calibrate_noise(tune)
-    tc = tune["tail_cos"].to_numpy(np.float64) if "tail_cos" in tune.columns else np.full(len(tune), np.nan)
-    n_in = int(np.sum(np.isfinite(tc) & (tc >= np.cos(np.radians(noise.tail_cone_deg[0])))))
-    n_out = int(np.sum(np.isfinite(tc) & (tc >= np.cos(np.radians(noise.tail_cone_deg[1])))))
+    n_in, n_out = (int(m.sum()) for m in seen_from_behind(tune, noise.tail_cone_deg))
     behind = (f"; seen from behind: {n_out} frames left out of the noise, {n_in} of them (inside "
               f"{noise.tail_cone_deg[0]:g} deg of the track) measured tail_span_fraction" if n_out else "")
     if a.write is not None:
