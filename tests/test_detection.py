@@ -277,3 +277,35 @@ def test_pd_by_scr_table_splits_the_goal_populations():
     assert t.xs("terrain_span_ge8")["n"].sum() == 3
     with pytest.raises(ValueError, match="scr"):
         pd_by_scr_table(fr.drop(columns=["scr"]))
+
+
+def test_estimated_attitudes_refuse_underdetermined_and_implausible_pairs(monkeypatch):
+    """A pair with too few matches, or whose rotation reads faster than a small aircraft turns, keeps the previous
+    rotation and says why (the five-point solve on 8 sky matches once read 123 deg of a straight flight)."""
+    from types import SimpleNamespace
+
+    from evaluation.detection import egomotion
+    from evaluation.rotation import images, solvers
+    from vsaa.conventions import rot_z
+
+    frames = np.arange(5)
+    ds = SimpleNamespace(groundtruth=pd.DataFrame({"frame": frames, "t_s": 0.25 * frames}),
+                         K=np.eye(3), read_frame=lambda f: np.zeros((8, 8, 3), np.uint8),
+                         cam_from_world=lambda f: SimpleNamespace(R=np.eye(3)))
+    n_matches = {1: 40, 2: 12, 3: 40, 4: 40}            # pair k: frames k-1 -> k
+    step_deg = {1: 2.0, 3: 40.0, 4: 3.0}                # 40 deg in 0.25 s: 160 deg/s
+    count = iter(range(100))
+    monkeypatch.setattr(images, "detect", lambda gray, mo: next(count))   # a frame's features: its index
+    monkeypatch.setattr(images, "match_features",
+                        lambda a, b, mo: (np.full((n_matches[b], 2), float(b)), np.zeros((n_matches[b], 2))))
+    monkeypatch.setattr(solvers, "solve", lambda name, uv1, uv2, K: SimpleNamespace(
+        ok=True, reason="", R_cam2_from_cam1=rot_z(np.radians(step_deg[int(uv1[0, 0])]))))
+    R, reasons = egomotion.estimated_attitudes(ds, frames)
+    assert reasons[0] == "" and reasons[1] == "12 matches (< 20)" and reasons[3] == ""
+    assert reasons[2].startswith("implausible rotation: 40.0 deg in 0.25 s")
+    yaw = [np.degrees(np.arctan2(r[1, 0], r[0, 0])) for r in R]
+    np.testing.assert_allclose(np.abs(yaw), [0, 2, 2, 2, 5], atol=1e-9)   # the refused pairs add nothing
+    with pytest.raises(ValueError, match="min_matches"):
+        egomotion.estimated_attitudes(ds, frames, min_matches=5)
+    with pytest.raises(ValueError, match="max_rate_dps"):
+        egomotion.estimated_attitudes(ds, frames, max_rate_dps=0)

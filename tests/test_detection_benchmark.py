@@ -162,7 +162,8 @@ def test_detect_wingtips_and_track_from_detections(bench, tmp_path):
     # ego-motion from the images (thesis-2 five-point solver) instead of the ground-truth attitude
     est = tmp_path / "est.csv"
     vsaa("detect", ds, "--method", "cmo_hmm", "--attitude", "estimated", "--out", est, "--no-progress", "-q")
-    assert json.loads(est.with_suffix(".json").read_text())["attitude_note"].startswith("estimated")
+    note = json.loads(est.with_suffix(".json").read_text())["attitude_note"]
+    assert note.startswith("estimated") and "position from the navigation" in note
     # bad inputs: clear errors naming the argument
     bad = vsaa("wingtips", ds, "--detections", tmp_path / "missing.csv", "--out", tips, check=False)
     assert bad.returncode == 2 and "--detections" in bad.stderr
@@ -177,6 +178,23 @@ def test_detect_wingtips_and_track_from_detections(bench, tmp_path):
     (tmp_path / "folder.csv").mkdir()
     bad = vsaa("detect", ds, "--method", "sztaki", "--out", tmp_path / "folder.csv", check=False)
     assert bad.returncode == 2 and "is a folder" in bad.stderr
+
+
+def test_estimated_attitude_keeps_the_navigations_position(bench, monkeypatch):
+    """With the estimated attitude the ground-plane warp still has its translation, t = -R_est C (the recorded
+    camera centre, as navigation gives it): an estimate equal to the truth detects exactly as the truth does
+    (without the translation the stabilised detector's warp is the rotation's alone, and its output differs)."""
+    from evaluation.detection import egomotion
+    from evaluation.detection.io import detect_dataset
+    from vsaa.dataset import Dataset
+
+    ds = Dataset.open(bench / "datasets" / "tiny-headon-tune")
+    monkeypatch.setattr(egomotion, "estimated_attitudes", lambda d, frames, **kw: (
+        egomotion.groundtruth_attitudes(d, frames), [""] * (len(frames) - 1)))
+    gt, _ = detect_dataset(ds, "stabilised", attitude="groundtruth")
+    est, info = detect_dataset(ds, "stabilised", attitude="estimated")
+    pd.testing.assert_frame_equal(gt, est)
+    assert "position from the navigation" in info["attitude_note"]
 
 
 def test_suite_file_validation(tmp_path):

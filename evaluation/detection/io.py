@@ -107,7 +107,10 @@ def detect_dataset(ds, method: str, *, options: dict | None = None, attitude: st
     options : dict or None
         Fields of the method's options dataclass (unknown keys raise ``ValueError``).
     attitude : {'groundtruth', 'estimated', 'none'}
-        Where the camera attitude (ego-motion compensation, above_horizon) comes from.
+        Where the camera attitude (ego-motion compensation, above_horizon) comes from. With 'estimated'
+        (chained from the images, :func:`.egomotion.estimated_attitudes`) the camera's position is the
+        navigation's, the dataset's recorded camera centre (a UAV's GPS / INS), so the ground-plane warp has its
+        translation; 'none' has neither.
     frames : (F,) int array or None
     progress : bool
         tqdm progress bar on stderr.
@@ -135,8 +138,13 @@ def detect_dataset(ds, method: str, *, options: dict | None = None, attitude: st
     for k, f in enumerate(tqdm(frames, desc=f"detect {method}", unit="frame", disable=not progress,
                                dynamic_ncols=True)):
         img = ds.read_frame(int(f))
-        # the translation is known from the ground truth only (an estimated attitude has no position)
-        t_cw = ds.cam_from_world(int(f)).t if attitude == "groundtruth" else None
+        # the ground homography needs the camera's position too: with the estimated attitude it is the
+        # navigation's (the recorded camera centre, as GPS / INS gives it), t = -R_est C
+        t_cw = None
+        if attitude == "groundtruth":
+            t_cw = ds.cam_from_world(int(f)).t
+        elif attitude == "estimated" and R is not None:
+            t_cw = -R[k] @ ds.cam_from_world(int(f)).centre
         ctx = FrameContext(frame=int(f), t_s=float(gt.loc[int(f), "t_s"]) if "t_s" in gt.columns else float(k),
                            K=ds.K, R_cam_from_world=None if R is None else R[k], t_cam_from_world=t_cw)
         res = det.detect(img, ctx)
