@@ -32,7 +32,7 @@ def groundtruth_attitudes(ds, frames) -> np.ndarray:
 
 #: Default bound on the estimated rotation rate (deg/s). The suite's own aircraft turns at up to ~31 deg/s (its
 #: zigzags); an agile small UAV rolls faster, but a pair reading more than this is a wrong solution (a five-point
-#: solve on sky and a few haze features once read 132 deg between two frames of a straight flight).
+#: solve on 8 sky matches once read 123 deg between two frames of a straight flight).
 MAX_RATE_DPS = 90.0
 
 
@@ -94,8 +94,10 @@ def estimated_attitudes(ds, frames, *, solver: str = "five_point", detector: str
         if prev is not None:
             uv1, uv2 = match_features(prev, feat, mo)
             res = solve(solver, uv1, uv2, ds.K) if len(uv1) >= min_matches else None
-            why = ("" if res is not None and res.ok else
-                   res.reason if res is not None else f"{len(uv1)} matches (< {min_matches})")
+            if res is None:
+                why = f"{len(uv1)} matches (< {min_matches})"
+            else:
+                why = "" if res.ok else (res.reason or f"{solver} failed")
             if not why:
                 dR = np.asarray(res.R_cam2_from_cam1, float)
                 deg = float(np.degrees(np.arccos(np.clip((np.trace(dR) - 1.0) / 2.0, -1.0, 1.0))))
