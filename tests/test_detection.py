@@ -300,7 +300,7 @@ def test_estimated_attitudes_refuse_underdetermined_and_implausible_pairs(monkey
                         lambda a, b, mo: (np.full((n_matches[b], 2), float(b)), np.zeros((n_matches[b], 2))))
     monkeypatch.setattr(solvers, "solve", lambda name, uv1, uv2, K: SimpleNamespace(
         ok=True, reason="", R_cam2_from_cam1=rot_z(np.radians(step_deg[int(uv1[0, 0])]))))
-    R, reasons = egomotion.estimated_attitudes(ds, frames)
+    R, reasons = egomotion.estimated_attitudes(ds, frames, translation="none")
     assert reasons[0] == "" and reasons[1] == "12 matches (< 20)" and reasons[3] == ""
     assert reasons[2].startswith("implausible rotation: 40.0 deg in 0.25 s")
     yaw = [np.degrees(np.arctan2(r[1, 0], r[0, 0])) for r in R]
@@ -309,3 +309,51 @@ def test_estimated_attitudes_refuse_underdetermined_and_implausible_pairs(monkey
         egomotion.estimated_attitudes(ds, frames, min_matches=5)
     with pytest.raises(ValueError, match="max_rate_dps"):
         egomotion.estimated_attitudes(ds, frames, max_rate_dps=0)
+    with pytest.raises(ValueError, match="translation"):
+        egomotion.estimated_attitudes(ds, frames, translation="gps")
+
+
+def test_rotation_given_translation_pins_what_the_five_point_solver_confuses():
+    """Forward flight over a ground plane: a 0.3 deg yaw and a sideways look are hard to tell apart from the
+    matches alone; with both camera centres known (navigation) the rotation is recovered to ~0.01 deg."""
+    from evaluation.detection.egomotion import rotation_given_translation
+    from vsaa.camera import preset
+    from vsaa.conventions import BODY_FROM_CAM_FORWARD, rot_z, world_from_body_rotation
+
+    cam = preset("wvga_70")
+    K = cam.K
+    rng = np.random.default_rng(4)
+    R1 = (world_from_body_rotation(0.0, np.radians(-8.0), 0.0) @ BODY_FROM_CAM_FORWARD).T
+    R2 = (world_from_body_rotation(0.0, np.radians(-8.0), np.radians(0.3)) @ BODY_FROM_CAM_FORWARD).T
+    C1, C2 = np.array([0.0, 0.0, -250.0]), np.array([20.0, 0.5, -250.2])
+    X = np.c_[rng.uniform(400, 3000, 400), rng.uniform(-1500, 1500, 400), np.zeros(400)]   # the ground (NED)
+
+    def project(R, C):
+        Xc = (X - C) @ R.T
+        uv = Xc @ K.T
+        return uv[:, :2] / uv[:, 2:], Xc[:, 2] > 0
+
+    uv1, f1 = project(R1, C1)
+    uv2, f2 = project(R2, C2)
+    keep = f1 & f2 & (uv1[:, 0] > 0) & (uv1[:, 0] < 752) & (uv1[:, 1] > 0) & (uv1[:, 1] < 480)
+    uv1 = uv1[keep] + rng.normal(0, 0.3, (keep.sum(), 2))
+    uv2 = uv2[keep] + rng.normal(0, 0.3, (keep.sum(), 2))
+    assert keep.sum() > 100
+
+    def err_deg(a, b):
+        return float(np.degrees(np.arccos(np.clip((np.trace(a @ b.T) - 1) / 2, -1, 1))))
+
+    for start in (R1, rot_z(np.radians(1.0)) @ R2):      # no rotation assumed; 1 deg off the other way
+        R, why = rotation_given_translation(uv1, uv2, K, R1, start, C1, C2)
+        assert why == "" and err_deg(R, R2) < 0.02, err_deg(R, R2)
+        np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)   # a rotation, whatever the start's drift
+    # a start off SO(3) (a chain of products drifts) comes back a rotation
+    R, why = rotation_given_translation(uv1, uv2, K, R1, 1.01 * R2, C1, C2)
+    assert why == "" and abs(np.linalg.det(R) - 1) < 1e-12 and err_deg(R, R2) < 0.05
+    # no baseline, too few matches: the start comes back with the reason
+    R, why = rotation_given_translation(uv1, uv2, K, R1, R1, C1, C1)
+    assert R is not None and np.allclose(R, R1) and "baseline" in why
+    R, why = rotation_given_translation(uv1[:3], uv2[:3], K, R1, R1, C1, C2)
+    assert np.allclose(R, R1) and "3 matches" in why
+    with pytest.raises(ValueError, match="uv1_px, uv2_px"):
+        rotation_given_translation(uv1, uv2[:-1], K, R1, R1, C1, C2)
