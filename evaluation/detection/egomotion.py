@@ -151,8 +151,8 @@ def estimated_attitudes(ds, frames, *, solver: str = "five_point", detector: str
     translation : {'navigation', 'none'}
         'navigation' (default): each solve is refined with the camera centres the navigation gives (the
         dataset's recorded ones; :func:`rotation_given_translation`), which takes the five-point solver's
-        rotation-translation confusion out (frame-to-frame error at the 90th percentile 0.35-0.77 -> 0.014-0.016
-        deg on three tune datasets). 'none': the solver's rotation as it is.
+        rotation-translation confusion out (frame-to-frame error at the 90th percentile 0.35-0.77 -> 0.014-0.021
+        deg on four of the suite's terrain datasets). 'none': the solver's rotation as it is.
 
     Returns
     -------
