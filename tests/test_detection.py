@@ -300,11 +300,25 @@ def test_estimated_attitudes_refuse_underdetermined_and_implausible_pairs(monkey
                         lambda a, b, mo: (np.full((n_matches[b], 2), float(b)), np.zeros((n_matches[b], 2))))
     monkeypatch.setattr(solvers, "solve", lambda name, uv1, uv2, K: SimpleNamespace(
         ok=True, reason="", R_cam2_from_cam1=rot_z(np.radians(step_deg[int(uv1[0, 0])]))))
-    R, reasons = egomotion.estimated_attitudes(ds, frames, translation="none")
+    R, reasons, unrefined = egomotion.estimated_attitudes(ds, frames, translation="none")
     assert reasons[0] == "" and reasons[1] == "12 matches (< 20)" and reasons[3] == ""
     assert reasons[2].startswith("implausible rotation: 40.0 deg in 0.25 s")
+    assert unrefined == [""] * 4                        # nothing to refine with: nothing declined
     yaw = [np.degrees(np.arctan2(r[1, 0], r[0, 0])) for r in R]
     np.testing.assert_allclose(np.abs(yaw), [0, 2, 2, 2, 5], atol=1e-9)   # the refused pairs add nothing
+    # a hover (the navigation's centres do not move): the refinement declines, the solver's rotation is taken,
+    # and the pair says so instead of passing for a refined one
+    ds.cam_from_world = lambda f: SimpleNamespace(R=np.eye(3), centre=np.zeros(3))
+    count = iter(range(100))
+    R2, reasons2, unrefined2 = egomotion.estimated_attitudes(ds, frames)
+    assert reasons2 == reasons
+    assert [bool(u) for u in unrefined2] == [True, False, False, True]   # the two estimated pairs
+    assert all("baseline under 1 cm" in u for u in unrefined2 if u)
+    np.testing.assert_allclose(R2, R, atol=1e-12)
+    with monkeypatch.context() as m:
+        m.setattr(egomotion, "estimated_attitudes", lambda d, f: (R2, reasons2, unrefined2))
+        _, note = egomotion.attitudes(ds, frames, "estimated")
+    assert "2/4 pairs kept the previous rotation" in note and "2 took the solver's unrefined rotation" in note
     with pytest.raises(ValueError, match="min_matches"):
         egomotion.estimated_attitudes(ds, frames, min_matches=5)
     with pytest.raises(ValueError, match="max_rate_dps"):

@@ -190,7 +190,7 @@ def test_estimated_attitude_keeps_the_navigations_position(bench, monkeypatch):
 
     ds = Dataset.open(bench / "datasets" / "tiny-headon-tune")
     monkeypatch.setattr(egomotion, "estimated_attitudes", lambda d, frames, **kw: (
-        egomotion.groundtruth_attitudes(d, frames), [""] * (len(frames) - 1)))
+        egomotion.groundtruth_attitudes(d, frames), [""] * (len(frames) - 1), [""] * (len(frames) - 1)))
     gt, _ = detect_dataset(ds, "stabilised", attitude="groundtruth")
     est, info = detect_dataset(ds, "stabilised", attitude="estimated")
     pd.testing.assert_frame_equal(gt, est)

@@ -131,7 +131,7 @@ MIN_MATCHES = 20
 
 def estimated_attitudes(ds, frames, *, solver: str = "five_point", detector: str = "sift",
                         R0=None, max_rate_dps: float = MAX_RATE_DPS, min_matches: int = MIN_MATCHES,
-                        translation: str = "navigation") -> tuple[np.ndarray, list[str]]:
+                        translation: str = "navigation") -> tuple[np.ndarray, list[str], list[str]]:
     """Attitudes chained from frame-to-frame rotation estimates.
 
     Parameters
@@ -159,6 +159,10 @@ def estimated_attitudes(ds, frames, *, solver: str = "five_point", detector: str
     R : (F, 3, 3) ndarray
     reasons : list of str
         Per pair: "" when estimated, else why the previous rotation was kept.
+    unrefined : list of str
+        Per pair: "" when the pair's rotation was refined with the navigation's translation (or
+        ``translation='none'``, or the previous rotation was kept), else why :func:`rotation_given_translation`
+        declined and the solver's own rotation was taken (a hover, too few matches for the refinement).
     """
     import cv2
 
@@ -181,7 +185,7 @@ def estimated_attitudes(ds, frames, *, solver: str = "five_point", detector: str
         except Exception:  # noqa: BLE001 - no poses recorded: start level
             R0 = np.eye(3)
     out = [np.asarray(R0, float)]
-    reasons = []
+    reasons, unrefined = [], []
     prev = None
     for k, f in enumerate(frames):
         gray = cv2.cvtColor(ds.read_frame(int(f)), cv2.COLOR_RGB2GRAY)
@@ -197,9 +201,10 @@ def estimated_attitudes(ds, frames, *, solver: str = "five_point", detector: str
                 dR = np.asarray(res.R_cam2_from_cam1, float)
                 if not np.all(np.isfinite(dR)):
                     why = f"{solver} gave a non-finite rotation"
+            declined = ""
             if not why:
                 if translation == "navigation":
-                    R2, _ = rotation_given_translation(uv1, uv2, ds.K, out[-1], dR @ out[-1],
+                    R2, declined = rotation_given_translation(uv1, uv2, ds.K, out[-1], dR @ out[-1],
                                                        ds.cam_from_world(int(frames[k - 1])).centre,
                                                        ds.cam_from_world(int(f)).centre)
                     dR = R2 @ out[-1].T     # unrefined (a hover, a failure): the solver's own, as before
@@ -210,11 +215,13 @@ def estimated_attitudes(ds, frames, *, solver: str = "five_point", detector: str
             if not why:
                 out.append(_nearest_rotation(dR @ out[-1]))   # a chain of products drifts off SO(3) otherwise
                 reasons.append("")
+                unrefined.append(declined)
             else:
                 out.append(out[-1])
                 reasons.append(why)
+                unrefined.append("")
         prev = feat
-    return np.stack(out[: len(frames)]), reasons
+    return np.stack(out[: len(frames)]), reasons, unrefined
 
 
 def attitudes(ds, frames, source: str):
@@ -225,8 +232,13 @@ def attitudes(ds, frames, source: str):
         return None, "no attitude: no ego-motion compensation, above_horizon unknown (0)"
     if source == "groundtruth":
         return groundtruth_attitudes(ds, frames), "ground-truth attitude"
-    R, reasons = estimated_attitudes(ds, frames)
+    R, reasons, unrefined = estimated_attitudes(ds, frames)
     bad = sum(bool(r) for r in reasons)
-    return R, (f"estimated (five-point on SIFT matches, refined with the navigation's translation), {bad}/"
-               f"{len(reasons)} pairs kept the previous rotation; position from the navigation (the recorded camera "
-               "centres)")
+    note = (f"estimated (five-point on SIFT matches, refined with the navigation's translation), {bad}/"
+            f"{len(reasons)} pairs kept the previous rotation")
+    declined = [u for u in unrefined if u]
+    if declined:
+        # the solver's own rotation was taken for these: say so, with the commonest reason
+        common = max(set(declined), key=declined.count)
+        note += f", {len(declined)} took the solver's unrefined rotation (e.g. {common})"
+    return R, note + "; position from the navigation (the recorded camera centres)"
