@@ -234,6 +234,42 @@ def test_calibrate_noise_measures_the_share_of_the_span_read_from_behind():
         calibrate_noise(e, tail_cone_deg=(45.0, 20.0))
 
 
+def test_calibrate_noise_measures_the_track_confirmations_ratio():
+    """With ``init_ratio_quantile=0.95``, ``init_span_ratio_max`` is the 95th percentile of the ratio of consecutive
+    corrected spans of one encounter (at most 1 s apart), over every frame, those from behind too; None without the
+    encounter and time columns, and by default (measured on tune and left off)."""
+    rng = np.random.default_rng(6)
+    e = _synthetic_errors()
+    assert calibrate_noise(e, rel_from_px=24.0, alpha_span_edges_px=(12.0, 32.0)).init_span_ratio_max is None
+    rows = []
+    for k in range(40):                       # 40 encounters of 30 frames at 5 Hz, a 4 % jitter on a slow growth
+        t = np.arange(30) * 0.2
+        true = 6.0 + 0.3 * t
+        rows.append(pd.DataFrame({"scenario": f"e{k}", "t_s": t, "span_true_px": true,
+                                  "span_meas_px": true * np.exp(rng.normal(0, 0.04, 30)) + 1.0}))
+    seq = pd.concat(rows, ignore_index=True)
+    seq = seq.assign(du_px=0.0, dv_px=0.0, alpha_err_deg=rng.normal(0, 20, len(seq)), tail_cos=-1.0)
+    assert calibrate_noise(pd.concat([e, seq]), rel_from_px=24.0,
+                           alpha_span_edges_px=(12.0, 32.0)).init_span_ratio_max is None   # off by default
+    n = calibrate_noise(pd.concat([e, seq]), rel_from_px=24.0, alpha_span_edges_px=(12.0, 32.0),
+                        init_ratio_quantile=0.95)
+    # the ratio of two readings with a 4 % log-normal jitter each: |N(0, 0.04 sqrt 2)|'s 95th percentile ~ 0.111
+    assert n.init_span_ratio_max == pytest.approx(np.exp(1.96 * 0.04 * np.sqrt(2)), abs=0.015)
+    # frames more than 1 s apart are no pair; seen from behind they still count (consistency, not accuracy)
+    sparse = seq.assign(t_s=seq.t_s * 10)
+    assert calibrate_noise(pd.concat([e, sparse]), rel_from_px=24.0, alpha_span_edges_px=(12.0, 32.0),
+                           init_ratio_quantile=0.95).init_span_ratio_max is None
+    behind = calibrate_noise(pd.concat([e, seq.assign(tail_cos=1.0)]), rel_from_px=24.0,
+                             alpha_span_edges_px=(12.0, 32.0), init_ratio_quantile=0.95)
+    assert behind.init_span_ratio_max == pytest.approx(np.exp(1.96 * 0.04 * np.sqrt(2)), abs=0.02)
+    kw = n.tracker_kwargs(np.array([8.0, np.nan]))
+    assert kw["init_span_ratio_max"] == n.init_span_ratio_max and kw["init_pair_max_gap_s"] == 1.0
+    with pytest.raises(ValueError, match="init_ratio_quantile"):
+        calibrate_noise(e, init_ratio_quantile=1.0)
+    with pytest.raises(ValueError, match="init_span_ratio_max"):
+        ChainNoise(init_span_ratio_max=0.9)
+
+
 def test_committed_noise_file_is_todays_calibration():
     import json
 
@@ -311,6 +347,13 @@ def test_noise_file_rejects_bad_files(tmp_path):
         load_chain_noise(write("tail0.json", {**good, "noise": {**good["noise"], "tail_span_fraction": 0.0}}))
     with pytest.raises(ValueError, match=r"tail_cone_deg: \(50\.0, 40\.0\) is not allowed"):
         load_chain_noise(write("cone.json", {**good, "noise": {**good["noise"], "tail_cone_deg": [50.0, 40.0]}}))
+    # ... and before the track confirmation, the first measurement starting the track (null says the same)
+    old = {k: v for k, v in good["noise"].items() if k != "init_span_ratio_max"}
+    assert load_chain_noise(write("old_init.json", {**good, "noise": old})).init_span_ratio_max is None
+    null = {**good, "noise": {**good["noise"], "init_span_ratio_max": None}}
+    assert load_chain_noise(write("null_init.json", null)).init_span_ratio_max is None
+    with pytest.raises(ValueError, match=r"init_span_ratio_max: 1\.0 is not allowed.*None or a finite number > 1"):
+        load_chain_noise(write("init1.json", {**good, "noise": {**good["noise"], "init_span_ratio_max": 1.0}}))
     with pytest.raises(ValueError, match="span_bias_px.*expected a number"):
         load_chain_noise(write("bias.json", {**good, "noise": {**good["noise"], "span_bias_px": "1"}}))
     with pytest.raises(ValueError, match="sigma_size_floor_px"):   # ChainNoise's own check

@@ -571,3 +571,39 @@ def test_the_tail_fraction_takes_the_range_bias_of_a_tail_view_off_and_leaves_ot
         run_tracker(t, z, R, CAM, own_vel_ned_mps=v_own, tail_span_fraction=0.0)
     with pytest.raises(ValueError, match="cone_deg"):   # checked even where the fraction (1) leaves it unused
         run_tracker(t, z, R, CAM, own_vel_ned_mps=v_own, tail_cone_deg=(45.0, 20.0))
+
+
+def test_track_confirmation_waits_for_two_sizes_that_agree():
+    """A first size read twice the truth (a faint far wing joined to the noise) starts the range at half the truth
+    when taken alone; with ``init_span_ratio_max`` the track waits for a measurement whose size agrees with the one
+    before it, and starts from that."""
+    t, z, R, X, v_own = _head_on(3)
+    z = z.copy()
+    z[0, 2] *= 2.0           # the outlier first reading
+    z[1:4] = np.nan          # then three missed frames
+    opts = TrackerOptions(accel_psd_m2ps3=0.2)
+    plain = run_tracker(t, z, R, CAM, own_vel_ned_mps=v_own, options=opts, compute_risk=False)
+    conf = run_tracker(t, z, R, CAM, own_vel_ned_mps=v_own, options=opts, compute_risk=False,
+                       init_span_ratio_max=1.3)
+    tr = np.linalg.norm(X[:, :3], axis=1)
+    assert plain.reason[0] == "init" and abs(plain.range_m[0] / tr[0] - 0.5) < 0.05
+    # frame 0 held back, frame 4 too (the one before it is 0.4 s back but reads twice its size), 5 confirms 4
+    assert conf.reason[:6] == ["tentative", "not_initialised", "not_initialised", "not_initialised", "tentative",
+                               "init"]
+    assert not conf.initialised[:5].any() and conf.initialised[5:].all()
+    assert np.isnan(conf.range_m[:5]).all() and abs(conf.range_m[5] / tr[5] - 1) < 0.1
+    # the gap: a pair farther apart than init_pair_max_gap_s does not confirm
+    gap = run_tracker(t, z, R, CAM, own_vel_ned_mps=v_own, options=opts, compute_risk=False,
+                      init_span_ratio_max=1.3, init_pair_max_gap_s=0.05)
+    assert all(r == "tentative" for r, zz in zip(gap.reason, z) if np.isfinite(zz).all())
+    # once started, nothing else changes: bit for bit the filter started at frame 5 without the confirmation
+    late = z.copy()
+    late[:5] = np.nan
+    ref = run_tracker(t, late, R, CAM, own_vel_ned_mps=v_own, options=opts, compute_risk=False)
+    np.testing.assert_array_equal(conf.x[5:], ref.x[5:])
+    assert conf.reason[5:] == ref.reason[5:]
+    for bad in (1.0, 0.5, np.inf, True):
+        with pytest.raises(ValueError, match="init_span_ratio_max"):
+            run_tracker(t, z, R, CAM, own_vel_ned_mps=v_own, init_span_ratio_max=bad)
+    with pytest.raises(ValueError, match="init_pair_max_gap_s"):
+        run_tracker(t, z, R, CAM, own_vel_ned_mps=v_own, init_span_ratio_max=1.3, init_pair_max_gap_s=0.0)

@@ -126,6 +126,17 @@ class ChainNoise:
         (inner, outer) half-angles (deg) about the intruder's track, seen from behind: the fraction holds fully
         inside the inner cone and not at all outside the outer (a smoothstep between). Tune frames inside the
         outer cone are left out of the other fields' fit (they read the fraction, not the noise).
+    init_span_ratio_max : float or None
+        Track confirmation (:func:`evaluation.tracking.track.run_tracker`'s ``init_span_ratio_max``): the tracker
+        starts a track at a measurement only when the one before it, at most :data:`INIT_PAIR_MAX_GAP_S` earlier,
+        reads a (corrected) span within this ratio of it. The 95th percentile of that ratio between consecutive
+        measured tune frames (:func:`calibrate_noise` with ``init_ratio_quantile=0.95``: a pair of good readings
+        passes 19 times in 20). At 4-5 px the window can read a span twice the truth (haze and noise joined to a
+        faint wing); alone it starts the range at half the truth, 3-4 of its own sigmas off, and the filter needs
+        most of the approach to recover. None (default, the committed calibrations; a file written before it
+        existed): the first measurement starts the track. Measured on the tune encounters and left off: waiting
+        one measurement cost more than the outliers it kept out (detection README, "A track confirmed before its
+        range is trusted").
     """
 
     sigma_size_floor_px: float = 1.55
@@ -138,8 +149,12 @@ class ChainNoise:
     span_bias_slope: float = 0.0071
     tail_span_fraction: float = 0.483
     tail_cone_deg: tuple = (20.0, 45.0)
+    init_span_ratio_max: float | None = None
 
     def __post_init__(self):
+        r = self.init_span_ratio_max
+        if r is not None and not (isinstance(r, (int, float)) and not isinstance(r, bool) and np.isfinite(r) and r > 1):
+            raise ValueError(f"init_span_ratio_max: {r!r} is not allowed; expected None or a finite number > 1")
         if not (isinstance(self.tail_span_fraction, (int, float)) and not isinstance(self.tail_span_fraction, bool)
                 and np.isfinite(self.tail_span_fraction) and 0 < self.tail_span_fraction <= 1.5):
             raise ValueError(f"tail_span_fraction: {self.tail_span_fraction!r} is not allowed; expected a number in "
@@ -229,8 +244,9 @@ class ChainNoise:
         Returns
         -------
         dict
-            ``sigma_size_px``, ``alpha_sigma_rad`` ((N,) each), ``options``, ``tail_span_fraction`` and
-            ``tail_cone_deg``.
+            ``sigma_size_px``, ``alpha_sigma_rad`` ((N,) each), ``options``, and the keys of
+            :data:`CHAIN_TRACKER_KEYS` (``tail_span_fraction``, ``tail_cone_deg``, ``init_span_ratio_max``,
+            ``init_pair_max_gap_s``), which the tracker takes as they are.
         """
         from dataclasses import replace
 
@@ -241,13 +257,21 @@ class ChainNoise:
         base = options if options is not None else TrackerOptions()
         return {"sigma_size_px": self.sigma_size_px(s), "alpha_sigma_rad": self.sigma_alpha_rad(s),
                 "options": replace(base, sigma_uv_px=self.sigma_uv_px),
-                "tail_span_fraction": float(self.tail_span_fraction), "tail_cone_deg": tuple(self.tail_cone_deg)}
+                "tail_span_fraction": float(self.tail_span_fraction), "tail_cone_deg": tuple(self.tail_cone_deg),
+                "init_span_ratio_max": self.init_span_ratio_max, "init_pair_max_gap_s": INIT_PAIR_MAX_GAP_S}
+
+
+#: :meth:`ChainNoise.tracker_kwargs` keys that go to ``run_tracker`` unchanged (the window's share of the span seen
+#: from behind, the track confirmation).
+CHAIN_TRACKER_KEYS = ("tail_span_fraction", "tail_cone_deg", "init_span_ratio_max", "init_pair_max_gap_s")
+#: The track confirmation's pair: consecutive measurements at most this far apart (s).
+INIT_PAIR_MAX_GAP_S = 1.0
 
 
 #: :class:`ChainNoise` fields a calibration file may lack (added since the first files), with the value such a
 #: file meant (no span bias was measured before 2026-12-24).
 _OPTIONAL_NOISE_KEYS = {"span_bias_px": 0.0, "span_bias_slope": 0.0, "tail_span_fraction": 1.0,
-                        "tail_cone_deg": (20.0, 45.0)}
+                        "tail_cone_deg": (20.0, 45.0), "init_span_ratio_max": None}
 
 
 def _noise_path(path) -> Path:
@@ -317,6 +341,8 @@ def load_chain_noise(path=None) -> ChainNoise:
             if not (isinstance(v, list) and all(isnum(x) for x in v)):
                 raise ValueError(f"{p}: noise.{k}: {v!r}; expected a list of numbers")
             kw[k] = tuple(float(x) for x in v)
+        elif k == "init_span_ratio_max" and v is None:   # null: no track confirmation
+            kw[k] = None
         else:
             if not isnum(v):
                 raise ValueError(f"{p}: noise.{k}: {v!r}; expected a number")
@@ -767,7 +793,7 @@ def measurement_errors(ds, detections: pd.DataFrame, *, options=None) -> pd.Data
     Returns
     -------
     DataFrame
-        ``frame, span_meas_px, span_true_px, du_px, dv_px, alpha_err_deg`` (the tips' midpoint minus the
+        ``frame, t_s, span_meas_px, span_true_px, du_px, dv_px, alpha_err_deg`` (the tips' midpoint minus the
         true one; alpha folded to [-90, 90), NaN where either alpha is not estimable) and ``tail_cos``, the
         true aspect: the cosine between the line of sight and the intruder's ground velocity (+1 seen from
         behind, -1 nose-on; NaN without intruder ground truth).
@@ -793,7 +819,7 @@ def measurement_errors(ds, detections: pd.DataFrame, *, options=None) -> pd.Data
         v = inp.x_true[idx, 3:6] + inp.cam_vel_ned_mps[idx]
         with np.errstate(invalid="ignore", divide="ignore"):
             tail_cos = np.einsum("ij,ij->i", p, v) / (np.linalg.norm(p, axis=1) * np.linalg.norm(v, axis=1))
-    return pd.DataFrame({"frame": meas.frame[ok], "span_meas_px": meas.z[ok, 2],
+    return pd.DataFrame({"frame": meas.frame[ok], "t_s": meas.t_s[ok], "span_meas_px": meas.z[ok, 2],
                          "span_true_px": np.linalg.norm(tips_true[ok, 1] - tips_true[ok, 0], axis=1),
                          "du_px": meas.z[ok, 0] - mid[ok, 0], "dv_px": meas.z[ok, 1] - mid[ok, 1],
                          "alpha_err_deg": da[ok], "tail_cos": tail_cos[ok]})
@@ -812,7 +838,8 @@ def seen_from_behind(errors: pd.DataFrame, cone_deg=(20.0, 45.0)) -> tuple[np.nd
 
 def calibrate_noise(errors: pd.DataFrame, *, rel_from_px: float = 24.0,
                     alpha_span_edges_px=(12.0, 24.0, 32.0), min_bin_frames: int = 5,
-                    span_bias: str = "linear", tail_cone_deg=(20.0, 45.0)) -> ChainNoise:
+                    span_bias: str = "linear", tail_cone_deg=(20.0, 45.0),
+                    init_ratio_quantile: float | None = None) -> ChainNoise:
     """The automatic measurements' noise from per-frame errors (:func:`measurement_errors`; tune frames only).
 
     ``span_bias`` says how the span's bias is measured on the frames below ``rel_from_px``, the size sigmas
@@ -833,6 +860,14 @@ def calibrate_noise(errors: pd.DataFrame, *, rel_from_px: float = 24.0,
     of the bias-corrected span over the true one (1 with fewer than ``min_bin_frames`` such frames, or without
     the ``tail_cos`` column).
 
+    With ``init_ratio_quantile`` (default None: off, the committed calibrations' choice), ``init_span_ratio_max``
+    (the track confirmation) is that quantile of the ratio (larger over smaller) of the corrected spans of
+    consecutive measured frames of one encounter at most :data:`INIT_PAIR_MAX_GAP_S` apart, over every frame (those
+    from behind too: the confirmation asks for consistency, not accuracy); None without the ``scenario`` and
+    ``t_s`` columns or with fewer than ``min_bin_frames`` such pairs. On the 752x480 tune encounters (0.95: 1.517)
+    it raised the chain's median range error from 2.4 to 5.3 % (detection README, "A track confirmed before its
+    range is trusted").
+
     Raises
     ------
     ValueError
@@ -846,6 +881,9 @@ def calibrate_noise(errors: pd.DataFrame, *, rel_from_px: float = 24.0,
     from evaluation.tracking.ekf import check_tail_cone_deg
 
     cone = check_tail_cone_deg(tail_cone_deg, "tail_cone_deg")
+    if init_ratio_quantile is not None and not (np.isfinite(init_ratio_quantile) and 0 < init_ratio_quantile < 1):
+        raise ValueError(f"init_ratio_quantile: {init_ratio_quantile!r} is not allowed; expected a number in (0, 1)")
+    all_frames = errors
     inner, outer = seen_from_behind(errors, cone)
     tail = errors[inner] if "tail_cos" in errors.columns else None
     errors = errors[~outer]
@@ -899,7 +937,25 @@ def calibrate_noise(errors: pd.DataFrame, *, rel_from_px: float = 24.0,
         ratio = noise.corrected_span_px(tail["span_meas_px"].to_numpy(np.float64)) / tail["span_true_px"].to_numpy(
             np.float64)
         noise = replace(noise, tail_span_fraction=round(float(np.clip(np.median(ratio), 0.05, 1.5)), 3))
+    pairs = _consecutive_span_ratios(all_frames, noise) if init_ratio_quantile is not None else np.zeros(0)
+    if len(pairs) >= max(1, int(min_bin_frames)):
+        noise = replace(noise, init_span_ratio_max=round(max(float(np.quantile(pairs, init_ratio_quantile)), 1.01), 3))
     return noise
+
+
+def _consecutive_span_ratios(errors: pd.DataFrame, noise: ChainNoise) -> np.ndarray:
+    """(M,) ratios (>= 1) of the corrected spans of consecutive measured frames of each encounter at most
+    :data:`INIT_PAIR_MAX_GAP_S` apart (empty without the ``scenario`` and ``t_s`` columns)."""
+    if not {"scenario", "t_s"} <= set(errors.columns):
+        return np.zeros(0)
+    out = []
+    for _, g in errors.sort_values(["scenario", "t_s"]).groupby("scenario", sort=False):
+        t = g["t_s"].to_numpy(np.float64)
+        c = noise.corrected_span_px(g["span_meas_px"].to_numpy(np.float64))
+        close = np.diff(t) <= INIT_PAIR_MAX_GAP_S + 1e-9
+        r = c[1:] / c[:-1]
+        out.append(np.maximum(r, 1.0 / r)[close])
+    return np.concatenate(out) if out else np.zeros(0)
 
 
 def _tuned_declarations(out: Path, suite, method: str) -> dict:
@@ -1056,6 +1112,9 @@ def main(argv=None) -> int:
                    help="tune encounters left out of the calibration (named in its provenance). Frames seen from "
                         "behind need no such help: they are left out of the per-frame noise and measure the tail "
                         "fraction by their true aspect (calibrate_noise)")
+    c.add_argument("--init-ratio-quantile", type=float, default=None, metavar="Q",
+                   help="also measure the track confirmation's span ratio (ChainNoise.init_span_ratio_max) as this "
+                        "quantile of consecutive tune spans' ratios (e.g. 0.95); default: off, as committed")
     c.add_argument("--write", nargs="?", type=Path, const=_COMMITTED, default=None, metavar="PATH",
                    help="also write the measured noise with its provenance to PATH (default: the camera's committed "
                         "file, evaluation/detection/chain_noise.json for wvga_70, chain_noise_hd1080_50.json for "
@@ -1118,7 +1177,7 @@ def _main(a, argv, load_suite) -> int:
         raise ValueError(f"--camera: {camera!r} has no tune encounter with declared {a.method} detections in "
                          f"{a.out}; cameras there: {cams}")
     tune = tune[tune["camera"] == camera]
-    noise = calibrate_noise(tune)
+    noise = calibrate_noise(tune, init_ratio_quantile=a.init_ratio_quantile)
     n_in, n_out = (int(m.sum()) for m in seen_from_behind(tune, noise.tail_cone_deg))
     behind = (f"; seen from behind: {n_out} frames left out of the noise, {n_in} of them (inside "
               f"{noise.tail_cone_deg[0]:g} deg of the track) measured tail_span_fraction" if n_out else "")

@@ -317,6 +317,8 @@ def _track_manual(args, ds, inp, meas, idx):
         # automatic tips are far noisier than ground-truth ones: the tune-measured noise of the chain
         # (evaluation/detection/README.md) keeps the filter from gating out every later, correct frame;
         # the committed calibration of the dataset's camera (evaluation/detection/chain_noise*.json)
+        from evaluation.detection.chain import CHAIN_TRACKER_KEYS
+
         from .encounters import auto_chain_noise, tuned_options
         # inflated as the tracking benchmark chose on its tune encounters (TUNED_SETTINGS' auto_noise_scale)
         tuned = tuned_options()
@@ -325,7 +327,7 @@ def _track_manual(args, ds, inp, meas, idx):
         z_track = noise.corrected_z(meas.z)   # the window's span bias taken off (the file keeps what was measured)
         kw = noise.tracker_kwargs(z_track[:, 2], topt)
         topt, sigma_size = kw["options"], kw["sigma_size_px"]
-        tail = {"tail_span_fraction": kw["tail_span_fraction"], "tail_cone_deg": kw["tail_cone_deg"]}
+        tail = {k: kw[k] for k in CHAIN_TRACKER_KEYS}   # from behind; the track confirmation
         if need_alpha:
             alpha_sigma = (kw["alpha_sigma_rad"] if alpha_sigma is None
                            else np.maximum(alpha_sigma, kw["alpha_sigma_rad"]))

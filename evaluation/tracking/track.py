@@ -47,7 +47,8 @@ class TrackOutput:
         A measurement was applied (the initialising one counts).
     reason : list[str]
         ``"init"``, ``"reinit"`` (track dropped after gated measurements), ``"ok"``, ``"missed"``, ``"gated"``,
-        ``"behind_camera"``, ``"bad_measurement"``, ``"not_initialised"``.
+        ``"behind_camera"``, ``"bad_measurement"``, ``"not_initialised"``, ``"tentative"`` (a measurement held back
+        until the next one confirms it: ``init_span_ratio_max``).
     range_m, range_sigma_m, tcpa_s, miss_m, p_nmac : (N,) ndarray
     alert : (N,) bool ndarray
         p_nmac >= ``alert_probability`` continuously for ``alert_persistence_s`` (RiskOptions).
@@ -81,7 +82,7 @@ class TrackOutput:
 
     @property
     def initialised(self) -> np.ndarray:
-        return np.array([r != "not_initialised" for r in self.reason])
+        return np.array([r not in ("not_initialised", "tentative") for r in self.reason])
 
 
 def own_acceleration_inputs(t_s, own_vel_ned_mps=None, own_acc_ned_mps2=None) -> np.ndarray:
@@ -178,6 +179,7 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
                 alpha_evidence: int = 0, wing_base: str = "range", decorrelation_max: float = 1.0,
                 rounding: RoundingOptions | None = None, aspect_noise: bool = False,
                 tail_span_fraction: float = 1.0, tail_cone_deg=(20.0, 45.0),
+                init_span_ratio_max: float | None = None, init_pair_max_gap_s: float = 1.0,
                 options: TrackerOptions | None = None, risk_options: RiskOptions | None = None,
                 compute_risk: bool = True) -> TrackOutput:
     """Filter a whole sequence.
@@ -262,6 +264,14 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
     reinit_after_gated : int
         > 0: after this many consecutive gated measurements the track is dropped and re-initialised from
         the next measurement (reason ``"reinit"``); 0 (default) never.
+    init_span_ratio_max, init_pair_max_gap_s : float or None, float
+        Track confirmation: the filter initialises (or re-initialises) at a measurement only when the measurement
+        before it, at most ``init_pair_max_gap_s`` earlier, has a size within ``init_span_ratio_max`` (> 1) of it
+        either way; until then each measurement is held back (reason ``"tentative"``). One size read twice as long
+        as the truth at 4 px, taken alone, starts the range at half the truth with a linearised sigma that puts
+        the truth 3-4 sigma away, and the filter needs most of the approach to recover. None (default): the first
+        measurement initialises. The automatic chain's calibration measures the ratio on its tune frames
+        (``ChainNoise.init_span_ratio_max``).
     options, risk_options : TrackerOptions, RiskOptions
     compute_risk : bool
         False skips the Monte Carlo p_nmac (NaN; alert False) -- faster for consistency studies.
@@ -307,6 +317,14 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
     if not (np.isfinite(decorrelation_max) and decorrelation_max >= 1):
         raise ValueError(f"decorrelation_max: {decorrelation_max!r} is not allowed; expected a finite number >= 1")
     tail_span_scale(np.zeros(6), np.zeros(3), tail_span_fraction, tail_cone_deg)   # validates both, up front
+    if init_span_ratio_max is not None and not (isinstance(init_span_ratio_max, (int, float))
+                                                and not isinstance(init_span_ratio_max, bool)
+                                                and np.isfinite(init_span_ratio_max) and init_span_ratio_max > 1):
+        raise ValueError(f"init_span_ratio_max: {init_span_ratio_max!r} is not allowed; expected None or a finite "
+                         "number > 1")
+    if not (np.isfinite(init_pair_max_gap_s) and init_pair_max_gap_s > 0):
+        raise ValueError(f"init_pair_max_gap_s: {init_pair_max_gap_s!r} is not allowed; expected a finite number > 0 "
+                         "(s)")
 
     qs = o_.accel_psd_models_m2ps3
 
@@ -341,6 +359,7 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
     ever_init = False
     n_alpha_ok = 0
     k_init = 0
+    k_last_meas = None    # the latest measured step while not initialised (track confirmation)
     hist: list[int] = []  # measured frames of the current track (tip-rounding correlation)
     own_disp = np.zeros((n, 3))  # own displacement since the first frame (trapezoid of the velocity)
     if n > 1:
@@ -392,6 +411,7 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
             mu = _even(len(qs))
             n_gated = 0
             last_alpha_t = -np.inf
+            k_last_meas = None
         for f in filters:  # per-step R (size sigma, decorrelation) starts from the options' one
             f.R = R0.copy()
             if sigma_size_px is not None:
@@ -399,6 +419,13 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
         wing = None
         if size_model == "wing_alpha" and np.isfinite(alpha[k]):
             wing = wing_direction_from_alpha(alpha[k], R[k])
+        if not ekf.initialised and init_span_ratio_max is not None and np.all(np.isfinite(z[k])):
+            # confirmation: the previous measurement, close enough in time, must agree on the size
+            j, k_last_meas = k_last_meas, k
+            if j is None or t[k] - t[j] > init_pair_max_gap_s + 1e-9 or not (
+                    z[j, 2] > 0 and z[k, 2] > 0 and max(z[k, 2] / z[j, 2], z[j, 2] / z[k, 2]) <= init_span_ratio_max):
+                reason[k] = "tentative"
+                continue
         if not ekf.initialised:
             a0 = None
             if use_alpha_init and alpha is not None and np.isfinite(alpha[k]) and a_sig[k] <= a_init_max:
