@@ -312,7 +312,7 @@ def _track_manual(args, ds, inp, meas, idx):
                             "evaluation.tracking.alpha_noise")
     sigma_size = None
     measurement_noise = None
-    z_track, tail = meas.z, {}
+    z_track, chain_kw = meas.z, {}
     if getattr(args, "detections", None):
         # automatic tips are far noisier than ground-truth ones: the tune-measured noise of the chain
         # (evaluation/detection/README.md) keeps the filter from gating out every later, correct frame;
@@ -327,7 +327,7 @@ def _track_manual(args, ds, inp, meas, idx):
         z_track = noise.corrected_z(meas.z)   # the window's span bias taken off (the file keeps what was measured)
         kw = noise.tracker_kwargs(z_track[:, 2], topt)
         topt, sigma_size = kw["options"], kw["sigma_size_px"]
-        tail = {k: kw[k] for k in CHAIN_TRACKER_KEYS}   # from behind; the track confirmation
+        chain_kw = {k: kw[k] for k in CHAIN_TRACKER_KEYS}   # from behind; the track confirmation
         if need_alpha:
             alpha_sigma = (kw["alpha_sigma_rad"] if alpha_sigma is None
                            else np.maximum(alpha_sigma, kw["alpha_sigma_rad"]))
@@ -337,7 +337,7 @@ def _track_manual(args, ds, inp, meas, idx):
                       own_vel_ned_mps=inp.cam_vel_ned_mps[idx], alpha_rad=alpha if need_alpha else None,
                       alpha_sigma_rad=alpha_sigma if need_alpha else None, sigma_size_px=sigma_size,
                       use_alpha_init=args.use_alpha, use_alpha_update=args.use_alpha, size_model=args.size_model,
-                      options=topt, risk_options=ropt, **tail)
+                      options=topt, risk_options=ropt, **chain_kw)
     return res, {"measurement_noise": measurement_noise, "tracker_options": topt.to_dict(),
                  "risk_options": ropt.to_dict(), "alert_rule": _alert_rule_text(ropt),
                  "use_alpha": bool(args.use_alpha), "size_model": args.size_model,

@@ -727,13 +727,13 @@ def _run_ekf(truth, z, tips, o: EncounterEvalOptions, *, size_model: str, risk: 
             alpha_sig = np.fmax(alpha_sig, kw["alpha_sigma_rad"])
             alpha_sig = np.where(alpha_sig > np.radians(o.alpha_max_sigma_deg), np.inf, alpha_sig)
         rounding, decorrelation = None, 1.0
-    tail = {}
+    chain_kw = {}
     if chain_noise is not None:   # the window's share of the span seen from behind, the track confirmation
         from evaluation.detection.chain import CHAIN_TRACKER_KEYS
 
-        tail = {k: kw[k] for k in CHAIN_TRACKER_KEYS}
+        chain_kw = {k: kw[k] for k in CHAIN_TRACKER_KEYS}
     out = run_tracker(truth.t_s, z, truth.R_cam_from_world, truth.camera, own_vel_ned_mps=truth.own_vel_ned_mps,
-                      alpha_rad=alpha, alpha_sigma_rad=alpha_sig, sigma_size_px=sig_s, size_model=size_model, **tail,
+                      alpha_rad=alpha, alpha_sigma_rad=alpha_sig, sigma_size_px=sig_s, size_model=size_model, **chain_kw,
                       alpha_min_interval_s=o.alpha_min_interval_s, reinit_after_gated=o.reinit_after_gated,
                       wing_base=o.plain_size_model, decorrelation_max=decorrelation, options=topt,
                       rounding=rounding, aspect_noise=o.aspect_noise, risk_options=risk)

@@ -270,8 +270,9 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
         either way; until then each measurement is held back (reason ``"tentative"``). One size read twice as long
         as the truth at 4 px, taken alone, starts the range at half the truth with a linearised sigma that puts
         the truth 3-4 sigma away, and the filter needs most of the approach to recover. None (default): the first
-        measurement initialises. The automatic chain's calibration measures the ratio on its tune frames
-        (``ChainNoise.init_span_ratio_max``).
+        measurement initialises. The automatic chain's calibration can measure the ratio on its tune frames
+        (``ChainNoise.init_span_ratio_max``); measured on the tune encounters and left off, since waiting a
+        measurement cost more than the outliers it kept out (detection README).
     options, risk_options : TrackerOptions, RiskOptions
     compute_risk : bool
         False skips the Monte Carlo p_nmac (NaN; alert False) -- faster for consistency studies.
