@@ -1,8 +1,9 @@
 """How much the detection-fed track owes to its first measurement (a diagnostic, not a benchmark).
 
 Reruns the measurement behind the detection README's section "A track confirmed before its range is trusted":
-the chain's filter (``ChainOptions()``: the tracking benchmark's tune choice, the committed chain noise) on each
-rendered 752x480 encounter's `sense` detections, as the benchmark flies it (``N1``), then with the first measured
+the chain's filter (``ChainOptions().tracker``: the tracking benchmark's tune choice; the camera's committed
+chain noise, ``calibrated_chain_noise``) on each rendered 752x480 encounter's `sense` detections, as the benchmark
+flies it (``N1``), then with the first measured
 span replaced by the median of the first 3 / 5 measured spans (``N3``, ``N5``: a median initialisation, emulated
 with later frames), and started one measurement later (``skip1``). Each figure is the median |range error| (%)
 over the updated frames, per encounter, and its median over the tune / judge encounters.
@@ -22,7 +23,7 @@ import pandas as pd
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from evaluation.detection.chain import ChainOptions, _noise_for, measurements_from_detections
+from evaluation.detection.chain import ChainOptions, calibrated_chain_noise, measurements_from_detections
 from evaluation.detection.io import read_detections
 from evaluation.detection.suite import load_suite
 from evaluation.tracking.encounters import dataset_truth, evaluate_run
@@ -30,7 +31,7 @@ from vsaa.dataset import Dataset
 
 
 def _median_err(truth, z, tips, o, ds):
-    st = evaluate_run(truth, "auto_det", 0, o.tracker, z=z, tips=tips, chain_noise=_noise_for(o.noise, ds.camera))
+    st = evaluate_run(truth, "auto_det", 0, o.tracker, z=z, tips=tips, chain_noise=calibrated_chain_noise(ds.camera))
     upd = np.isfinite(st["range_m"].to_numpy(float)) & st["measured"].to_numpy(bool)
     return float(np.median(np.abs(st["range_err_pct"].to_numpy(float)[upd]))) if upd.any() else np.nan
 
