@@ -5,16 +5,19 @@ the chain's filter (``ChainOptions().tracker``: the tracking benchmark's tune ch
 chain noise, ``calibrated_chain_noise``) on each rendered 752x480 encounter's `sense` detections, as the benchmark
 flies it (``N1``), then with the first measured
 span replaced by the median of the first 3 / 5 measured spans (``N3``, ``N5``: a median initialisation, emulated
-with later frames), and started one measurement later (``skip1``). Each figure is the median |range error| (%)
-over the updated frames, per encounter, and its median over the tune / judge encounters.
+with later frames), started one measurement later (``skip1``), and with the first span's sigma widened by
+``ChainNoise.init_size_sigma_factor`` = k (``Fk``; ``Fk_anees``: the mean NEES over the tracked frames, 6 when
+consistent). Each figure is the median |range error| (%) over the updated frames, per encounter, and its median
+over the tune / judge encounters.
 
-Usage: ``python bench/chain_init.py [--bench-dir reports/suite-fg]`` (~1 min).
+Usage: ``python bench/chain_init.py [--bench-dir reports/suite-fg]`` (~1-2 min).
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -29,11 +32,22 @@ from evaluation.detection.suite import load_suite
 from evaluation.tracking.encounters import dataset_truth, evaluate_run
 from vsaa.dataset import Dataset
 
+#: The first span's sigma factors compared (``ChainNoise.init_size_sigma_factor``).
+FACTORS = (1.5, 2.0, 3.0, 5.0)
+
+
+def _errors(truth, z, tips, o, ds, factor=1.0):
+    """(median |range error| %, ANEES) of the chain's filter on one encounter."""
+    noise = replace(calibrated_chain_noise(ds.camera), init_size_sigma_factor=factor)
+    st = evaluate_run(truth, "auto_det", 0, o.tracker, z=z, tips=tips, chain_noise=noise)
+    upd = np.isfinite(st["range_m"].to_numpy(float)) & st["measured"].to_numpy(bool)
+    err = float(np.median(np.abs(st["range_err_pct"].to_numpy(float)[upd]))) if upd.any() else np.nan
+    nees = st["nees"].to_numpy(float)
+    return err, float(np.nanmean(nees)) if np.isfinite(nees).any() else np.nan
+
 
 def _median_err(truth, z, tips, o, ds):
-    st = evaluate_run(truth, "auto_det", 0, o.tracker, z=z, tips=tips, chain_noise=calibrated_chain_noise(ds.camera))
-    upd = np.isfinite(st["range_m"].to_numpy(float)) & st["measured"].to_numpy(bool)
-    return float(np.median(np.abs(st["range_err_pct"].to_numpy(float)[upd]))) if upd.any() else np.nan
+    return _errors(truth, z, tips, o, ds)[0]
 
 
 def main(argv=None) -> int:
@@ -64,11 +78,17 @@ def main(argv=None) -> int:
         z = z0.copy()
         z[m[0]] = np.nan
         row["skip1"] = _median_err(truth, z, tips, o, ds)
+        row["N1_anees"] = _errors(truth, z0, tips, o, ds)[1]
+        for k in FACTORS:
+            row[f"F{k:g}"], row[f"F{k:g}_anees"] = _errors(truth, z0, tips, o, ds, k)
         rows.append(row)
     df = pd.DataFrame(rows)
     pd.set_option("display.width", 200)
     print(df.round(2).to_string(index=False))
-    print(df.groupby("role")[["N1", "N3", "N5", "skip1"]].median().round(2).to_string())
+    cols = ["N1", "N3", "N5", "skip1"] + [f"F{k:g}" for k in FACTORS]
+    print(df.groupby("role")[cols].median().round(2).to_string())
+    print("ANEES (median over encounters; 6 when consistent):")
+    print(df.groupby("role")[["N1_anees"] + [f"F{k:g}_anees" for k in FACTORS]].median().round(2).to_string())
     return 0
 
 

@@ -268,6 +268,14 @@ def test_calibrate_noise_measures_the_track_confirmations_ratio():
         calibrate_noise(e, init_ratio_quantile=1.0)
     with pytest.raises(ValueError, match="init_span_ratio_max"):
         ChainNoise(init_span_ratio_max=0.9)
+    # the first size's sigma factor goes to the tracker as it is, and survives the noise's inflation
+    assert kw["init_size_sigma_factor"] == 1.0
+    wide = ChainNoise(init_size_sigma_factor=2.5)
+    assert wide.tracker_kwargs(np.array([8.0]))["init_size_sigma_factor"] == 2.5
+    assert wide.scaled(1.5).init_size_sigma_factor == 2.5
+    for bad in (0.9, np.nan, np.inf, True, None):
+        with pytest.raises(ValueError, match="init_size_sigma_factor"):
+            ChainNoise(init_size_sigma_factor=bad)
 
 
 def test_committed_noise_file_is_todays_calibration():
@@ -354,6 +362,13 @@ def test_noise_file_rejects_bad_files(tmp_path):
     assert load_chain_noise(write("null_init.json", null)).init_span_ratio_max is None
     with pytest.raises(ValueError, match=r"init_span_ratio_max: 1\.0 is not allowed.*None or a finite number > 1"):
         load_chain_noise(write("init1.json", {**good, "noise": {**good["noise"], "init_span_ratio_max": 1.0}}))
+    # ... and before the first size's sigma factor, a start as any other measurement
+    old = {k: v for k, v in good["noise"].items() if k != "init_size_sigma_factor"}
+    assert load_chain_noise(write("old_factor.json", {**good, "noise": old})).init_size_sigma_factor == 1.0
+    two = {**good, "noise": {**good["noise"], "init_size_sigma_factor": 2}}
+    assert load_chain_noise(write("factor2.json", two)).init_size_sigma_factor == 2
+    with pytest.raises(ValueError, match=r"init_size_sigma_factor: 0\.5 is not allowed.*>= 1"):
+        load_chain_noise(write("factor05.json", {**good, "noise": {**good["noise"], "init_size_sigma_factor": 0.5}}))
     with pytest.raises(ValueError, match="span_bias_px.*expected a number"):
         load_chain_noise(write("bias.json", {**good, "noise": {**good["noise"], "span_bias_px": "1"}}))
     with pytest.raises(ValueError, match="sigma_size_floor_px"):   # ChainNoise's own check

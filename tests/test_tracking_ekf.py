@@ -607,3 +607,27 @@ def test_track_confirmation_waits_for_two_sizes_that_agree():
             run_tracker(t, z, R, CAM, own_vel_ned_mps=v_own, init_span_ratio_max=bad)
     with pytest.raises(ValueError, match="init_pair_max_gap_s"):
         run_tracker(t, z, R, CAM, own_vel_ned_mps=v_own, init_span_ratio_max=1.3, init_pair_max_gap_s=0.0)
+
+
+def test_a_widened_first_size_sigma_lets_the_updates_pull_an_outlier_start_back():
+    """No prediction gates the size that starts a track: read 1.5x too long (5.5 of its 2-px sigmas), it starts the
+    range a third short and, with its own sigma, holds it there for seconds. ``init_size_sigma_factor`` widens only
+    that first sigma: the state it starts from is the same, the range's variance grows with the factor squared,
+    and the next sizes pull the range to the truth."""
+    t, z, R, X, v_own = _head_on(0)
+    z = z.copy()
+    z[0, 2] *= 1.5
+    kw = {"own_vel_ned_mps": v_own, "options": TrackerOptions(accel_psd_m2ps3=0.2), "compute_risk": False,
+          "sigma_size_px": np.full(len(t), 2.0)}
+    tr = np.linalg.norm(X[:, :3], axis=1)
+    plain = run_tracker(t, z, R, CAM, **kw)
+    wide = run_tracker(t, z, R, CAM, init_size_sigma_factor=4.0, **kw)
+    np.testing.assert_array_equal(wide.x[0], plain.x[0])
+    assert wide.P[0, 0, 0] / plain.P[0, 0, 0] == pytest.approx(16.0, rel=0.01)   # size-dominated range variance
+    err_plain, err_wide = (float(np.median(np.abs(o.range_m / tr - 1)[1:30])) for o in (plain, wide))
+    assert err_plain > 0.025 and err_wide < 0.5 * err_plain
+    # 1 is the default, bit for bit
+    np.testing.assert_array_equal(run_tracker(t, z, R, CAM, init_size_sigma_factor=1.0, **kw).x, plain.x)
+    for bad in (0.5, np.nan, np.inf, True, "2"):
+        with pytest.raises(ValueError, match="init_size_sigma_factor"):
+            run_tracker(t, z, R, CAM, init_size_sigma_factor=bad, **kw)

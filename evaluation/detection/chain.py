@@ -137,6 +137,12 @@ class ChainNoise:
         existed): the first measurement starts the track. Measured on the tune encounters and left off: waiting
         one measurement cost more than the outliers it kept out (detection README, "A track confirmed before its
         range is trusted").
+    init_size_sigma_factor : float
+        The span sigma of the measurement that starts a track is multiplied by this (>= 1; run_tracker's
+        ``init_size_sigma_factor``): the first span meets no prediction, so no gate keeps its tail out, and one
+        read twice too long puts the truth 3-4 sigma outside the initial range's covariance. 1 (default; a file
+        without the key): as any other measurement. Measured on the tune encounters and left off: 1.5 ties, 2-5
+        lose (detection README, "A widened first span sigma").
     """
 
     sigma_size_floor_px: float = 1.55
@@ -150,8 +156,12 @@ class ChainNoise:
     tail_span_fraction: float = 0.483
     tail_cone_deg: tuple = (20.0, 45.0)
     init_span_ratio_max: float | None = None
+    init_size_sigma_factor: float = 1.0
 
     def __post_init__(self):
+        f = self.init_size_sigma_factor
+        if not (isinstance(f, (int, float)) and not isinstance(f, bool) and np.isfinite(f) and f >= 1):
+            raise ValueError(f"init_size_sigma_factor: {f!r} is not allowed; expected a finite number >= 1")
         r = self.init_span_ratio_max
         if r is not None and not (isinstance(r, (int, float)) and not isinstance(r, bool) and np.isfinite(r) and r > 1):
             raise ValueError(f"init_span_ratio_max: {r!r} is not allowed; expected None or a finite number > 1")
@@ -246,7 +256,7 @@ class ChainNoise:
         dict
             ``sigma_size_px``, ``alpha_sigma_rad`` ((N,) each), ``options``, and the keys of
             :data:`CHAIN_TRACKER_KEYS` (``tail_span_fraction``, ``tail_cone_deg``, ``init_span_ratio_max``,
-            ``init_pair_max_gap_s``), which the tracker takes as they are.
+            ``init_pair_max_gap_s``, ``init_size_sigma_factor``), which the tracker takes as they are.
         """
         from dataclasses import replace
 
@@ -258,12 +268,14 @@ class ChainNoise:
         return {"sigma_size_px": self.sigma_size_px(s), "alpha_sigma_rad": self.sigma_alpha_rad(s),
                 "options": replace(base, sigma_uv_px=self.sigma_uv_px),
                 "tail_span_fraction": float(self.tail_span_fraction), "tail_cone_deg": tuple(self.tail_cone_deg),
-                "init_span_ratio_max": self.init_span_ratio_max, "init_pair_max_gap_s": INIT_PAIR_MAX_GAP_S}
+                "init_span_ratio_max": self.init_span_ratio_max, "init_pair_max_gap_s": INIT_PAIR_MAX_GAP_S,
+                "init_size_sigma_factor": float(self.init_size_sigma_factor)}
 
 
 #: :meth:`ChainNoise.tracker_kwargs` keys that go to ``run_tracker`` unchanged (the window's share of the span seen
 #: from behind, the track confirmation).
-CHAIN_TRACKER_KEYS = ("tail_span_fraction", "tail_cone_deg", "init_span_ratio_max", "init_pair_max_gap_s")
+CHAIN_TRACKER_KEYS = ("tail_span_fraction", "tail_cone_deg", "init_span_ratio_max", "init_pair_max_gap_s",
+                      "init_size_sigma_factor")
 #: The track confirmation's pair: consecutive measurements at most this far apart (s).
 INIT_PAIR_MAX_GAP_S = 1.0
 
@@ -271,7 +283,7 @@ INIT_PAIR_MAX_GAP_S = 1.0
 #: :class:`ChainNoise` fields a calibration file may lack (added since the first files), with the value such a
 #: file meant (no span bias was measured before 2026-12-24).
 _OPTIONAL_NOISE_KEYS = {"span_bias_px": 0.0, "span_bias_slope": 0.0, "tail_span_fraction": 1.0,
-                        "tail_cone_deg": (20.0, 45.0), "init_span_ratio_max": None}
+                        "tail_cone_deg": (20.0, 45.0), "init_span_ratio_max": None, "init_size_sigma_factor": 1.0}
 
 
 def _noise_path(path) -> Path:

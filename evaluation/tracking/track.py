@@ -180,6 +180,7 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
                 rounding: RoundingOptions | None = None, aspect_noise: bool = False,
                 tail_span_fraction: float = 1.0, tail_cone_deg=(20.0, 45.0),
                 init_span_ratio_max: float | None = None, init_pair_max_gap_s: float = 1.0,
+                init_size_sigma_factor: float = 1.0,
                 options: TrackerOptions | None = None, risk_options: RiskOptions | None = None,
                 compute_risk: bool = True) -> TrackOutput:
     """Filter a whole sequence.
@@ -273,6 +274,13 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
         measurement initialises. The automatic chain's calibration can measure the ratio on its tune frames
         (``ChainNoise.init_span_ratio_max``); measured on the tune encounters and left off, since waiting a
         measurement cost more than the outliers it kept out (detection README).
+    init_size_sigma_factor : float
+        The size sigma of the measurement that starts (or restarts) a track is multiplied by this (>= 1; default
+        1: as every other). No prediction gates the first size, so its sigma must cover the tail the gate would
+        cut off later: an automatic size read twice as long as the truth at 4 px is 3-4 of its own sigmas off.
+        Only the initial range's covariance (and its correlation with the wingspan) widens; the state is the same.
+        The automatic chain's calibration carries it (``ChainNoise.init_size_sigma_factor``); measured on the tune
+        encounters and left at 1 there (detection README, "A widened first span sigma").
     options, risk_options : TrackerOptions, RiskOptions
     compute_risk : bool
         False skips the Monte Carlo p_nmac (NaN; alert False) -- faster for consistency studies.
@@ -323,6 +331,10 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
                                                 and np.isfinite(init_span_ratio_max) and init_span_ratio_max > 1):
         raise ValueError(f"init_span_ratio_max: {init_span_ratio_max!r} is not allowed; expected None or a finite "
                          "number > 1")
+    if not (isinstance(init_size_sigma_factor, (int, float)) and not isinstance(init_size_sigma_factor, bool)
+            and np.isfinite(init_size_sigma_factor) and init_size_sigma_factor >= 1):
+        raise ValueError(f"init_size_sigma_factor: {init_size_sigma_factor!r} is not allowed; expected a finite "
+                         "number >= 1")
     if not (np.isfinite(init_pair_max_gap_s) and init_pair_max_gap_s > 0):
         raise ValueError(f"init_pair_max_gap_s: {init_pair_max_gap_s!r} is not allowed; expected a finite number > 0 "
                          "(s)")
@@ -433,6 +445,8 @@ def run_tracker(t_s, z, R_cam_from_world, camera: Camera, *, own_vel_ned_mps=Non
                 a0 = alpha[k]
             broadside = size_model == "broadside" or (size_model == "wing" and wing_base == "broadside")
             for f in filters:   # the same measurement initialises every model alike
+                if init_size_sigma_factor != 1.0:   # the first size is not gated: its sigma covers the tail
+                    f.R[2, 2] *= float(init_size_sigma_factor) ** 2
                 res = f.initialise(z[k], R[k], own_vel_ned_mps=v_own[k], alpha_rad=a0, wing_dir_world=wing,
                                    alpha_sigma_rad=a_sig[k] if a0 is not None else None, broadside=broadside)
             if not res.ok:
