@@ -71,14 +71,14 @@ def main(argv=None) -> int:
         if len(m) < o.tracker.min_measurements:
             continue
         row = {"encounter": it.name, "role": it.role}
-        for n in (1, 3, 5):
+        row["N1"], row["N1_anees"] = _errors(truth, z0, tips, o, ds)   # as flown
+        for n in (3, 5):
             z = z0.copy()
             z[m[0], 2] = np.median(z0[m[:n], 2])
             row[f"N{n}"] = _median_err(truth, z, tips, o, ds)
         z = z0.copy()
         z[m[0]] = np.nan
         row["skip1"] = _median_err(truth, z, tips, o, ds)
-        row["N1_anees"] = _errors(truth, z0, tips, o, ds)[1]
         for k in FACTORS:
             row[f"F{k:g}"], row[f"F{k:g}_anees"] = _errors(truth, z0, tips, o, ds, k)
         rows.append(row)
