@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vsaa.codehash import render_code_version
 from vsaa.dataset import remove_stale_temp_files
 from vsaa.scenario import Scenario, plan_frames
 
@@ -196,7 +197,7 @@ def render_dataset(sc: Scenario, out, frames: str | None = None, progress: bool 
     out.mkdir(parents=True, exist_ok=True)
     remove_stale_temp_files(out)  # left by killed runs; a live writer's are tagged with its pid and kept
     writer.check_or_write_manifest(out, signature, {"scenario_name": sc.name, "n_frames": plan.n_frames},
-                                   resolved, settings)
+                                   resolved, settings, render_code_version())
     writer.write_static_files(out, plan)
     todo = [i for i in todo_range if not writer.frame_done(out, i)]
     skipped = [i for i in todo_range if i not in set(todo)]

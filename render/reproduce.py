@@ -40,6 +40,7 @@ __all__ = [
     "recorded_cpu",
     "same_cpu_family",
     "tables_equivalent",
+    "verify_by_rerender",
 ]
 
 # Thresholds between the measured cross-CPU differences (<= 1.53 / 7) and a real change (>= 3.3 / 46).
@@ -252,8 +253,8 @@ class DatasetComparison:
     worst_frame: FrameComparison | None = None
 
 
-def compare_renders(new: str | Path, reference: str | Path, n_frames: int,
-                    tables=("groundtruth.csv",), coco: bool = True) -> DatasetComparison:
+def compare_renders(new: str | Path, reference: str | Path, n_frames: int | None = None,
+                    tables=("groundtruth.csv",), coco: bool = True, frames=None) -> DatasetComparison:
     """Whether ``new`` reproduces ``reference``: byte for byte where both ran on one CPU family, else
     within the spread a re-render on another family shows (:func:`frames_close`, :func:`tables_equivalent`).
 
@@ -262,8 +263,10 @@ def compare_renders(new: str | Path, reference: str | Path, n_frames: int,
     new, reference : path
         Dataset folders (SPEC §5). The family is the reference's recorded ``versions.cpu`` against this
         machine's; a reference that records none is compared by tolerance.
-    n_frames : int
+    n_frames : int, optional
         Frames ``0 .. n_frames - 1`` of ``frames/`` and ``masks/`` are compared.
+    frames : sequence of int, optional
+        Instead of ``n_frames``: the frame indices compared (a shard of a re-render).
     tables : sequence of str
         CSV files compared (by bytes, or by :func:`tables_equivalent`).
     coco : bool
@@ -282,8 +285,10 @@ def compare_renders(new: str | Path, reference: str | Path, n_frames: int,
         same, why = (coco_equivalent if rel.endswith(".json") else tables_equivalent)(a, b)
         if not same:
             return DatasetComparison(False, f"{rel}: {why}", mode)
+    if (n_frames is None) == (frames is None):
+        raise ValueError(f"n_frames / frames: give exactly one (got n_frames={n_frames!r}, frames={frames!r})")
     worst = None
-    for i in range(int(n_frames)):
+    for i in (range(int(n_frames)) if frames is None else [int(f) for f in frames]):
         rel_f, rel_m = f"frames/{i:06d}.png", f"masks/{i:06d}.png"
         if exact:
             for rel in (rel_f, rel_m):
@@ -297,3 +302,59 @@ def compare_renders(new: str | Path, reference: str | Path, n_frames: int,
             return DatasetComparison(False, f"{rel_f}: {c.reason}", mode, c)
     return DatasetComparison(True, "byte-identical" if exact else
                              "within a re-render's spread on another CPU family", mode, worst)
+
+
+def probe_frame(groundtruth: pd.DataFrame) -> int:
+    """The frame a one-frame re-render checks: the intruder at its largest span in frame (its pixels and, in a
+    two-pass render, the region pass are exercised), else the middle frame (a flyover)."""
+    n = len(groundtruth)
+    if n == 0:
+        raise ValueError("groundtruth: no frames")
+    if "span_px" in groundtruth and "in_frame" in groundtruth:
+        inside = groundtruth[groundtruth["in_frame"].astype(str).str.lower().isin(("true", "1"))]
+        span = pd.to_numeric(inside["span_px"], errors="coerce")
+        if span.notna().any():
+            return int(inside.loc[span.idxmax(), "frame"])
+    return int(groundtruth["frame"].iloc[n // 2]) if "frame" in groundtruth else n // 2
+
+
+def verify_by_rerender(scenario_toml: str | Path, dataset: str | Path, scratch: str | Path,
+                       frame: int | None = None, timeout_s: float = 3600) -> tuple[DatasetComparison, int]:
+    """Re-render one frame of a dataset with today's code and compare it (:func:`compare_renders`).
+
+    What the benchmark does before it scores a dataset that other render code made (docs/dataset_identity.md):
+    a render whose code changed but whose pixels did not passes, byte for byte on the CPU family that made it
+    and within a re-render's spread on another.
+
+    Parameters
+    ----------
+    scenario_toml : path
+        The scenario the dataset was rendered from (resolved; its seed and render settings are the dataset's).
+    dataset : path
+        The finished dataset (SPEC §5).
+    scratch : path
+        An empty or missing folder for the re-render (left for the caller to remove).
+    frame : int, optional
+        The frame to re-render (default :func:`probe_frame`).
+
+    Returns
+    -------
+    (DatasetComparison, int)
+        The comparison (``ok`` False with the reason where the render failed) and the frame re-rendered.
+    """
+    import subprocess
+    import sys
+
+    dataset, scratch = Path(dataset), Path(scratch)
+    gt = pd.read_csv(dataset / "groundtruth.csv")
+    frame = probe_frame(gt) if frame is None else int(frame)
+    if not 0 <= frame < len(gt):
+        raise ValueError(f"frame: {frame} is not allowed; expected 0..{len(gt) - 1}")
+    cmd = [sys.executable, "-m", "vsaa.cli", "render", str(scenario_toml), "--out", str(scratch),
+           "--frames", f"{frame}:{frame + 1}", "--no-progress", "-q"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False, timeout=timeout_s)
+    if proc.returncode != 0 or not (scratch / f"frames/{frame:06d}.png").is_file():
+        why = (proc.stderr or proc.stdout).strip()[-600:]
+        return DatasetComparison(False, f"the re-render of frame {frame} failed (exit {proc.returncode}): {why}",
+                                 "none"), frame
+    return compare_renders(scratch, dataset, frames=[frame], coco=False), frame

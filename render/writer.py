@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from vsaa.codehash import render_code_version
 from vsaa.conventions import CONVENTIONS
 from vsaa.dataset import (
     FORMAT_VERSION,
@@ -69,16 +70,23 @@ def run_signature(resolved_scenario: dict, renderer: dict) -> str:
 
 
 def check_or_write_manifest(out: Path, signature: str, info: dict, resolved_scenario: dict | None = None,
-                            renderer: dict | None = None) -> None:
+                            renderer: dict | None = None, render_code: str | None = None) -> None:
     """Refuse to mix runs of different scenarios/settings in one folder (shards must agree).
 
     The manifest records the signature and, since issue 16, the resolved scenario and renderer settings
     themselves, so that a resume compares values (defaults of fields added since are filled in) and
-    names the keys that differ.
+    names the keys that differ. Since 2026-12-25 it records the render code's digest too
+    (:func:`vsaa.codehash.render_code_version`): frames made by other render code are not resumed into.
     """
     p = out / MANIFEST
     if p.is_file():
         old = json.loads(p.read_text())
+        rec_code = old.get("render_code")
+        if (render_code and isinstance(rec_code, str) and rec_code != render_code
+                and any((out / "frames").glob("*.png"))):
+            raise ValueError(f"--out: {out} holds frames made by other render code ({MANIFEST}: render_code "
+                             f"recorded {rec_code}, this code {render_code}); finish the render with the code "
+                             "that started it, or render into an empty folder")
         if resolved_scenario is not None and isinstance(old.get("scenario"), dict):
             _compare_recorded(out, p, old["scenario"], old.get("renderer"), old["scenario"].get("seed"),
                               resolved_scenario, renderer or {})
@@ -90,6 +98,8 @@ def check_or_write_manifest(out: Path, signature: str, info: dict, resolved_scen
                              "folder, or the same scenario and options to resume")
         return
     rec = {"signature": signature, **info}
+    if render_code:
+        rec["render_code"] = render_code
     if resolved_scenario is not None:
         rec.update(scenario=resolved_scenario, renderer=renderer or {})
     atomic_write_text(p, json.dumps(rec, indent=1, sort_keys=True, default=str) + "\n")
@@ -306,6 +316,15 @@ def _versions() -> dict:
     return v
 
 
+def _started_render_code(out: Path) -> str:
+    """The render code the frames were made with: the manifest's (written at the start), else today's."""
+    try:
+        code = json.loads((out / MANIFEST).read_text(encoding="utf-8")).get("render_code")
+    except (OSError, ValueError, AttributeError):
+        code = None
+    return code if isinstance(code, str) and code else render_code_version()
+
+
 def finalise_metadata(out: Path, plan, scenario_resolved: dict, renderer: dict, extra: dict) -> dict:
     """metadata.json with checksums; written once every frame exists."""
     from vsaa.dataset import poses_to_json
@@ -316,6 +335,7 @@ def finalise_metadata(out: Path, plan, scenario_resolved: dict, renderer: dict, 
         "format_version": FORMAT_VERSION,
         "dataset_id": f"{scenario_resolved['name']}-s{scenario_resolved['seed']}-{gt_hash}",
         "render_signature": run_signature(scenario_resolved, renderer),
+        "render_code": _started_render_code(out),
         "kind": scenario_resolved["kind"],
         "scenario": scenario_resolved,
         "seed": scenario_resolved["seed"],

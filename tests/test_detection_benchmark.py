@@ -78,6 +78,16 @@ def test_benchmark_outputs(bench):
     scr = pd.read_csv(bench / "pd_by_scr.csv")
     assert {"method", "role", "population", "bin", "n", "pd"} <= set(scr.columns)
     assert "signal-to-clutter" in (bench / "table.md").read_text()
+    # rendered just now: every dataset records today's render code, and the report says so
+    from vsaa.codehash import render_code_version
+    prov = json.loads((bench / "benchmark.json").read_text())["render_code"]
+    assert prov["now"] == render_code_version() and len(prov["datasets"]) == 3
+    assert {d["status"] for d in prov["datasets"].values()} == {"current"}
+    for ds in prov["datasets"]:
+        meta = json.loads((bench / "datasets" / ds / "metadata.json").read_text())
+        manifest = json.loads((bench / "datasets" / ds / "render_manifest.json").read_text())
+        assert meta["render_code"] == manifest["render_code"] == render_code_version()
+    assert "Datasets: 3 scored, render code" in (bench / "table.md").read_text()
     chain = pd.read_csv(bench / "chain.csv")
     assert set(chain["source"]) == {"detections", "groundtruth_tips", "groundtruth_tips_same_frames"}
     gt_chain = chain[chain["source"] == "groundtruth_tips"]
@@ -369,3 +379,79 @@ def test_suite_renders_the_intruder_against_sky_at_16_spp_and_terrain_in_one_pas
     hd = load_suite(ROOT / "datasets" / "suite" / "suite-hd.toml")
     assert [i.name for i in hd.items if hd.scenario(i).render.strategy == "two_pass"] == [
         "crossing-above-sinusoid-hd", "headon-above-straight-hd"]
+
+
+def test_a_dataset_other_render_code_made_is_scored_only_once_a_rerendered_frame_matches(bench, tmp_path, monkeypatch):
+    """A dataset whose recorded render code is not today's is not reused on its word: one of its frames is
+    rendered again and compared (byte for byte on this CPU). Rendering off, it is refused, unless the user
+    accepts it unchecked; a frame that no longer matches is refused by name; a passed check is kept."""
+    import shutil
+
+    import evaluation.detection.benchmark as bm
+    from evaluation.detection.benchmark import BenchmarkOptions, run_benchmark
+    from render.reproduce import probe_frame
+    from vsaa.codehash import render_code_version
+
+    suite, out = _suite_on_rendered(bench, tmp_path, "code", (),
+                                    (("tiny-encounter-tune.toml", "tune", "true"), ("tiny-flyover.toml", "tune", "true")))
+    for ds in ("tiny-headon-tune", "tiny-flyover-fa"):      # copies: the module's renders stay as they are
+        shutil.copytree(bench / "datasets" / ds, out / "datasets" / ds)
+    quick = {"methods": ("baseline",), "chain": False, "plots": False}
+    res = run_benchmark(suite, out, BenchmarkOptions(**quick, render=False))
+    prov = res["summary"]["render_code"]
+    assert prov["now"] == render_code_version()
+    assert {d["status"] for d in prov["datasets"].values()} == {"current"}
+    assert {d["known_by"] for d in prov["datasets"].values()} == {"recorded"}
+
+    meta_p = out / "datasets" / "tiny-headon-tune" / "metadata.json"
+    meta = json.loads(meta_p.read_text())
+    meta["render_code"] = "0" * 16                         # as if an older renderer had made it
+    meta_p.write_text(json.dumps(meta))
+    (out / "table.csv").unlink()
+    with pytest.raises(ValueError, match=r"tiny-headon-tune \(rendered by other render code: 0{16} \(recorded\), "
+                                         r"today's [0-9a-f]{16}; rendering is off"):
+        run_benchmark(suite, out, BenchmarkOptions(**quick, render=False))
+    assert not (out / "table.csv").exists()
+    res = run_benchmark(suite, out, BenchmarkOptions(**quick, render=False, render_code="any"))
+    assert res["summary"]["render_code"]["datasets"]["tiny-headon-tune"]["status"] == "unchecked"
+    assert "1 made by other render code and not checked** (--any-render-code): tiny-headon-tune" in (
+        out / "table.md").read_text()
+
+    res = run_benchmark(suite, out, BenchmarkOptions(**quick))   # rendering on: one frame re-rendered, the same
+    d = res["summary"]["render_code"]["datasets"]["tiny-headon-tune"]
+    gt = pd.read_csv(out / "datasets" / "tiny-headon-tune" / "groundtruth.csv")
+    assert d["status"] == "verified" and d["check"]["ok"] and d["check"]["frame"] == probe_frame(gt)
+    assert d["check"]["mode"] == "bytes" and d["check"]["reason"] == "byte-identical"
+    checks = json.loads((out / bm.RENDER_CODE_CHECKS).read_text())
+    assert checks["tiny-headon-tune"]["render_code_now"] == render_code_version()
+    assert "1 made by other render code and checked by re-rendering a frame" in (out / "table.md").read_text()
+
+    def no_probe(task):
+        raise AssertionError(f"re-rendered again: {task}")
+    monkeypatch.setattr(bm, "probe_task", no_probe)              # the passed check is kept
+    assert run_benchmark(suite, out, BenchmarkOptions(**quick))["summary"]["render_code"]["datasets"][
+        "tiny-headon-tune"]["status"] == "verified"
+    monkeypatch.undo()
+
+    # pixels that today's code does not make: refused, naming the frame; the dataset is left as it was
+    frame_p = out / "datasets" / "tiny-headon-tune" / "frames" / f"{probe_frame(gt):06d}.png"
+    import cv2
+    img = cv2.imread(str(frame_p))
+    img[:, :, 1] = 255 - img[:, :, 1]
+    cv2.imwrite(str(frame_p), img)
+    tampered = frame_p.read_bytes()
+    (out / bm.RENDER_CODE_CHECKS).unlink()
+    with pytest.raises(ValueError, match=rf"tiny-headon-tune \(rendered by other render code: 0{{16}} \(recorded\), "
+                                         rf"today's [0-9a-f]{{16}}; frame {probe_frame(gt)} re-rendered today "
+                                         r"differs: frames/0000\d\d\.png differs"):
+        run_benchmark(suite, out, BenchmarkOptions(**quick))
+    assert frame_p.read_bytes() == tampered
+
+    # a dataset from before render_code was recorded, whose git commit is unknown: nothing names its code
+    meta.pop("render_code")
+    meta["git_commit"] = "unknown (no commit)"
+    meta_p.write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match=r"rendered by other render code: not recorded \(unknown\)"):
+        run_benchmark(suite, out, BenchmarkOptions(**quick, render=False))
+    with pytest.raises(ValueError, match="render_code: 'maybe' is not allowed; expected 'check' or 'any'"):
+        BenchmarkOptions(render_code="maybe")

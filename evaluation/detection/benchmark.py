@@ -4,7 +4,9 @@ Steps, each resumable (finished files are kept and reused):
 
 1. **render** every scenario of the suite whose dataset ``DIR/datasets/<name>`` is not complete (one
    ``vsaa render`` process per scenario, fanned out with :mod:`vsaa.fanout`; the scenario with the suite's
-   render overrides is written to ``DIR/scenarios/<name>.toml``);
+   render overrides is written to ``DIR/scenarios/<name>.toml``); a finished dataset is reused only if it is of
+   the suite's scenario and of today's render code, or one of its frames rendered again today is the same
+   (``BenchmarkOptions.render_code``, ``DIR/render_code_checks.json``; docs/dataset_identity.md);
 2. **detect** with every method on every dataset (``DIR/detections/<method>/<name>.csv``; redone only
    when the method's options, the attitude source, the dataset or the detection code
    (:func:`.io.code_version`) changed);
@@ -78,6 +80,13 @@ class BenchmarkOptions:
     metrics : MetricOptions
     method_options : dict
         Method -> dict of options-dataclass fields.
+    render_code : {'check', 'any'}
+        A rendered dataset that records other render code than today's (``metadata.json`` ``render_code``,
+        or for older datasets the digest of the git commit they record): 'check' (default) re-renders one of
+        its frames and scores it only where the pixels are the same (byte for byte on its CPU family, else
+        within a re-render's spread; the result is kept in ``DIR/render_code_checks.json``), and refuses it
+        where they are not, or where rendering is off; 'any' scores it unchecked, listed as such in
+        ``benchmark.json`` and ``table.md``.
     """
 
     methods: tuple = DEFAULT_METHODS
@@ -89,9 +98,12 @@ class BenchmarkOptions:
     plots: bool = True
     metrics: MetricOptions = field(default_factory=MetricOptions)
     method_options: dict = field(default_factory=dict)
+    render_code: str = "check"
 
     def __post_init__(self):
         from .registry import METHODS
+        if self.render_code not in ("check", "any"):
+            raise ValueError(f"render_code: {self.render_code!r} is not allowed; expected 'check' or 'any'")
         bad = [m for m in self.methods if m not in METHODS]
         if bad or not self.methods:
             raise ValueError(f"methods: {bad or list(self.methods)} not allowed; expected some of {sorted(METHODS)}")
@@ -118,6 +130,130 @@ def _stale_reason(folder: Path, resolved: dict) -> str:
     if not isinstance(meta, dict) or not isinstance(meta.get("scenario"), dict):
         return "its metadata.json records no resolved scenario"
     return scenario_difference(meta["scenario"], resolved)
+
+
+RENDER_CODE_CHECKS = "render_code_checks.json"
+
+
+def _recorded_render_code(meta: dict, cache: dict) -> tuple[str | None, str]:
+    """The render code a dataset's metadata names, and how it is known ('recorded', 'git commit X', 'unknown')."""
+    from vsaa.codehash import render_code_version_at_commit
+
+    code = meta.get("render_code")
+    if isinstance(code, str) and code:
+        return code, "recorded"
+    commit = meta.get("git_commit")
+    if isinstance(commit, str) and commit:
+        if commit not in cache:
+            cache[commit] = render_code_version_at_commit(commit)
+        if cache[commit]:
+            return cache[commit], f"git commit {commit[:12]}"
+    return None, "unknown"
+
+
+def _provenance_record(meta: dict, by_commit: dict) -> dict:
+    """What a dataset's metadata says about the code and machine that rendered it."""
+    code, how = _recorded_render_code(meta, by_commit)
+    return {"render_code": code, "known_by": how, "dataset_id": meta.get("dataset_id"),
+            "git_commit": meta.get("git_commit"), "cpu": (meta.get("versions") or {}).get("cpu")}
+
+
+def probe_task(task: tuple) -> dict:
+    """Re-render one frame of a finished dataset with today's code and compare (``render.reproduce``)."""
+    import shutil
+    import tempfile
+
+    from render.reproduce import verify_by_rerender
+
+    name, toml_path, ds_dir = task
+    scratch = Path(tempfile.mkdtemp(prefix=f"vsaa_probe_{name}_"))
+    try:
+        cmp, frame = verify_by_rerender(toml_path, ds_dir, scratch / "ds")
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+    worst = cmp.worst_frame
+    return {"name": name, "ok": bool(cmp.ok), "reason": cmp.reason, "mode": cmp.mode, "frame": frame,
+            "mean_abs_levels": None if worst is None else float(worst.mean_abs_levels)}
+
+
+def _check_render_code(items, suite, out: Path, opts, fan, stale: list) -> dict:
+    """Provenance of every finished dataset: its render code against today's; re-renders a frame where they
+    differ (``opts.render_code == 'check'`` and rendering on); appends to ``stale`` what cannot be scored."""
+    import tomli_w
+
+    from vsaa.codehash import render_code_version
+    from vsaa.commands import _drop_none
+    from vsaa.dataset import atomic_write_text
+
+    now = render_code_version()
+    checks_path = out / RENDER_CODE_CHECKS
+    try:
+        checks = json.loads(checks_path.read_text(encoding="utf-8")) if checks_path.is_file() else {}
+    except (OSError, ValueError):
+        checks = {}
+    checks = checks if isinstance(checks, dict) else {}
+    by_commit, prov, probes = {}, {}, []
+    for it in items:
+        ds_dir = out / "datasets" / it.name
+        try:
+            meta = json.loads((ds_dir / "metadata.json").read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            continue   # not rendered yet, or unreadable (the scenario check reports it)
+        rec = _provenance_record(meta, by_commit)
+        code, how = rec["render_code"], rec["known_by"]
+        if code == now:
+            prov[it.name] = {**rec, "status": "current"}
+            continue
+        done = checks.get(it.name)
+        if (isinstance(done, dict) and done.get("render_code_now") == now and done.get("ok")
+                and done.get("dataset_id") == meta.get("dataset_id")):
+            prov[it.name] = {**rec, "status": "verified", "check": done}
+        elif opts.render_code == "any":
+            prov[it.name] = {**rec, "status": "unchecked"}
+        elif not opts.render:
+            stale.append(f"{ds_dir} (rendered by other render code: {code or 'not recorded'} ({how}), today's "
+                         f"{now}; rendering is off, so no frame can be re-rendered to check it: allow rendering, "
+                         "or pass --any-render-code to score it unchecked)")
+        else:
+            toml_path = out / "scenarios" / f"{it.name}.toml"
+            atomic_write_text(toml_path, tomli_w.dumps(_drop_none(suite.scenario(it).resolved())))
+            probes.append(((it.name, str(toml_path), str(ds_dir)), rec))
+    if probes:
+        log.info("render code %s is not the one %d dataset(s) were made with: re-rendering one frame of each",
+                 now, len(probes))
+        from vsaa.fanout import run_tasks
+        results = run_tasks(probe_task, [t for t, _ in probes], fan, desc="render-code check", unit="dataset")
+        for (task, rec), res in zip(probes, results, strict=True):
+            name, ds_dir = task[0], task[2]
+            if res["ok"]:
+                check = {**res, "render_code_now": now, "dataset_id": rec["dataset_id"],
+                         "checked_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+                checks[name] = check
+                prov[name] = {**rec, "status": "verified", "check": check}
+            else:
+                stale.append(f"{ds_dir} (rendered by other render code: {rec['render_code'] or 'not recorded'} "
+                             f"({rec['known_by']}), today's {now}; frame {res['frame']} re-rendered today "
+                             f"differs: {res['reason']})")
+        atomic_write_text(checks_path, json.dumps(checks, indent=1, sort_keys=True, default=float) + "\n")
+    return {"now": now, "datasets": prov}
+
+
+def _provenance_md(prov: dict) -> list[str]:
+    """table.md's lines on which render code and CPU made the datasets scored."""
+    ds = prov.get("datasets", {})
+    if not ds:
+        return []
+    n = {s: sum(1 for d in ds.values() if d["status"] == s) for s in ("current", "verified", "unchecked")}
+    line = (f"Datasets: {len(ds)} scored, render code {prov['now']} (today's): {n['current']} made by it, "
+            f"{n['verified']} made by other render code and checked by re-rendering a frame (the same pixels)")
+    if n["unchecked"]:
+        line += (f", **{n['unchecked']} made by other render code and not checked** (--any-render-code): "
+                 + ", ".join(sorted(k for k, d in ds.items() if d["status"] == "unchecked")))
+    cpus = {json.dumps(d.get("cpu"), sort_keys=True) for d in ds.values()}
+    if len(cpus) > 1:
+        line += (f"; rendered on {len(cpus)} CPU types (pixels differ by a few grey levels across CPU families, "
+                 "render/README.md)")
+    return [line + ".", ""]
 
 
 def render_task(task: tuple) -> str:
@@ -451,13 +587,15 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
     out = Path(out)
     (out / "scenarios").mkdir(parents=True, exist_ok=True)
     # 1. render
-    todo, skipped, stale = [], [], []
+    todo, skipped, stale, finished = [], [], [], []
     for it in suite.items:
         ds_dir = out / "datasets" / it.name
         if _dataset_complete(ds_dir):
             why = _stale_reason(ds_dir, suite.scenario(it).resolved())
             if why:
                 stale.append(f"{ds_dir} ({why})")
+            else:
+                finished.append(it)
             continue
         if (not opts.render and opts.skip_missing) or not it.render:
             skipped.append(it.name)   # not rendered: listed as not measured
@@ -470,13 +608,19 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
         from vsaa.commands import _drop_none
         atomic_write_text(toml_path, tomli_w.dumps(_drop_none(sc.resolved())))
         todo.append((str(toml_path), str(ds_dir)))
+    # of the scenario asked for, but made by today's render code? (stale appended; checked datasets recorded)
+    provenance = _check_render_code(finished, suite, out, opts, fan, stale) if not stale else {}
     if stale:  # refused before anything is rendered or scored; nothing already written is touched
         raise ValueError(f"suite {suite_path}: {len(stale)} rendered dataset(s) are not of the suite's scenario "
-                         f"as it now reads: {'; '.join(stale)}. Move or remove those folders to render them "
-                         "again, or give another --out")
+                         f"as it now reads, or not shown to be of today's render code: {'; '.join(stale)}. Move or "
+                         "remove those folders to render them again, or give another --out")
     if todo:
         log.info("rendering %d datasets", len(todo))
         run_tasks(render_task, todo, fan, desc="render", unit="dataset")
+        for _, ds_dir in todo:   # rendered just now, by today's code
+            meta = json.loads((Path(ds_dir) / "metadata.json").read_text(encoding="utf-8"))
+            provenance.setdefault("datasets", {})[Path(ds_dir).name] = {**_provenance_record(meta, {}),
+                                                                        "status": "current"}
     items = [dataclasses.replace(it, dataset_dir=out / "datasets" / it.name) for it in suite.items
              if it.name not in skipped]
     if skipped:
@@ -612,6 +756,7 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
           "Declared candidates on one blob are merged (best score kept) before scoring; fp_all_unmerged counts "
           "them all; fp_all_above / fp_all_below split them by the side of the horizon line they were declared on."), "",
           _md_table(table, cols), ""]
+    md += _provenance_md(provenance)
     if skipped:
         md += [f"Not measured (datasets not rendered): {', '.join(skipped)}.", ""]
     if not has_tune:
@@ -651,6 +796,7 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
         "methods": list(opts.methods), "attitude": opts.attitude, "target_fppi": opts.target_fppi,
         "metrics": dataclasses.asdict(opts.metrics), "method_options": opts.method_options},
         "tuned_thresholds": thresholds, "datasets_rendered": len(todo), "not_measured": skipped,
+        "render_code": provenance,
         "scenarios": [{"name": it.name, "role": it.role, "kind": it.kind, "tags": list(it.tags)} for it in items],
         "files": sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file() and "datasets" not in p.parts),
         "seconds": time.perf_counter() - t0}

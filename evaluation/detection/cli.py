@@ -68,6 +68,9 @@ def register(subparsers, parents):
     p.add_argument("--no-render", action="store_true", help="fail instead of rendering missing datasets")
     p.add_argument("--skip-missing", action="store_true",
                    help="with --no-render: leave out scenarios not rendered yet (listed as not measured)")
+    p.add_argument("--any-render-code", action="store_true",
+                   help="score rendered datasets that other render code made without re-rendering one of their "
+                        "frames to check them (listed as unchecked in table.md and benchmark.json)")
     p.add_argument("--no-chain", action="store_true", help="skip the detection -> EKF chain")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--workers", type=int, default=1, help="render / detect in N local processes (Dask)")
@@ -110,7 +113,7 @@ def run_benchmark_cmd(args) -> int:
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
     opts = BenchmarkOptions(methods=methods, attitude=args.attitude, target_fppi=args.target_fppi,
                             render=not args.no_render, skip_missing=args.skip_missing, chain=not args.no_chain,
-                            plots=not args.no_plots)
+                            plots=not args.no_plots, render_code="any" if args.any_render_code else "check")
     fan = FanoutOptions(workers=args.workers, scheduler=args.scheduler, progress=not args.quiet)
     res = run_benchmark(args.suite, args.out, opts, fan)
     if not args.quiet:

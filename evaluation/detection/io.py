@@ -24,6 +24,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from vsaa.codehash import code_fingerprint
+
 from .base import FrameContext
 from .merge import BOX_COLUMNS, MERGE_PAD_PX, merge_declared
 from .registry import make_detector
@@ -70,29 +72,6 @@ def code_version(package_dir=None) -> str:
         h.update(code_fingerprint(f.read_text(encoding="utf-8"), f.name).encode())
         h.update(b"\0")
     return h.hexdigest()[:16]
-
-
-def code_fingerprint(source: str, filename: str = "<source>") -> str:
-    """The code of one module as a canonical string: :func:`ast.dump` of its syntax tree (no line numbers)
-    without the docstrings of the module, its classes and functions, nor any other statement that is a bare
-    string constant (it does nothing). Comments, blank lines and formatting are not in the tree.
-
-    A module whose behaviour read its own ``__doc__`` would change without changing this; no detection
-    module does (the command line's help lives in :data:`NOT_DETECTION_CODE`). A file that does not parse
-    is fingerprinted by its text (its import fails anyway).
-    """
-    import ast
-
-    try:
-        tree = ast.parse(source, filename=filename)
-    except SyntaxError:
-        return "unparsed:" + source
-    for node in ast.walk(tree):
-        body = getattr(node, "body", None)
-        if isinstance(body, list):
-            node.body = [s for s in body if not (isinstance(s, ast.Expr) and isinstance(s.value, ast.Constant)
-                                                 and isinstance(s.value.value, str))]
-    return ast.dump(tree, include_attributes=False)
 
 
 def detect_dataset(ds, method: str, *, options: dict | None = None, attitude: str = "groundtruth", frames=None,

@@ -1,0 +1,146 @@
+"""The render code's digest (vsaa.codehash): what it covers, what leaves it unchanged, and the guards built on it
+(the render manifest's resume check here; the benchmark's reuse check in tests/test_detection_benchmark.py)."""
+
+from __future__ import annotations
+
+import ast
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from vsaa.codehash import (
+    NOT_RENDER_CODE,
+    RENDER_CODE_FILES,
+    code_fingerprint,
+    render_code_files,
+    render_code_version,
+    render_code_version_at_commit,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("render", "assets", "vsaa")
+
+
+def _module_file(name: str) -> str | None:
+    """Repository-relative file of a module of ours (``vsaa.export.coco`` -> ``vsaa/export/coco.py``)."""
+    if name.split(".")[0] not in PACKAGES:
+        return None
+    base = ROOT.joinpath(*name.split("."))
+    for cand in (base.with_suffix(".py"), base / "__init__.py"):
+        if cand.is_file():
+            return cand.relative_to(ROOT).as_posix()
+    return None
+
+
+def _imports(rel: str) -> set[str]:
+    """Files of ours a module imports (absolute and relative, top level or inside functions)."""
+    tree = ast.parse((ROOT / rel).read_text(encoding="utf-8"))
+    pkg = rel.rsplit("/", 1)[0].replace("/", ".")
+    out = set()
+    for node in ast.walk(tree):
+        names = []
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                parts = pkg.split(".")
+                base = ".".join(parts[: len(parts) - node.level + 1])
+                mod = f"{base}.{node.module}" if node.module else base
+            else:
+                mod = node.module or ""
+            names = [mod] + [f"{mod}.{a.name}" for a in node.names]   # `from . import writer` is a module
+        for n in names:
+            f = _module_file(n)
+            if f and not f.endswith("__init__.py"):
+                out.add(f)
+    return out
+
+
+def test_every_module_the_render_code_runs_is_counted_or_declared_not_to_change_pixels():
+    tracked = subprocess.run(["git", "ls-files", *PACKAGES], cwd=ROOT, capture_output=True, text=True,
+                             check=True).stdout.split()
+    counted = set(render_code_files(tracked))
+    assert {"render/engine.py", "render/sampling.py", "assets/fgterrain.py", "vsaa/scenario.py"} <= counted
+    assert not counted & set(NOT_RENDER_CODE)
+    for excluded in NOT_RENDER_CODE:
+        assert (ROOT / excluded).is_file(), f"NOT_RENDER_CODE names {excluded}, which does not exist"
+    missing = {}
+    for rel in sorted(counted):
+        for dep in _imports(rel):
+            if dep not in counted and dep not in NOT_RENDER_CODE:
+                missing.setdefault(dep, []).append(rel)
+    assert not missing, (f"render code imports modules neither in RENDER_CODE_FILES {RENDER_CODE_FILES} nor in "
+                         f"NOT_RENDER_CODE: {missing}")
+
+
+def _copy_tree(dst: Path) -> Path:
+    for pkg in PACKAGES:
+        shutil.copytree(ROOT / pkg, dst / pkg, ignore=shutil.ignore_patterns("cache", "__pycache__", "*.pyc"))
+    return dst
+
+
+def test_documentation_edits_keep_the_digest_and_a_code_edit_changes_it(tmp_path):
+    tree = _copy_tree(tmp_path / "tree")
+    base = render_code_version(tree)
+    assert base == render_code_version(ROOT) and len(base) == 16
+    eng = tree / "render" / "engine.py"
+    text = eng.read_text()
+    eng.write_text(text.replace('"""', '"""Another docstring line.\n', 1) + "\n# a comment\n\n")
+    assert render_code_version(tree) == base
+    (tree / "render" / "check.py").write_text("x = 1\n")           # not render code: `vsaa check`
+    (tree / "vsaa" / "features.py").write_text("x = 1\n")          # the evaluation's, not the renderer's
+    assert render_code_version(tree) == base
+    eng.write_text(text + "\nRENDER_TWEAK = 1\n")
+    assert render_code_version(tree) != base
+    eng.write_text(text)
+    (tree / "assets" / "new_builder.py").write_text("y = 2\n")     # a new asset module counts
+    assert render_code_version(tree) != base
+    with pytest.raises(ValueError, match="root: .* holds none of the render code files"):
+        render_code_version(tmp_path / "empty")
+
+
+def test_the_digest_of_a_commit_is_that_of_its_tree(tmp_path):
+    tree = _copy_tree(tmp_path / "repo")
+
+    def git(*args):
+        return subprocess.run(["git", *args], cwd=tree, capture_output=True, text=True, check=True).stdout.strip()
+
+    git("init", "-q")
+    git("add", "-A")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "-m", "tree")
+    head = git("rev-parse", "HEAD")
+    assert render_code_version_at_commit(head, tree) == render_code_version(tree)
+    (tree / "render" / "engine.py").write_text((tree / "render" / "engine.py").read_text() + "\nX = 1\n")
+    assert render_code_version_at_commit(head, tree) != render_code_version(tree)   # uncommitted edits: not in it
+    assert render_code_version_at_commit("0" * 40, tree) is None           # a commit the repository lacks
+    assert render_code_version_at_commit("unknown (no commit)", tree) is None
+    assert render_code_version_at_commit(head, tmp_path / "not-a-repo") is None
+
+
+def test_fingerprint_ignores_docstrings_not_strings_that_do_something():
+    a = 'def f():\n    """Doc."""\n    return "x"\n'
+    b = 'def f():\n    # note\n    return "x"\n'
+    assert code_fingerprint(a) == code_fingerprint(b)
+    assert code_fingerprint(a) != code_fingerprint(a.replace('"x"', '"y"'))
+    assert code_fingerprint("def (:") == "unparsed:def (:"
+
+
+def test_a_render_is_not_resumed_with_other_render_code(tmp_path):
+    from render.writer import MANIFEST, check_or_write_manifest
+
+    out = tmp_path / "ds"
+    out.mkdir()
+    check_or_write_manifest(out, "sig", {"n_frames": 3}, render_code="a" * 16)
+    assert json.loads((out / MANIFEST).read_text())["render_code"] == "a" * 16
+    check_or_write_manifest(out, "sig", {"n_frames": 3}, render_code="b" * 16)   # no frame yet: nothing mixed
+    (out / "frames").mkdir()
+    (out / "frames" / "000000.png").write_bytes(b"png")
+    check_or_write_manifest(out, "sig", {"n_frames": 3}, render_code="a" * 16)   # the same code resumes
+    before = (out / MANIFEST).read_text()
+    with pytest.raises(ValueError, match=r"--out: .* holds frames made by other render code .*render_code recorded "
+                                         r"a{16}, this code b{16}"):
+        check_or_write_manifest(out, "sig", {"n_frames": 3}, render_code="b" * 16)
+    assert (out / MANIFEST).read_text() == before
