@@ -30,6 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from evaluation.detection.base import FrameContext, as_gray, horizon_line
+from evaluation.detection.sense import SenseOptions
 from evaluation.detection.terrain_change import TerrainChangeDetector, TerrainChangeOptions
 from vsaa.dataset import Dataset
 
@@ -43,7 +44,7 @@ FEATURES = {
     "whiteness": lambda a: 2.0 * a.min(axis=2).astype(np.float32) - a.max(axis=2),
     "dark_side": lambda a: 255.0 - as_gray(a),
 }
-DECLARE_Z = 7.07        # sense's terrain operating point (SenseOptions.terrain_declare)
+DECLARE_Z = SenseOptions().terrain_declare   # sense's terrain operating point (7.07 before 2026-12-25)
 ABOVE_PX = 60.0
 
 

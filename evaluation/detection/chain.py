@@ -66,10 +66,13 @@ class ChainNoise:
     """Noise of the automatic (window) measurements, for the tracker.
 
     The defaults are the 752x480 / 70 deg camera's, measured on the tune encounters' frames (``sense`` at its
-    tuned point on the 2026-12-24 benchmark ``reports/suite-fg``, whose sky encounters have the intruder's region
-    at 16 spp: 151 measured frames of the five tune encounters; ``python -m evaluation.detection.chain calibrate
-    reports/suite-fg --method sense --camera wvga_70``, the span bias as a line since 13:09 UTC, a constant of
-    1.18 px before); nothing of a judge dataset went in. Before, they were those of the
+    tuned point on ``reports/suite-fg`` as rendered on 2026-12-25, every dataset of one render code and checked
+    by a re-rendered frame: 152 measured frames of the tune encounters and 82 seen from behind;
+    ``python -m evaluation.detection.chain calibrate reports/suite-fg --method sense --camera wvga_70``);
+    nothing of a judge dataset went in. The 2026-12-24 calibration (floor 1.55 px, 4.1 %, 0.49 px, alpha
+    39.8 / 18.5 / 18.5 / 7.0 deg, span bias 1.12 px + 0.0071 per px, tail 0.483) was measured on tune datasets
+    that a fresh render does not reproduce (detection README, "Every tune figure from one render"). Before, the
+    span bias was a constant of 1.18 px, and before that they were those of the
     2026-12-23 benchmark with the sky encounters at 2 spp (47 frames; floor 2.45 px, 10.2 %, 1.25 px, alpha
     39.6 / 17.7 / 17.7 / 17.7 deg, no span bias) and ``sztaki_confirmed``'s of 2026-12-15 (57 frames; floor
     3.88 px, 2 %, 1.25 px, alpha 47.7 / 33.9 / 33.1 / 4.4 deg). The calibration its users
@@ -105,7 +108,7 @@ class ChainNoise:
         uncorrected span is long by ~1 px and the range short by 11-14 % at 8 px (detection README, "The
         intruder's own samples"): 1.18 px on the tune frames as a constant. A calibration file without it
         (written before it existed) means 0. With ``span_bias_slope`` it is the line's value at a span of 0
-        (1.12 px + 0.0071 per px of span on the 752x480 tune frames).
+        (1.0 px + 0.0193 per px of span on the 752x480 tune frames of the 2026-12-25 render; 1.12 + 0.0071 before).
     span_bias_slope : float
         How the bias grows with the measured span (px per px, dimensionless; default 0: a constant bias): the
         bias at a measured span ``s`` is ``span_bias_px + span_bias_slope * min(s, rel_from_px)``. The window's
@@ -145,15 +148,15 @@ class ChainNoise:
         lose (detection README, "A widened first span sigma").
     """
 
-    sigma_size_floor_px: float = 1.55
-    sigma_size_rel: float = 0.041
+    sigma_size_floor_px: float = 1.59
+    sigma_size_rel: float = 0.043
     rel_from_px: float = 24.0
-    sigma_uv_px: float = 0.49
+    sigma_uv_px: float = 0.5
     alpha_span_edges_px: tuple = (12.0, 24.0, 32.0)
-    sigma_alpha_deg: tuple = (39.8, 18.5, 18.5, 7.0)
-    span_bias_px: float = 1.12
-    span_bias_slope: float = 0.0071
-    tail_span_fraction: float = 0.483
+    sigma_alpha_deg: tuple = (38.9, 17.4, 17.4, 7.0)
+    span_bias_px: float = 1.0
+    span_bias_slope: float = 0.0193
+    tail_span_fraction: float = 0.481
     tail_cone_deg: tuple = (20.0, 45.0)
     init_span_ratio_max: float | None = None
     init_size_sigma_factor: float = 1.0

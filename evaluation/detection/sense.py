@@ -38,7 +38,11 @@ as units, the tuned point came out at 1.428 above the line and 1.015 on and belo
 x 1.428, 10.48 x 1.015 and 6.97 x 1.015. On 2026-12-24, with the terrain-coloured candidates above the line
 moved to the line's operating point (above), the tune frames' highest sky-side false positive fell from 0.994 (a
 Ko'olau slope) to 0.691 (a sky candidate of the near miss head-on), so ``sky_declare`` became 7.13 x 0.6912 =
-4.93 (just above it: that candidate stays undeclared).
+4.93 (just above it: that candidate stays undeclared). On 2026-12-25 the tune half was scored again on one
+render, every dataset checked against today's render code (evaluation/detection/README.md, "Every tune figure from
+one render"): its highest false positive on and below the line came out at 1.0091 of the operating point (none
+had before), so ``line_declare`` and ``terrain_declare`` became 10.64 and 7.07 x 1.0091, rounded up: 10.74 and
+7.14. Above the line no tune false positive remains at any score reported, so ``sky_declare`` stays.
 
 Without an attitude there is no horizon line and no ground warp: every sky-part candidate is "on the
 line" (``above_horizon`` 0) and the terrain part returns nothing (reason of the frame: the sky part's).
@@ -86,8 +90,8 @@ class SenseOptions:
     sky: dict = field(default_factory=dict)
     terrain: dict = field(default_factory=dict)
     sky_declare: float = 4.93
-    line_declare: float = 10.64
-    terrain_declare: float = 7.07
+    line_declare: float = 10.74
+    terrain_declare: float = 7.14
     terrain_warmth_grey: float | None = 20.0
     warmth_ring_px: tuple = (5.0, 9.0)
 

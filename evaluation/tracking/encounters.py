@@ -385,7 +385,10 @@ TUNED_SETTINGS = {"wingspan_model": "state", "size_noise_model": "attitude", "pr
 #: and the detection chain (``auto_det:sense``). `vsaa track`'s default ``--filter tuned`` alerts by them. The
 #: thirteenth pass's tune overtaking (a third tune NMAC) moved the wing model's from (0.1, 2 s) to (0.2, 0.5 s): both
 #: alert all 12 tune NMAC runs in time with no bad outcome; the tie goes to the longer median warning (34.0 s).
-TUNED_ALERT_RULES = {"gt_tips_wing": (0.2, 0.5), "auto_det": (0.1, 1.0)}
+#: On 2026-12-25, with every tune figure re-derived on one render (the chain's calibration included), the detection
+#: chain's rule moved from (0.1, 1 s), which scores -1 there (a false alert), to (0.2, 0.5 s): score 0 (the
+#: overtaking NMAC in time, the head-on NMAC late), no false alert, the longest median warning of the ties.
+TUNED_ALERT_RULES = {"gt_tips_wing": (0.2, 0.5), "auto_det": (0.2, 0.5)}
 
 
 def tuned_options(**overrides) -> EncounterEvalOptions:
