@@ -352,7 +352,10 @@ def verify_by_rerender(scenario_toml: str | Path, dataset: str | Path, scratch: 
         raise ValueError(f"frame: {frame} is not allowed; expected 0..{len(gt) - 1}")
     cmd = [sys.executable, "-m", "vsaa.cli", "render", str(scenario_toml), "--out", str(scratch),
            "--frames", f"{frame}:{frame + 1}", "--no-progress", "-q"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False, timeout=timeout_s)
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=False, timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        return DatasetComparison(False, f"the re-render of frame {frame} took more than {timeout_s:g} s", "none"), frame
     if proc.returncode != 0 or not (scratch / f"frames/{frame:06d}.png").is_file():
         why = (proc.stderr or proc.stdout).strip()[-600:]
         return DatasetComparison(False, f"the re-render of frame {frame} failed (exit {proc.returncode}): {why}",

@@ -144,3 +144,25 @@ def test_a_render_is_not_resumed_with_other_render_code(tmp_path):
                                          r"a{16}, this code b{16}"):
         check_or_write_manifest(out, "sig", {"n_frames": 3}, render_code="b" * 16)
     assert (out / MANIFEST).read_text() == before
+
+
+def test_the_checked_frame_and_a_failed_rerender(tmp_path):
+    """The frame a check re-renders is the intruder's largest in frame (a flyover: the middle one), and a
+    re-render that cannot run is a failed comparison that says why, not an exception."""
+    import pandas as pd
+
+    from render.reproduce import probe_frame, verify_by_rerender
+
+    gt = pd.DataFrame({"frame": [0, 1, 2, 3], "in_frame": [True, True, False, True],
+                       "span_px": [3.0, 9.0, 20.0, 5.0]})
+    assert probe_frame(gt) == 1                                   # frame 2 is larger but out of frame
+    assert probe_frame(gt.assign(span_px=float("nan"), in_frame=False)) == 2
+    with pytest.raises(ValueError, match="groundtruth: no frames"):
+        probe_frame(gt.iloc[:0])
+    ds = tmp_path / "ds"
+    ds.mkdir()
+    gt.to_csv(ds / "groundtruth.csv", index=False)
+    cmp, frame = verify_by_rerender(tmp_path / "missing.toml", ds, tmp_path / "scratch")
+    assert frame == 1 and not cmp.ok and cmp.reason.startswith("the re-render of frame 1 failed (exit 2)")
+    with pytest.raises(ValueError, match=r"frame: 7 is not allowed; expected 0\.\.3"):
+        verify_by_rerender(tmp_path / "missing.toml", ds, tmp_path / "scratch", frame=7)
