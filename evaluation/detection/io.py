@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from vsaa.codehash import code_fingerprint
+from vsaa.codehash import code_fingerprint, sources_digest
 
 from .base import FrameContext
 from .merge import BOX_COLUMNS, MERGE_PAD_PX, merge_declared
@@ -60,18 +60,9 @@ def code_version(package_dir=None) -> str:
     package_dir : str or Path or None
         Folder of the modules (None: this package's).
     """
-    import hashlib
-
     root = Path(__file__).parent if package_dir is None else Path(package_dir)
-    h = hashlib.sha256()
-    for f in sorted(root.glob("*.py")):
-        if f.name in NOT_DETECTION_CODE:
-            continue
-        h.update(f.name.encode())
-        h.update(b"\0")
-        h.update(code_fingerprint(f.read_text(encoding="utf-8"), f.name).encode())
-        h.update(b"\0")
-    return h.hexdigest()[:16]
+    return sources_digest((f.name, f.read_text(encoding="utf-8")) for f in sorted(root.glob("*.py"))
+                          if f.name not in NOT_DETECTION_CODE)
 
 
 def detect_dataset(ds, method: str, *, options: dict | None = None, attitude: str = "groundtruth", frames=None,
