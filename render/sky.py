@@ -57,8 +57,9 @@ def _cloud_layer(nt, sky_col, seed: int):
     noise.inputs["Scale"].default_value = 1.2
     noise.inputs["Detail"].default_value = 6.0
     noise.inputs["Roughness"].default_value = 0.55
-    noise.inputs["W"].default_value = float(seed % 1000)
+    # the dimensions first: Blender 5 lists the "W" socket only on a 4-D noise
     noise.noise_dimensions = "4D"
+    noise.inputs["W"].default_value = float(seed % 1000)
     nt.links.new(dv.outputs[0], noise.inputs["Vector"])
     cover = nt.nodes.new("ShaderNodeMapRange")
     cover.inputs["From Min"].default_value = 0.52
