@@ -17,6 +17,13 @@ wingtips (encounter, sweep)
 flyover
     OpenCV five-point (RANSAC, then least-squares refined) on SIFT matches between frames 1-3 steps
     apart; the rotation angle of R_est^T R_true, median over pairs, must be below a tenth of a CPAR.
+render code
+    the code that made the dataset (``render_code`` in metadata.json, or the tree of its ``git_commit``)
+    against today's (:func:`vsaa.codehash.render_code_version`). The same code passes. Other or unknown code
+    is a note, not a failure (the files are still what they claim to be), until ``rerender=True``
+    (``vsaa check --rerender``): then one frame is rendered again with today's code from the scenario the
+    dataset records, and compared (:func:`render.reproduce.verify_by_rerender`: byte for byte on the CPU
+    family that made it, within a re-render's spread on another), which passes or fails.
 """
 
 from __future__ import annotations
@@ -34,19 +41,22 @@ __all__ = [
     "check_dataset",
     "check_files",
     "check_flyover",
+    "check_render_code",
     "check_wingtips",
 ]
 
 
 @dataclass(frozen=True)
 class CheckResult:
-    """One check: ``ok``, a one-line ``summary`` and the measured ``figures``."""
+    """One check: ``ok``, a one-line ``summary`` and the measured ``figures``; ``note``: informational, nothing
+    was tested (``ok`` stays True)."""
 
     name: str
     ok: bool
     summary: str
     figures: dict = field(default_factory=dict)
     details: list = field(default_factory=list)
+    note: bool = False
 
 
 @dataclass(frozen=True)
@@ -61,7 +71,7 @@ class CheckReport:
     def text(self) -> str:
         lines = [f"vsaa check {self.root}"]
         for r in self.results:
-            lines.append(f"  [{'PASS' if r.ok else 'FAIL'}] {r.name}: {r.summary}")
+            lines.append(f"  [{'NOTE' if r.note else 'PASS' if r.ok else 'FAIL'}] {r.name}: {r.summary}")
             for d in r.details[:10]:
                 lines.append(f"         {d}")
             if len(r.details) > 10:
@@ -303,6 +313,62 @@ def check_flyover(root: Path, max_step: int = 3, tol_cpar: float = 0.1, max_pair
                         "errors_deg": [float(e) for e in errs]}, details)
 
 
+def check_render_code(root: Path, rerender: bool = False, frame: int | None = None,
+                      timeout_s: float = 1800.0) -> CheckResult:
+    """The render code that made the dataset against today's; with ``rerender``, one frame rendered again.
+
+    Parameters
+    ----------
+    root : Path
+        A finished dataset (metadata.json present).
+    rerender : bool
+        Where the code differs or is unknown: render ``frame`` again from the scenario ``metadata.json``
+        records and compare it (else the result is a note).
+    frame : int, optional
+        The frame to re-render (default :func:`render.reproduce.probe_frame`: the intruder at its largest).
+    timeout_s : float
+        Limit of the re-render (a timeout is a failed comparison that says so).
+    """
+    import shutil
+    import tempfile
+
+    import tomli_w
+
+    from vsaa.codehash import recorded_render_code, render_code_version
+
+    meta = json.loads((root / "metadata.json").read_text(encoding="utf-8"))
+    code, how = recorded_render_code(meta)
+    now = render_code_version()
+    figs = {"render_code": code, "known_by": how, "render_code_now": now,
+            "cpu": (meta.get("versions") or {}).get("cpu")}
+    made = f"made by render code {code} ({how})" if code else "the render code that made it is not known (no " \
+        "render_code, and its git_commit is not in this repository)"
+    if code == now:
+        return CheckResult("render code", True, f"made by today's render code {now} ({how})", figs)
+    if not rerender:
+        return CheckResult("render code", True, f"{made}; today's is {now}: its pixels may differ from a fresh "
+                           "render (`vsaa check --rerender` renders one frame again to compare)", figs, note=True)
+    if not isinstance(meta.get("scenario"), dict):
+        return CheckResult("render code", False, f"{made}; metadata.json records no scenario to re-render", figs)
+    from vsaa.commands import _drop_none
+
+    from .reproduce import verify_by_rerender
+
+    scratch = Path(tempfile.mkdtemp(prefix="vsaa_check_rerender_"))
+    try:
+        toml_path = scratch / "scenario.toml"
+        toml_path.write_text(tomli_w.dumps(_drop_none(meta["scenario"])), encoding="utf-8")
+        cmp, frame = verify_by_rerender(toml_path, root, scratch / "ds", frame=frame, timeout_s=timeout_s)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+    figs.update({"rerendered_frame": frame, "compared_by": cmp.mode})
+    if cmp.worst_frame is not None:
+        figs["mean_abs_levels"] = float(cmp.worst_frame.mean_abs_levels)
+    verdict = "the same" if cmp.ok else "not the same"
+    return CheckResult("render code", bool(cmp.ok), f"{made}; today's {now} rendered frame {frame} again: "
+                       f"{verdict} ({cmp.reason}; compared by {cmp.mode})", figs)
+
+
 def _check_readable(root: Path) -> None:
     """Files the checks parse must parse: else one DatasetError naming the file and field (exit 2), not a
     traceback half-way through the checks."""
@@ -344,8 +410,9 @@ def _check_readable(root: Path) -> None:
             raise DatasetError(f"{root / 'targets.csv'}: missing columns {missing}")
 
 
-def check_dataset(root, flyover_tol_cpar: float = 0.1) -> CheckReport:
-    """All checks that apply to the dataset's kind (``flyover_tol_cpar``: SPEC §6.3 default 0.1)."""
+def check_dataset(root, flyover_tol_cpar: float = 0.1, rerender: bool = False) -> CheckReport:
+    """All checks that apply to the dataset's kind (``flyover_tol_cpar``: SPEC §6.3 default 0.1), and the render
+    code (``rerender``: :func:`check_render_code`)."""
     root = Path(root)
     if not root.is_dir():
         raise FileNotFoundError(f"{root}: no such dataset folder")
@@ -360,4 +427,5 @@ def check_dataset(root, flyover_tol_cpar: float = 0.1) -> CheckReport:
         results.append(check_wingtips(root))
     if kind == "flyover":
         results.append(check_flyover(root, tol_cpar=flyover_tol_cpar))
+    results.append(check_render_code(root, rerender=rerender))
     return CheckReport(root, results)

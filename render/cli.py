@@ -40,11 +40,15 @@ def register(subparsers, parents):
         "check", parents=parents, help="verify a rendered dataset: checksums and ground-truth fidelity",
         description="Check files and checksums, calibration targets (centroids within 0.3 px, mean within "
                     "0.05 px), wingtips against masks (2 px) and, for flyovers, the relative rotation from "
-                    "five-point on SIFT matches (median < 0.1 CPAR). Exit code 1 when a check fails.")
+                    "five-point on SIFT matches (median < 0.1 CPAR), and the render code that made it against "
+                    "today's (--rerender: one frame rendered again and compared). Exit code 1 when a check fails.")
     p.add_argument("dataset", help="dataset folder")
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
     p.add_argument("--flyover-tol-cpar", type=float, default=0.1, metavar="X",
                    help="flyover check: median rotation error limit in CPAR (SPEC §6.3: 0.1)")
+    p.add_argument("--rerender", action="store_true",
+                   help="where other (or unknown) render code made the dataset: render one frame again with "
+                        "today's code and compare (a Blender start and one frame)")
     p.set_defaults(func=run_check)
 
 
@@ -124,9 +128,9 @@ def run_check(args) -> int:
 
     if not args.flyover_tol_cpar > 0:
         raise ValueError(f"--flyover-tol-cpar: {args.flyover_tol_cpar!r} is not allowed; expected > 0")
-    rep = check_dataset(args.dataset, flyover_tol_cpar=args.flyover_tol_cpar)
+    rep = check_dataset(args.dataset, flyover_tol_cpar=args.flyover_tol_cpar, rerender=args.rerender)
     if args.json:
-        print(json.dumps({"ok": rep.ok, "results": [{"name": r.name, "ok": r.ok, "summary": r.summary,
+        print(json.dumps({"ok": rep.ok, "results": [{"name": r.name, "ok": r.ok, "note": r.note, "summary": r.summary,
                                                      "figures": r.figures, "details": r.details}
                                                     for r in rep.results]}, indent=1, default=float))
     else:

@@ -115,3 +115,41 @@ def test_nishita_sun_agrees_with_sun_lamp_direction():
     lum = rgb.astype(float).sum(-1)
     r, c = np.unravel_index(np.argmax(lum), lum.shape)
     assert abs(r - 20) <= 1 and abs(c - 20) <= 1
+
+
+def _sky_render(clouds: bool, seed: int = 0):
+    """A 64x48 view 35 deg up into the sky, away from the sun (1 sample: the sky is a background)."""
+    import numpy as np
+
+    from render.scene import BlenderScene, RenderSettings, SkyOptions
+    from vsaa.camera import Camera
+    from vsaa.conventions import NED_FROM_ENU, RigidTransform
+
+    sky = SkyOptions(sun_elevation_deg=40.0, sun_azimuth_deg=150.0)
+    cam = Camera(width_px=64, height_px=48, hfov_deg=60.0)
+    bs = BlenderScene(cam, RenderSettings(samples=1, denoise="none", adaptive_threshold=0.0))
+    try:
+        bs.add_sky(sky, 300.0, 8000.0, clouds, seed)
+        el, az = np.radians(35.0), np.radians(330.0)       # opposite the sun's azimuth
+        z = NED_FROM_ENU @ np.array([np.sin(az) * np.cos(el), np.cos(az) * np.cos(el), np.sin(el)])
+        x = np.cross([0.0, 0.0, 1.0], z)
+        x /= np.linalg.norm(x)
+        y = np.cross(z, x)
+        bs.set_pose(RigidTransform(np.stack([x, y, z], 1), [0.0, 0.0, -300.0]).inverse())
+        rgb, _, _ = bs.render()
+    finally:
+        bs.close()
+    return rgb.astype(float)
+
+
+def test_clouds_render_on_bpy5_and_follow_the_seed():
+    """``scene.clouds = true`` renders (it raised on bpy 5 until 2026-12-25: the noise node's "W" socket exists
+    only once the node is 4-D): white-grey patches over the blue sky, placed by the scenario's seed."""
+    import numpy as np
+
+    clear, cloudy, other = _sky_render(False), _sky_render(True, seed=3), _sky_render(True, seed=4)
+    blue_excess = lambda im: im[..., 2] - 0.5 * (im[..., 0] + im[..., 1])
+    changed = np.abs(cloudy - clear).sum(-1) > 30
+    assert 0.05 < changed.mean() < 0.95, changed.mean()         # patches, not a uniform veil or nothing
+    assert np.median(blue_excess(cloudy)[changed]) < np.median(blue_excess(clear)[changed]) - 10  # greyer there
+    assert np.abs(other - cloudy).sum(-1).mean() > 10          # another seed, other clouds

@@ -7,6 +7,7 @@ import ast
 import json
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -166,3 +167,62 @@ def test_the_checked_frame_and_a_failed_rerender(tmp_path):
     assert frame == 1 and not cmp.ok and cmp.reason.startswith("the re-render of frame 1 failed (exit 2)")
     with pytest.raises(ValueError, match=r"frame: 7 is not allowed; expected 0\.\.3"):
         verify_by_rerender(tmp_path / "missing.toml", ds, tmp_path / "scratch", frame=7)
+
+
+def _fixture_copy(tmp_path, render_code=None, drop=()):
+    """The tiny encounter fixture copied, its metadata's render_code set (None: as recorded) and keys dropped."""
+    from fixture_paths import need_fixture
+
+    ds = tmp_path / "enc"
+    shutil.copytree(need_fixture("encounter"), ds)
+    meta = json.loads((ds / "metadata.json").read_text())
+    if render_code is not None:
+        meta["render_code"] = render_code
+    for k in drop:
+        meta.pop(k, None)
+    (ds / "metadata.json").write_text(json.dumps(meta))
+    return ds
+
+
+def test_vsaa_check_says_which_render_code_made_the_dataset(tmp_path):
+    """Today's code passes; other code is a note that leaves the report ok and says how to check it."""
+    from render.check import check_dataset, check_render_code
+
+    r = check_render_code(_fixture_copy(tmp_path / "a", render_code=render_code_version()))
+    assert r.ok and not r.note and "today's render code" in r.summary
+    ds = _fixture_copy(tmp_path / "b", render_code="0" * 16)
+    r = check_render_code(ds)
+    assert r.ok and r.note and "0" * 16 in r.summary and "--rerender" in r.summary
+    assert r.figures["known_by"] == "recorded" and r.figures["render_code_now"] == render_code_version()
+    rep = check_dataset(ds)
+    assert rep.ok and "[NOTE] render code" in rep.text()
+    r = check_render_code(_fixture_copy(tmp_path / "c", drop=("render_code", "git_commit")))
+    assert r.note and r.figures["known_by"] == "unknown" and "not known" in r.summary
+
+
+@pytest.mark.render
+def test_vsaa_check_rerender_passes_the_same_pixels_and_fails_others(tmp_path):
+    """``vsaa check --rerender``: a real one-frame Blender render from the scenario metadata.json records."""
+    pytest.importorskip("bpy")
+    import cv2
+
+    from render.check import check_render_code
+    from render.reproduce import probe_frame
+
+    ds = _fixture_copy(tmp_path / "a", render_code="0" * 16)
+    p = subprocess.run([sys.executable, "-m", "vsaa.cli", "check", str(ds), "--rerender", "--json"],
+                       capture_output=True, text=True, timeout=600, check=False)
+    assert p.returncode == 0, p.stdout + p.stderr
+    res = {r["name"]: r for r in json.loads(p.stdout)["results"]}["render code"]
+    assert res["ok"] and not res["note"] and "the same" in res["summary"]
+    import pandas as pd
+
+    k = probe_frame(pd.read_csv(ds / "groundtruth.csv"))
+    assert res["figures"]["rerendered_frame"] == k
+    img = cv2.imread(str(ds / f"frames/{k:06d}.png"), cv2.IMREAD_UNCHANGED)
+    img[::3, ::3] = 255 - img[::3, ::3]                  # other pixels in the checked frame
+    cv2.imwrite(str(ds / f"frames/{k:06d}.png"), img)
+    r = check_render_code(ds, rerender=True)
+    assert not r.ok and "not the same" in r.summary
+    r = check_render_code(_fixture_copy(tmp_path / "b", render_code="0" * 16, drop=("scenario",)), rerender=True)
+    assert not r.ok and "records no scenario" in r.summary

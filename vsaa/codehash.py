@@ -16,8 +16,8 @@ import subprocess
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
-__all__ = ["NOT_RENDER_CODE", "RENDER_CODE_FILES", "code_fingerprint", "render_code_files", "render_code_version",
-           "render_code_version_at_commit", "sources_digest"]
+__all__ = ["NOT_RENDER_CODE", "RENDER_CODE_FILES", "code_fingerprint", "recorded_render_code", "render_code_files",
+           "render_code_version", "render_code_version_at_commit", "sources_digest"]
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -130,3 +130,32 @@ def render_code_version_at_commit(commit: str, repo: str | Path | None = None,
     except (OSError, subprocess.SubprocessError, UnicodeDecodeError):
         return None
     return sources_digest(texts) if texts else None
+
+
+def recorded_render_code(meta: dict, cache: dict | None = None) -> tuple[str | None, str]:
+    """The render code a dataset's ``metadata.json`` names, and how that is known.
+
+    Parameters
+    ----------
+    meta : dict
+        The dataset's metadata.
+    cache : dict, optional
+        ``git_commit -> digest`` of commits already looked up (filled in; one ``git show`` per file each).
+
+    Returns
+    -------
+    (str or None, str)
+        The digest and ``"recorded"`` (``render_code``, since 2026-12-25), ``"git commit X"`` (older datasets:
+        the tree of their ``git_commit`` in this repository) or ``"unknown"`` (neither: the digest is None).
+    """
+    code = meta.get("render_code")
+    if isinstance(code, str) and code:
+        return code, "recorded"
+    commit = meta.get("git_commit")
+    cache = {} if cache is None else cache
+    if isinstance(commit, str) and commit:
+        if commit not in cache:
+            cache[commit] = render_code_version_at_commit(commit)
+        if cache[commit]:
+            return cache[commit], f"git commit {commit[:12]}"
+    return None, "unknown"

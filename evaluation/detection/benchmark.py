@@ -135,25 +135,11 @@ def _stale_reason(folder: Path, resolved: dict) -> str:
 RENDER_CODE_CHECKS = "render_code_checks.json"
 
 
-def _recorded_render_code(meta: dict, cache: dict) -> tuple[str | None, str]:
-    """The render code a dataset's metadata names, and how it is known ('recorded', 'git commit X', 'unknown')."""
-    from vsaa.codehash import render_code_version_at_commit
-
-    code = meta.get("render_code")
-    if isinstance(code, str) and code:
-        return code, "recorded"
-    commit = meta.get("git_commit")
-    if isinstance(commit, str) and commit:
-        if commit not in cache:
-            cache[commit] = render_code_version_at_commit(commit)
-        if cache[commit]:
-            return cache[commit], f"git commit {commit[:12]}"
-    return None, "unknown"
-
-
 def _provenance_record(meta: dict, by_commit: dict) -> dict:
     """What a dataset's metadata says about the code and machine that rendered it."""
-    code, how = _recorded_render_code(meta, by_commit)
+    from vsaa.codehash import recorded_render_code
+
+    code, how = recorded_render_code(meta, by_commit)
     return {"render_code": code, "known_by": how, "dataset_id": meta.get("dataset_id"),
             "git_commit": meta.get("git_commit"), "cpu": (meta.get("versions") or {}).get("cpu")}
 
