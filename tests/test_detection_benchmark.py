@@ -455,3 +455,44 @@ def test_a_dataset_other_render_code_made_is_scored_only_once_a_rerendered_frame
         run_benchmark(suite, out, BenchmarkOptions(**quick, render=False))
     with pytest.raises(ValueError, match="render_code: 'maybe' is not allowed; expected 'check' or 'any'"):
         BenchmarkOptions(render_code="maybe")
+
+
+def test_a_suite_held_out_whole_is_scored_at_thresholds_another_benchmark_tuned(bench, tmp_path):
+    """``thresholds_from`` (``--thresholds-from``): a suite with no tune scenario (datasets/suite-fa) scored at the
+    thresholds the tiny suite tuned on its tune half: the same judge figures as in the tiny suite's own run, the
+    source named; refused, before anything is rendered, where the thresholds do not apply."""
+    from evaluation.detection.benchmark import BenchmarkOptions, run_benchmark
+    from evaluation.detection.metrics import MetricOptions
+
+    methods = ("baseline", "sztaki", "cmo_hmm")
+    suite, out = _suite_on_rendered(bench, tmp_path, "held-out", ("tiny-converging-judge",),
+                                    (("tiny-encounter-judge.toml", "judge", "true"),))
+    opts = {"methods": methods, "chain": False, "plots": False, "render": False}
+    res = run_benchmark(suite, out, BenchmarkOptions(**opts, thresholds_from=bench))
+    theirs = json.loads((bench / "benchmark.json").read_text())
+    assert res["summary"]["tuned_thresholds"] == {m: theirs["tuned_thresholds"][m] for m in methods}
+    assert res["summary"]["tuned_thresholds_from"]["suite_name"] == "tiny-suite"
+    mine, ref = pd.read_csv(out / "table.csv"), pd.read_csv(bench / "table.csv")
+    tuned = mine[mine["operating_point"] == "tuned"]
+    assert len(tuned) == 3 and tuned["threshold"].str.endswith("(tuned on tiny-suite)").all()
+    key = ["method", "role", "operating_point"]
+    cols = ["visible_frames", "pd_all", "fp_all", "frames_all"]
+    got = mine.set_index(key)[cols].sort_index()
+    want = ref[ref["role"] == "judge"].set_index(key)[cols].sort_index()
+    pd.testing.assert_frame_equal(got, want)            # the judge encounter at the same two points
+    assert "tuned on suite tiny-suite's tune scenarios" in (out / "table.md").read_text()
+
+    # what does not fit is refused before anything is rendered
+    suite2, out2 = _suite_on_rendered(bench, tmp_path / "b", "with-tune", (),
+                                      (("tiny-encounter-tune.toml", "tune", "true"),))
+    with pytest.raises(ValueError, match="it has tune scenarios"):
+        run_benchmark(suite2, out2, BenchmarkOptions(**{**opts, "render": True}, thresholds_from=bench))
+    assert not any((out2 / "datasets").iterdir())
+    with pytest.raises(ValueError, match=r"has no tuned threshold for \['sense'\]"):
+        run_benchmark(suite, out, BenchmarkOptions(**{**opts, "methods": ("baseline", "sense")},
+                                                   thresholds_from=bench))
+    with pytest.raises(ValueError, match="other metrics"):
+        run_benchmark(suite, out, BenchmarkOptions(**opts, thresholds_from=bench,
+                                                   metrics=MetricOptions(max_range_m=500.0)))
+    with pytest.raises(ValueError, match="expected a benchmark.json"):
+        run_benchmark(suite, out, BenchmarkOptions(**opts, thresholds_from=tmp_path / "nothing.json"))

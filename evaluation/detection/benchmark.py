@@ -87,6 +87,12 @@ class BenchmarkOptions:
         within a re-render's spread; the result is kept in ``DIR/render_code_checks.json``), and refuses it
         where they are not, or where rendering is off; 'any' scores it unchecked, listed as such in
         ``benchmark.json`` and ``table.md``.
+    thresholds_from : str or Path or None
+        Another benchmark's ``benchmark.json`` (or its folder): the suite, which must have no tune scenario
+        (held out whole, e.g. datasets/suite-fa), is scored at the thresholds tuned there, on that suite's tune
+        scenarios, beside each detector's declared point. That benchmark must have tuned every method asked for,
+        with the same attitude source, metric options and method options (else its thresholds are on another
+        scale); checked before anything is rendered.
     """
 
     methods: tuple = DEFAULT_METHODS
@@ -99,6 +105,7 @@ class BenchmarkOptions:
     metrics: MetricOptions = field(default_factory=MetricOptions)
     method_options: dict = field(default_factory=dict)
     render_code: str = "check"
+    thresholds_from: str | Path | None = None
 
     def __post_init__(self):
         from .registry import METHODS
@@ -548,6 +555,44 @@ def _run_evaluations(suite: Suite, items, out: Path) -> list[Path]:
     return files
 
 
+def _thresholds_from(path, opts: BenchmarkOptions, suite: Suite) -> tuple[dict, dict]:
+    """The tuned thresholds of another benchmark (``opts.thresholds_from``) for every method asked for, and
+    where they came from; ``ValueError`` naming what does not fit."""
+    p = Path(path)
+    p = p / "benchmark.json" if p.is_dir() else p
+    what = f"thresholds_from: {str(path)!r}"
+    if not p.is_file():
+        raise ValueError(f"{what} is not allowed; expected a benchmark.json written by `vsaa benchmark` (or its "
+                         "folder)")
+    if any(it.role == "tune" for it in suite.items):
+        raise ValueError(f"{what} is not allowed for suite {suite.path}: it has tune scenarios, and a suite with "
+                         "tune scenarios is scored at the thresholds tuned on them")
+    try:
+        other = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{what}: {p} is not readable JSON ({exc})") from None
+    tuned = other.get("tuned_thresholds") if isinstance(other, dict) else None
+    if not isinstance(tuned, dict):
+        raise ValueError(f"{what}: {p} has no tuned_thresholds")  # noqa: TRY004 - the file's content, not a type
+    missing = [m for m in opts.methods if not (isinstance(tuned.get(m), dict) and all(
+        isinstance(tuned[m].get(k), (int, float)) and np.isfinite(tuned[m][k]) for k in ("above", "below")))]
+    if missing:
+        raise ValueError(f"{what}: {p} has no tuned threshold for {missing} (it tuned "
+                         f"{sorted(m for m, t in tuned.items() if t)}); run that benchmark with those methods")
+    o = other.get("options") or {}
+    mine = {"attitude": opts.attitude, "metrics": dataclasses.asdict(opts.metrics),
+            "method_options": {m: dict(opts.method_options.get(m, {})) for m in opts.methods}}
+    theirs = {"attitude": o.get("attitude"), "metrics": o.get("metrics"),
+              "method_options": {m: dict((o.get("method_options") or {}).get(m, {})) for m in opts.methods}}
+    diff = [k for k in mine if mine[k] != theirs[k]]
+    if diff:
+        raise ValueError(f"{what}: {p} was scored with other {', '.join(diff)} "
+                         f"({', '.join(f'{k}={theirs[k]!r}' for k in diff)}; here "
+                         f"{', '.join(f'{k}={mine[k]!r}' for k in diff)}): its thresholds are on another scale")
+    src = {"file": str(p), "suite": other.get("suite"), "suite_name": other.get("suite_name")}
+    return {m: {"above": float(tuned[m]["above"]), "below": float(tuned[m]["below"])} for m in opts.methods}, src
+
+
 def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fanout=None) -> dict:
     """Run the whole benchmark; returns the summary (also written to ``DIR/benchmark.json``).
 
@@ -570,6 +615,9 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
     fan = fanout or FanoutOptions()
     t0 = time.perf_counter()
     suite = load_suite(suite_path)
+    # thresholds tuned on another suite: checked before anything is rendered
+    imported, imported_src = (_thresholds_from(opts.thresholds_from, opts, suite) if opts.thresholds_from
+                              is not None else (None, None))
     out = Path(out)
     (out / "scenarios").mkdir(parents=True, exist_ok=True)
     # 1. render
@@ -629,7 +677,8 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
         truths[it.name] = truth_table(dsets[it.name])
         truths[it.name].to_csv(p, index=False)
     roles = [r for r in ("tune", "judge") if any(it.role == r for it in items)]   # the roles the suite has
-    has_tune = "tune" in roles   # without tune scenarios there is no tuned point
+    has_tune = "tune" in roles   # without tune scenarios there is no tuned point (unless one is imported)
+    has_tuned = has_tune or imported is not None
     rows, enc_all, fa_all, frames_tuned, soc, thresholds, span_tabs, range_tabs = [], [], [], {}, {}, {}, [], []
     chain_rows, span_est_tabs, scr_tabs = [], [], []
     for m in opts.methods:
@@ -642,11 +691,15 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
         # no tune frame, no threshold to choose: the suite is scored at each detector's own operating point
         # (a threshold "chosen" on nothing would be 0 and declare every candidate)
         thr = _tuned_thresholds([dets[it.name] for it in tune], n_tune, opts.target_fppi) if n_tune else None
+        if imported is not None:     # tuned on another suite's tune scenarios (this one has none)
+            thr = dict(imported[m])
         thresholds[m] = thr
         for point, t in (("declared", None), ("tuned", thr)) if thr is not None else (("declared", None),):
             frames, enc, fa = _score_method(items, truths, dets, opts, t)
             for role in roles:
                 thr_txt = "" if t is None else f"above {t['above']:.4g} / below {t['below']:.4g}"
+                if t is not None and imported is not None:
+                    thr_txt += f" (tuned on {imported_src['suite_name']})"
                 rows.append(_summary_row(m, role, point, thr_txt, frames, enc, fa, ms))
             enc.insert(0, "method", m)
             enc.insert(1, "operating_point", point)
@@ -720,7 +773,7 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
         chain.to_csv(out / "chain.csv", index=False)
     files = []
     if opts.plots:
-        files = _plots(out, frames_tuned, soc, "tuned" if has_tune else "declared")
+        files = _plots(out, frames_tuned, soc, "tuned" if has_tuned else "declared")
     files += _run_evaluations(suite, items, out)
     cols = ["method", "role", "operating_point", "threshold", "visible_frames", "pd_all", "pd_sky_span_ge4",
             "n_sky_span_ge4", "pd_terrain_span_ge8", "n_terrain_span_ge8", "pd_sky_real_span_ge4",
@@ -745,7 +798,11 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
     md += _provenance_md(provenance)
     if skipped:
         md += [f"Not measured (datasets not rendered): {', '.join(skipped)}.", ""]
-    if not has_tune:
+    if imported is not None:
+        md += [(f"No tune scenario here: the tuned point is the one tuned on suite {imported_src['suite_name']}'s "
+                f"tune scenarios ({imported_src['file']}), so every scenario of this suite is held out from every "
+                "threshold; the figures below (the chain, the SCR and span tables, the plots) are at that point."), ""]
+    elif not has_tune:
         md += [("No tune scenario was measured: there is no tuned threshold, and every figure below (the chain, the "
                 "SCR and span tables, the plots) is at each detector's declared operating point."), ""]
     if len(chain) and "median_range_err_pct" in chain.columns:
@@ -781,7 +838,8 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
     summary = {"suite": str(suite.path), "suite_name": suite.name, "options": {
         "methods": list(opts.methods), "attitude": opts.attitude, "target_fppi": opts.target_fppi,
         "metrics": dataclasses.asdict(opts.metrics), "method_options": opts.method_options},
-        "tuned_thresholds": thresholds, "datasets_rendered": len(todo), "not_measured": skipped,
+        "tuned_thresholds": thresholds, "tuned_thresholds_from": imported_src,
+        "datasets_rendered": len(todo), "not_measured": skipped,
         "render_code": provenance,
         "scenarios": [{"name": it.name, "role": it.role, "kind": it.kind, "tags": list(it.tags)} for it in items],
         "files": sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file() and "datasets" not in p.parts),

@@ -71,6 +71,9 @@ def register(subparsers, parents):
     p.add_argument("--any-render-code", action="store_true",
                    help="score rendered datasets that other render code made without re-rendering one of their "
                         "frames to check them (listed as unchecked in table.md and benchmark.json)")
+    p.add_argument("--thresholds-from", default=None, metavar="BENCHMARK_JSON",
+                   help="score a suite with no tune scenario at the thresholds another benchmark tuned "
+                        "(its benchmark.json or folder; e.g. reports/suite-fg for datasets/suite-fa)")
     p.add_argument("--no-chain", action="store_true", help="skip the detection -> EKF chain")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--workers", type=int, default=1, help="render / detect in N local processes (Dask)")
@@ -113,7 +116,8 @@ def run_benchmark_cmd(args) -> int:
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
     opts = BenchmarkOptions(methods=methods, attitude=args.attitude, target_fppi=args.target_fppi,
                             render=not args.no_render, skip_missing=args.skip_missing, chain=not args.no_chain,
-                            plots=not args.no_plots, render_code="any" if args.any_render_code else "check")
+                            plots=not args.no_plots, render_code="any" if args.any_render_code else "check",
+                            thresholds_from=args.thresholds_from)
     fan = FanoutOptions(workers=args.workers, scheduler=args.scheduler, progress=not args.quiet)
     res = run_benchmark(args.suite, args.out, opts, fan)
     if not args.quiet:
