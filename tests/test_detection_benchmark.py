@@ -361,6 +361,24 @@ def test_suite_holds_a_held_out_false_alarm_set():
     assert all(real.scenario(i).render.samples == 16 for i in fly)   # terrain behind: 16 spp, as the others
 
 
+def test_the_false_alarm_suite_is_held_out_whole_in_scenery_the_encounter_suite_never_shows():
+    """datasets/suite-fa (`make detect-false-alarms`): 600 intruder-free frames, all judge (so it is scored at the
+    encounter suite's tuned thresholds, `--thresholds-from`), at the encounter suite's camera and terrain sample
+    count, on other islands or windward Oahu, with the conditions the encounter suite lacks."""
+    from vsaa.scenario import plan_frames
+    fa, enc = load_suite(ROOT / "datasets" / "suite-fa"), load_suite(ROOT / "datasets" / "suite")
+    assert {i.role for i in fa.items} == {"judge"} and {i.kind for i in fa.items} == {"flyover"}
+    scen = [fa.scenario(i) for i in fa.items]
+    assert sum(len(plan_frames(s).groundtruth) for s in scen) == 600
+    assert all(s.camera.preset == "wvga_70" and s.camera.scale == 1.0 for s in scen)
+    assert all(s.render.samples == 16 and s.render.strategy == "single" for s in scen)
+    assert all(s.scene.terrain == "flightgear" for s in scen)
+    assert {s.scene.location for s in scen}.isdisjoint({enc.scenario(i).scene.location or "PHNL" for i in enc.items})
+    assert sum(s.scene.clouds for s in scen) >= 2 and any(s.scene.haze > 0 for s in scen)
+    assert any(s.scene.sun_elevation_deg < 20 for s in scen)
+    assert {s.own.kind for s in scen} == {"straight", "sinusoidal", "zigzag"}
+
+
 def test_suite_renders_the_intruder_against_sky_at_16_spp_and_terrain_in_one_pass():
     """What suite.toml says of its renders: the encounters with sky behind the intruder have its region at
     16 spp over a 2-spp frame (two-pass, no denoiser); whatever has land behind the intruder or in view is
