@@ -371,3 +371,15 @@ def test_rotation_given_translation_pins_what_the_five_point_solver_confuses():
     assert np.allclose(R, R1) and "3 matches" in why
     with pytest.raises(ValueError, match="uv1_px, uv2_px"):
         rotation_given_translation(uv1, uv2[:-1], K, R1, R1, C1, C2)
+
+
+def test_largest_score_over_threshold_per_side_of_the_horizon_line():
+    from evaluation.detection.metrics import largest_score_over_threshold
+
+    det = pd.DataFrame({"score": [2.0, 9.0, 3.0], "above_horizon": [1, -1, 0]})
+    assert largest_score_over_threshold(det, {"above": 4.0, "below": 10.0}) == pytest.approx(0.9)   # 9 / 10
+    assert largest_score_over_threshold(det, {"above": 1.0, "below": 10.0}) == pytest.approx(2.0)   # 2 / 1
+    assert largest_score_over_threshold(det, 3.0) == pytest.approx(3.0)
+    assert np.isnan(largest_score_over_threshold(det, None))
+    assert np.isnan(largest_score_over_threshold(det.iloc[:0], 3.0))
+    assert np.isnan(largest_score_over_threshold(det, {"above": 0.0, "below": -1.0}))

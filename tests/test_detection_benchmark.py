@@ -65,6 +65,12 @@ def test_benchmark_outputs(bench):
     assert (table["fp_all_above"] + table["fp_all_below"] == table["fp_all"]).all()
     fa = pd.read_csv(bench / "false_alarms.csv")
     assert (fa["fp_above"] + fa["fp_below"] == fa["fp"]).all()
+    # how near each flyover came to a false positive: every candidate there is a false one, so a ratio >= 1 is
+    # a false positive and one below 1 is none
+    at = fa[fa["operating_point"] == "tuned"].dropna(subset=["max_score_over_threshold"])
+    assert len(at) and ((at["max_score_over_threshold"] >= 1) == (at["fp"] > 0)).all()
+    assert fa.loc[fa["operating_point"] == "declared", "max_score_over_threshold"].isna().all()
+    assert "## False alarms per intruder-free scenario (tuned point)" in (bench / "table.md").read_text()
     judge = table[table["role"] == "judge"]
     assert judge["intruder_free_frames"].fillna(0).eq(0).all() and (judge["visible_frames"] == 3).all()
     enc = pd.read_csv(bench / "encounters.csv")

@@ -46,6 +46,7 @@ from .metrics import (
     classify_candidates,
     encounter_summary,
     false_alarm_summary,
+    largest_score_over_threshold,
     match_frames,
     pd_by_scr_table,
     pd_table,
@@ -333,7 +334,9 @@ def _score_method(items, truths, dets, opts, threshold):
             enc.append({"scenario": it.name, "role": it.role, "tags": ",".join(it.tags),
                         **encounter_summary(fr, opts.metrics)})
         else:
-            fa.append({"scenario": it.name, "role": it.role, **false_alarm_summary(fr, _frame_interval(fr))})
+            fa.append({"scenario": it.name, "role": it.role, **false_alarm_summary(fr, _frame_interval(fr)),
+                       # how near it came to a false positive (every candidate of a flyover is a false one)
+                       "max_score_over_threshold": largest_score_over_threshold(dets[it.name], threshold)})
     return pd.concat(frames, ignore_index=True), pd.DataFrame(enc), pd.DataFrame(fa)
 
 
@@ -755,7 +758,8 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
     table = pd.DataFrame(rows)
     table.to_csv(out / "table.csv", index=False)
     pd.concat(enc_all, ignore_index=True).to_csv(out / "encounters.csv", index=False)
-    pd.concat(fa_all, ignore_index=True).to_csv(out / "false_alarms.csv", index=False)
+    fa_tab = pd.concat(fa_all, ignore_index=True)
+    fa_tab.to_csv(out / "false_alarms.csv", index=False)
     if span_tabs:
         pd.concat(span_tabs, ignore_index=True).to_csv(out / "pd_by_span.csv", index=False)
     if range_tabs:
@@ -796,6 +800,15 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
           "them all; fp_all_above / fp_all_below split them by the side of the horizon line they were declared on."), "",
           _md_table(table, cols), ""]
     md += _provenance_md(provenance)
+    if len(fa_tab):
+        pt = "tuned" if has_tuned else "declared"
+        ft = fa_tab[fa_tab["operating_point"] == pt]
+        md += [f"## False alarms per intruder-free scenario ({pt} point)", "",
+               ("fppi_ub95 / fa_per_hour_ub95: 95 % upper bounds from the scenario's frames alone; "
+                "max_score_over_threshold: the largest candidate score over its side's threshold (1 would be "
+                "declared), how near the scenario came to a false positive."), "",
+               _md_table(ft, ["method", "scenario", "role", "frames", "fp", "fp_above", "fp_below", "fppi_ub95",
+                              "fa_per_hour_ub95", "max_score_over_threshold"]), ""]
     if skipped:
         md += [f"Not measured (datasets not rendered): {', '.join(skipped)}.", ""]
     if imported is not None:
