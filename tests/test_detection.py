@@ -383,3 +383,22 @@ def test_largest_score_over_threshold_per_side_of_the_horizon_line():
     assert np.isnan(largest_score_over_threshold(det, None))
     assert np.isnan(largest_score_over_threshold(det.iloc[:0], 3.0))
     assert np.isnan(largest_score_over_threshold(det, {"above": 0.0, "below": -1.0}))
+
+
+def test_false_alarm_candidates_one_per_place_and_frame_strongest_first(tmp_path):
+    from evaluation.detection.gallery import false_alarm_candidates, false_alarm_gallery
+
+    a = pd.DataFrame({"frame": [0, 0, 0, 1], "u": [10.0, 15.0, 40.0, 10.0], "v": [10.0, 12.0, 10.0, 10.0],
+                      "score": [8.0, 9.0, 2.0, 1.0], "above_horizon": [1, 1, -1, 1], "size_px": [3.0] * 4})
+    b = pd.DataFrame({"frame": [5], "u": [1.0], "v": [1.0], "score": [30.0], "above_horizon": [-1], "size_px": [2.0]})
+    top = false_alarm_candidates({"a": a, "b": b}, {"above": 10.0, "below": 20.0})
+    # 9/10 and 8/10 on frame 0 are one place (5.4 px apart): the stronger kept; the same place on frame 1 is its own
+    assert list(zip(top["scenario"], top["frame"], top["ratio"].round(3))) == [
+        ("b", 5, 1.5), ("a", 0, 0.9), ("a", 0, 0.1), ("a", 1, 0.1)]
+    assert len(false_alarm_candidates({"a": a}, 10.0, k=2)) == 2
+    assert false_alarm_candidates({"a": a.iloc[:0]}, 10.0).empty
+    with pytest.raises(ValueError, match="k: 0 is not allowed"):
+        false_alarm_candidates({"a": a}, 10.0, k=0)
+    img = np.zeros((20, 50, 3), np.uint8)
+    png = false_alarm_gallery(top, lambda s, f: img, tmp_path / "g.png", crop_px=16)
+    assert png.is_file() and false_alarm_gallery(top.iloc[:0], lambda s, f: img, tmp_path / "h.png") is None

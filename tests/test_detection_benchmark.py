@@ -71,6 +71,11 @@ def test_benchmark_outputs(bench):
     assert len(at) and ((at["max_score_over_threshold"] >= 1) == (at["fp"] > 0)).all()
     assert fa.loc[fa["operating_point"] == "declared", "max_score_over_threshold"].isna().all()
     assert "## False alarms per intruder-free scenario (tuned point)" in (bench / "table.md").read_text()
+    # what they are: the strongest candidates of the flyover, crops drawn (fa_top_<method>.png)
+    top = pd.read_csv(bench / "fa_top_candidates.csv")
+    for m, t in top.groupby("method"):
+        assert (bench / f"fa_top_{m}.png").is_file() and t["ratio"].is_monotonic_decreasing
+        assert t["ratio"].max() == pytest.approx(at.set_index("method").loc[m, "max_score_over_threshold"])
     judge = table[table["role"] == "judge"]
     assert judge["intruder_free_frames"].fillna(0).eq(0).all() and (judge["visible_frames"] == 3).all()
     enc = pd.read_csv(bench / "encounters.csv")

@@ -683,7 +683,7 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
     has_tune = "tune" in roles   # without tune scenarios there is no tuned point (unless one is imported)
     has_tuned = has_tune or imported is not None
     rows, enc_all, fa_all, frames_tuned, soc, thresholds, span_tabs, range_tabs = [], [], [], {}, {}, {}, [], []
-    chain_rows, span_est_tabs, scr_tabs = [], [], []
+    chain_rows, span_est_tabs, scr_tabs, fa_tops, gallery_files = [], [], [], [], []
     for m in opts.methods:
         dets = {it.name: classify_candidates(truths[it.name], read_detections(it.detections[m]), opts.metrics)
                 for it in items}
@@ -738,6 +738,17 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
                 st.insert(0, "role", role)
                 st.insert(0, "method", m)
                 span_est_tabs.append(st)
+        if opts.plots and thr is not None:   # what it fires on where no aircraft is
+            from .gallery import false_alarm_candidates, false_alarm_gallery
+            fa_items = [it for it in items if it.kind == "flyover"]
+            top = false_alarm_candidates({it.name: dets[it.name] for it in fa_items}, thr)
+            top.insert(0, "method", m)
+            fa_tops.append(top)
+            g = false_alarm_gallery(top, lambda name, f: dsets[name].read_frame(f), out / f"fa_top_{m}.png",
+                                    title=f"{m}: the strongest candidates on the intruder-free frames, score over "
+                                          "the tuned threshold of their side (x >= 1: a false positive)")
+            if g is not None:
+                gallery_files.append(g)
         soc[m] = _soc(items, truths, dets, opts, "judge", thr)
         soc[m].insert(0, "method", m) if len(soc[m]) else None
         # 4. chain at the tuned threshold
@@ -760,6 +771,8 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
     pd.concat(enc_all, ignore_index=True).to_csv(out / "encounters.csv", index=False)
     fa_tab = pd.concat(fa_all, ignore_index=True)
     fa_tab.to_csv(out / "false_alarms.csv", index=False)
+    if fa_tops:
+        pd.concat(fa_tops, ignore_index=True).to_csv(out / "fa_top_candidates.csv", index=False)
     if span_tabs:
         pd.concat(span_tabs, ignore_index=True).to_csv(out / "pd_by_span.csv", index=False)
     if range_tabs:
@@ -777,7 +790,7 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
         chain.to_csv(out / "chain.csv", index=False)
     files = []
     if opts.plots:
-        files = _plots(out, frames_tuned, soc, "tuned" if has_tuned else "declared")
+        files = _plots(out, frames_tuned, soc, "tuned" if has_tuned else "declared") + gallery_files
     files += _run_evaluations(suite, items, out)
     cols = ["method", "role", "operating_point", "threshold", "visible_frames", "pd_all", "pd_sky_span_ge4",
             "n_sky_span_ge4", "pd_terrain_span_ge8", "n_terrain_span_ge8", "pd_sky_real_span_ge4",
@@ -808,7 +821,9 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
                 "max_score_over_threshold: the largest candidate score over its side's threshold (1 would be "
                 "declared), how near the scenario came to a false positive."), "",
                _md_table(ft, ["method", "scenario", "role", "frames", "fp", "fp_above", "fp_below", "fppi_ub95",
-                              "fa_per_hour_ub95", "max_score_over_threshold"]), ""]
+                              "fa_per_hour_ub95", "max_score_over_threshold"]), "",
+               ("What they are: `fa_top_<method>.png` (crops of the strongest candidates, one per place and frame; "
+                "`fa_top_candidates.csv`)." if fa_tops else ""), ""]
     if skipped:
         md += [f"Not measured (datasets not rendered): {', '.join(skipped)}.", ""]
     if imported is not None:

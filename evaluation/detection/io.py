@@ -44,7 +44,8 @@ OPTIONAL_COLUMNS = ["span_px", *BOX_COLUMNS, "merged_into"]
 
 
 # scoring, reporting and the command line: their changes do not change a detection
-NOT_DETECTION_CODE = frozenset({"__init__.py", "benchmark.py", "chain.py", "cli.py", "metrics.py", "suite.py"})
+NOT_DETECTION_CODE = frozenset({"__init__.py", "benchmark.py", "chain.py", "cli.py", "gallery.py", "metrics.py",
+                                "suite.py"})
 
 
 def code_version(package_dir=None) -> str:
