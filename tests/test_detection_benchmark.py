@@ -498,18 +498,19 @@ def test_a_suite_held_out_whole_is_scored_at_thresholds_another_benchmark_tuned(
                                     (("tiny-encounter-judge.toml", "judge", "true"),))
     opts = {"methods": methods, "chain": False, "plots": False, "render": False}
     res = run_benchmark(suite, out, BenchmarkOptions(**opts, thresholds_from=bench))
-    theirs = json.loads((bench / "benchmark.json").read_text())
+    theirs = json.loads((bench / "benchmark.json").read_text())   # the tiny suite's run (another test reruns it
+    name = theirs["suite_name"]                                    # into the same folder under another name)
     assert res["summary"]["tuned_thresholds"] == {m: theirs["tuned_thresholds"][m] for m in methods}
-    assert res["summary"]["tuned_thresholds_from"]["suite_name"] == "tiny-suite"
+    assert res["summary"]["tuned_thresholds_from"]["suite_name"] == name
     mine, ref = pd.read_csv(out / "table.csv"), pd.read_csv(bench / "table.csv")
     tuned = mine[mine["operating_point"] == "tuned"]
-    assert len(tuned) == 3 and tuned["threshold"].str.endswith("(tuned on tiny-suite)").all()
+    assert len(tuned) == 3 and tuned["threshold"].str.endswith(f"(tuned on {name})").all()
     key = ["method", "role", "operating_point"]
     cols = ["visible_frames", "pd_all", "fp_all", "frames_all"]
     got = mine.set_index(key)[cols].sort_index()
     want = ref[ref["role"] == "judge"].set_index(key)[cols].sort_index()
     pd.testing.assert_frame_equal(got, want)            # the judge encounter at the same two points
-    assert "tuned on suite tiny-suite's tune scenarios" in (out / "table.md").read_text()
+    assert f"tuned on suite {name}'s tune scenarios" in (out / "table.md").read_text()
 
     # what does not fit is refused before anything is rendered
     suite2, out2 = _suite_on_rendered(bench, tmp_path / "b", "with-tune", (),
