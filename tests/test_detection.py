@@ -396,6 +396,8 @@ def test_false_alarm_candidates_one_per_place_and_frame_strongest_first(tmp_path
     assert list(zip(top["scenario"], top["frame"], top["ratio"].round(3))) == [
         ("b", 5, 1.5), ("a", 0, 0.9), ("a", 0, 0.1), ("a", 1, 0.1)]
     assert len(false_alarm_candidates({"a": a}, 10.0, k=2)) == 2
+    assert list(false_alarm_candidates({"a": a, "b": b}, {"above": 10.0, "below": 20.0}, per_scenario=1)["scenario"]) \
+        == ["b", "a"]
     assert false_alarm_candidates({"a": a.iloc[:0]}, 10.0).empty
     with pytest.raises(ValueError, match="k: 0 is not allowed"):
         false_alarm_candidates({"a": a}, 10.0, k=0)

@@ -741,7 +741,8 @@ def run_benchmark(suite_path, out, options: BenchmarkOptions | None = None, fano
         if opts.plots and thr is not None:   # what it fires on where no aircraft is
             from .gallery import false_alarm_candidates, false_alarm_gallery
             fa_items = [it for it in items if it.kind == "flyover"]
-            top = false_alarm_candidates({it.name: dets[it.name] for it in fa_items}, thr)
+            top = false_alarm_candidates({it.name: dets[it.name] for it in fa_items}, thr, k=12,
+                                         per_scenario=max(2, -(-12 // max(1, len(fa_items)))))
             top.insert(0, "method", m)
             fa_tops.append(top)
             g = false_alarm_gallery(top, lambda name, f: dsets[name].read_frame(f), out / f"fa_top_{m}.png",

@@ -17,7 +17,8 @@ import pandas as pd
 __all__ = ["false_alarm_candidates", "false_alarm_gallery"]
 
 
-def false_alarm_candidates(dets: dict, threshold, k: int = 12, min_sep_px: float = 12.0) -> pd.DataFrame:
+def false_alarm_candidates(dets: dict, threshold, k: int = 12, min_sep_px: float = 12.0,
+                           per_scenario: int | None = None) -> pd.DataFrame:
     """The ``k`` strongest candidates of intruder-free scenarios, by score over their side's threshold.
 
     Parameters
@@ -31,6 +32,8 @@ def false_alarm_candidates(dets: dict, threshold, k: int = 12, min_sep_px: float
         How many (>= 1).
     min_sep_px : float
         Candidates of one frame closer than this to a stronger one are the same place (one blob's duplicates).
+    per_scenario : int, optional
+        At most this many of one scenario (>= 1), so that one persistent place does not fill the gallery.
 
     Returns
     -------
@@ -38,8 +41,9 @@ def false_alarm_candidates(dets: dict, threshold, k: int = 12, min_sep_px: float
         ``scenario``, ``frame``, ``u``, ``v``, ``size_px``, ``above_horizon``, ``score``, ``ratio``, strongest first
         (fewer than ``k`` rows where there are fewer candidates).
     """
-    if not (isinstance(k, (int, np.integer)) and k >= 1):
-        raise ValueError(f"k: {k!r} is not allowed; expected an integer >= 1")
+    for name, val in (("k", k), ("per_scenario", 1 if per_scenario is None else per_scenario)):
+        if not (isinstance(val, (int, np.integer)) and val >= 1):
+            raise ValueError(f"{name}: {val!r} is not allowed; expected an integer >= 1")
     parts = []
     for name, d in dets.items():
         if not len(d):
@@ -61,12 +65,15 @@ def false_alarm_candidates(dets: dict, threshold, k: int = 12, min_sep_px: float
     if not parts:
         return pd.DataFrame(columns=cols)
     a = pd.concat(parts, ignore_index=True).sort_values("ratio", ascending=False, kind="stable")
-    kept, taken = [], {}
+    kept, taken, per = [], {}, {}
     for r in a.itertuples(index=False):
         near = taken.setdefault((r.scenario, r.frame), [])
         if any((r.u - u) ** 2 + (r.v - v) ** 2 < min_sep_px ** 2 for u, v in near):
             continue
+        if per_scenario is not None and per.get(r.scenario, 0) >= per_scenario:
+            continue
         near.append((r.u, r.v))
+        per[r.scenario] = per.get(r.scenario, 0) + 1
         kept.append(r)
         if len(kept) == k:
             break
