@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .metrics import score_over_threshold
+
 __all__ = ["false_alarm_candidates", "false_alarm_gallery"]
 
 
@@ -48,18 +50,14 @@ def false_alarm_candidates(dets: dict, threshold, k: int = 12, min_sep_px: float
     for name, d in dets.items():
         if not len(d):
             continue
-        above = d["above_horizon"].to_numpy() == 1
-        if isinstance(threshold, dict):
-            thr = np.where(above, float(threshold["above"]), float(threshold["below"]))
-        else:
-            thr = np.full(len(d), float(threshold))
-        ok = thr > 0
+        ratio = score_over_threshold(d, threshold)
+        ok = np.isfinite(ratio)
         size = d["size_px"].to_numpy(float) if "size_px" in d.columns else np.full(len(d), np.nan)
         parts.append(pd.DataFrame({"scenario": name, "frame": d["frame"].to_numpy(int), "u": d["u"].to_numpy(float),
                                    "v": d["v"].to_numpy(float), "size_px": size,
                                    "above_horizon": d["above_horizon"].to_numpy(int),
                                    "score": d["score"].to_numpy(float),
-                                   "ratio": np.where(ok, d["score"].to_numpy(float) / np.where(ok, thr, 1.0), np.nan)})
+                                   "ratio": ratio})
                      [ok])
     cols = ["scenario", "frame", "u", "v", "size_px", "above_horizon", "score", "ratio"]
     if not parts:

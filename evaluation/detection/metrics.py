@@ -63,6 +63,7 @@ __all__ = [
     "match_frames",
     "merge_duplicates",
     "pd_by_scr_table",
+    "score_over_threshold",
     "signal_to_clutter",
     "span_estimate_table",
     "truth_table",
@@ -366,23 +367,30 @@ def declared(det: pd.DataFrame, threshold, options: MetricOptions | None = None)
     return merge_duplicates(det, sel, o.merge_pad_px) if o.merge_duplicates else sel
 
 
-def largest_score_over_threshold(det: pd.DataFrame, threshold) -> float:
-    """The largest candidate score over the threshold of its side of the horizon line (1 = declared there).
-
-    On an intruder-free scenario every candidate is a false one, so this is how near the scenario came to a
-    false positive at ``threshold`` (a dict ``{"above", "below"}`` as :func:`select` applies it, or one
-    number). NaN without candidates, for ``threshold`` None (the detector's own declarations have no number)
-    or where the threshold is not > 0 (no ratio).
-    """
-    if threshold is None or not len(det):
-        return float("nan")
+def score_over_threshold(det: pd.DataFrame, threshold) -> np.ndarray:
+    """(N,) float ndarray: each candidate's score over the threshold of its side of the horizon line (1 = declared
+    there), ``threshold`` a dict ``{"above", "below"}`` as :func:`select` applies it, or one number; NaN where the
+    threshold is not > 0 (no ratio)."""
     score = det["score"].to_numpy(float)
     if isinstance(threshold, dict):
         thr = np.where(det["above_horizon"].to_numpy() == 1, float(threshold["above"]), float(threshold["below"]))
     else:
         thr = np.full(len(det), float(threshold))
     ok = thr > 0
-    return float(np.max(score[ok] / thr[ok])) if ok.any() else float("nan")
+    return np.where(ok, score / np.where(ok, thr, 1.0), np.nan)
+
+
+def largest_score_over_threshold(det: pd.DataFrame, threshold) -> float:
+    """The largest candidate score over the threshold of its side of the horizon line (:func:`score_over_threshold`).
+
+    On an intruder-free scenario every candidate is a false one, so this is how near the scenario came to a
+    false positive at ``threshold``. NaN without candidates, for ``threshold`` None (the detector's own
+    declarations have no number) or where no threshold is > 0.
+    """
+    if threshold is None or not len(det):
+        return float("nan")
+    r = score_over_threshold(det, threshold)
+    return float(np.nanmax(r)) if np.isfinite(r).any() else float("nan")
 
 
 def select(det: pd.DataFrame, threshold) -> np.ndarray:
