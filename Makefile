@@ -17,7 +17,7 @@ DATASET     ?=
 ANNOTATOR   ?= $(USER)
 OUT         ?=
 
-.PHONY: help venv assets test test-fast demo dataset fixtures check label label-export label-report bench bench-label notebooks reproduce clean lint chromium track track-study track-benchmark bench-eval direction-study bench-rotation rotation-study reproduce check-sweep-1km bench-render bench-sampling bench-startup bench-scale bench-fg bench-realism bench-detect detect-benchmark detect-terrain detect-background detect-chain detect-mirror detect-benchmark-hd detect-false-alarms track-benchmark-hd detect-calibrate detect-silhouette
+.PHONY: help venv assets test test-fast demo dataset fixtures check label label-export label-report bench bench-label notebooks reproduce clean lint chromium track track-study track-benchmark bench-eval direction-study bench-rotation rotation-study reproduce check-sweep-1km bench-render bench-sampling bench-startup bench-scale bench-fg bench-realism bench-detect detect-benchmark detect-terrain detect-background detect-chain detect-mirror detect-benchmark-hd detect-false-alarms detect-clouds track-benchmark-hd detect-calibrate detect-silhouette
 
 help: ## Show this help
 	@echo "Visual sense-and-avoid workbench. Targets:"
@@ -222,6 +222,12 @@ reports/suite-fa/table.md: $(STAMP) $(wildcard datasets/suite-fa/*.toml) reports
 	$(VSAA) benchmark datasets/suite-fa --out reports/suite-fa --methods baseline,sztaki_confirmed,terrain_change,sense --thresholds-from reports/suite-fg --workers 2
 
 detect-false-alarms: reports/suite-fa/table.md ## Alias: the held-out false-alarm suite -> reports/suite-fa (evaluation/detection/README.md)
+
+# the cloud suite: held-out twins of the encounter suite's cloudy tune entries (Kauai, Hilo), scored at its tuned point
+reports/suite-cloud/table.md: $(STAMP) $(wildcard datasets/suite-cloud/*.toml) reports/suite-fg/table.md ## Held-out cloud suite: 120 intruder-free frames and one encounter against clouds (renders what is missing, ~25 min)
+	$(VSAA) benchmark datasets/suite-cloud --out reports/suite-cloud --methods baseline,sztaki_confirmed,terrain_change,sense --thresholds-from reports/suite-fg --workers 2
+
+detect-clouds: reports/suite-cloud/table.md ## Alias: the held-out cloud suite -> reports/suite-cloud (evaluation/detection/README.md)
 
 # the suite's 1920x1080 / 50 deg part, rendered on its own (suite.toml keeps it out of its render budget)
 reports/suite-hd/table.md: $(STAMP) datasets/suite/suite-hd.toml datasets/suite/crossing-above-sinusoid-hd.toml datasets/suite/headon-above-straight-hd.toml datasets/suite/crossing-below-zigzag-hd.toml datasets/suite/flyover-straight-hd.toml ## Detection benchmark at 1920x1080 / 50 deg (renders what is missing, ~85 min)

@@ -390,6 +390,30 @@ def test_the_false_alarm_suite_is_held_out_whole_in_scenery_the_encounter_suite_
     assert {s.own.kind for s in scen} == {"straight", "sinusoidal", "zigzag"}
 
 
+def test_clouds_are_in_the_tune_half_and_their_held_out_twins_elsewhere():
+    """A cloud rule is chosen where thresholds are: the encounter suite's tune half holds cloudy intruder-free
+    flyovers and an encounter against clouds. datasets/suite-cloud (`make detect-clouds`) holds their held-out
+    twins, all judge, on islands that neither the tune half nor the already-seen datasets/suite-fa shows."""
+    from vsaa.scenario import plan_frames
+    enc, cloud = load_suite(ROOT / "datasets" / "suite"), load_suite(ROOT / "datasets" / "suite-cloud")
+    fa = load_suite(ROOT / "datasets" / "suite-fa")
+    tune = [i for i in enc.items if i.role == "tune" and i.render and enc.scenario(i).scene.clouds]
+    assert {i.kind for i in tune} == {"flyover", "encounter"}
+    assert sum(len(plan_frames(enc.scenario(i)).groundtruth) for i in tune if i.kind == "flyover") >= 120
+    assert {i.role for i in cloud.items} == {"judge"} and {i.kind for i in cloud.items} == {"flyover", "encounter"}
+    scen = [cloud.scenario(i) for i in cloud.items]
+    assert all(s.scene.clouds and s.scene.terrain == "flightgear" and s.camera.preset == "wvga_70" for s in scen)
+    seen = {enc.scenario(i).scene.location or "PHNL" for i in enc.items} | {fa.scenario(i).scene.location for i in fa.items}
+    assert {s.scene.location for s in scen}.isdisjoint(seen)
+    for it, s in zip(cloud.items, scen):   # rendered as the encounter suite renders the same kind
+        r = s.render
+        if it.kind == "flyover":
+            assert (r.strategy, r.samples, r.denoise) == ("single", 16, "none"), it.name
+        else:
+            assert (r.strategy, r.samples, r.region_samples, r.region_denoise) == ("two_pass", 2, 16, "none"), it.name
+    assert {s.seed for s in scen}.isdisjoint({enc.scenario(i).seed for i in enc.items})
+
+
 def test_suite_renders_the_intruder_against_sky_at_16_spp_and_terrain_in_one_pass():
     """What suite.toml says of its renders: the encounters with sky behind the intruder have its region at
     16 spp over a 2-spp frame (two-pass, no denoiser); whatever has land behind the intruder or in view is
@@ -403,7 +427,7 @@ def test_suite_renders_the_intruder_against_sky_at_16_spp_and_terrain_in_one_pas
             assert (r.samples, r.region_samples, r.region_denoise, r.denoise) == (2, 16, "none", "none"), it.name
             assert "below" not in it.tags and it.kind == "encounter", it.name
     rendered_sky = {i.name for i in real.items if i.render and "below" not in i.tags and i.kind == "encounter"}
-    assert rendered_sky <= set(sky) and len(rendered_sky) == 10, sorted(rendered_sky - set(sky))
+    assert rendered_sky <= set(sky) and len(rendered_sky) == 11, sorted(rendered_sky - set(sky))
     assert all(real.scenario(i).render.strategy == "single" for i in real.items if "below" in i.tags or i.kind == "flyover")
     hd = load_suite(ROOT / "datasets" / "suite" / "suite-hd.toml")
     assert [i.name for i in hd.items if hd.scenario(i).render.strategy == "two_pass"] == [

@@ -8,7 +8,7 @@ import pytest
 from evaluation.detection.base import FrameContext
 from evaluation.detection.merge import declared_members
 from evaluation.detection.registry import METHODS, make_detector
-from evaluation.detection.sense import SenseDetector, SenseOptions, ring_warmth_grey
+from evaluation.detection.sense import SenseDetector, SenseOptions, peak_residual_grey, ring_warmth_grey
 from evaluation.detection.terrain_change import TerrainChangeOptions
 
 FIXTURES = Path(__file__).parent / "fixtures"
@@ -93,6 +93,13 @@ def test_above_the_horizon_it_is_sztaki_confirmed_and_declares_the_encounter_fix
         conf.loc[g.index[w >= SenseOptions().terrain_warmth_grey], "above_horizon"] = 0
     assert (conf["above_horizon"] == 1).any()
     conf["score"] = conf["score"] / np.where(conf["above_horizon"] == 1, sky_dec, line_dec)
+    # faint and extended above the line: the score faded by the peak residual (a cloud's contrast for its size)
+    o = SenseOptions()
+    from evaluation.detection.base import as_gray
+    ext = conf[(conf["above_horizon"] == 1) & (conf["size_px"] >= o.faint_size_px)]
+    for f, g in ext.groupby("frame"):
+        peak = peak_residual_grey(as_gray(ds.read_frame(int(f))), g[["u", "v"]].to_numpy(float))
+        conf.loc[g.index, "score"] *= np.minimum(1.0, peak / o.faint_contrast_grey)
     fused_sky = fused[fused["above_horizon"] >= 0]
     key = ["frame", "u", "v", "size_px", "above_horizon"]
     a = fused_sky.sort_values(key)[key + ["score"]].to_numpy(float)
@@ -199,7 +206,7 @@ def test_terrain_coloured_surroundings_above_the_line_are_scored_as_on_the_line(
     ctxs = [FrameContext(frame=int(f), t_s=float(k), K=ds.K, R_cam_from_world=ds.cam_from_world(int(f)).R,
                          t_cam_from_world=ds.cam_from_world(int(f)).t) for k, f in enumerate(ds.frames)]
     warm = [_warm_same_grey(f) for f in frames]
-    o = SenseOptions()
+    o = SenseOptions(faint_size_px=None)       # the colour rule alone (the cloud rule fades sky-side candidates only)
 
     def key(res):
         return [sorted((c.u, c.v, c.size_px) for c in r.candidates) for r in res]
@@ -223,7 +230,69 @@ def test_terrain_coloured_surroundings_above_the_line_are_scored_as_on_the_line(
     def table(res):
         return [[(c.u, c.v, c.score, c.above_horizon) for c in r.candidates] for r in res]
 
-    off = SenseOptions(terrain_warmth_grey=None)
+    off = SenseOptions(terrain_warmth_grey=None, faint_size_px=None)
     assert table(_run(SenseDetector(off), warm, ctxs)) == table(_run(SenseDetector(off), frames, ctxs))
     grey = [cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) for f in warm]
     assert table(_run(SenseDetector(o), grey, ctxs)) == table(_run(SenseDetector(off), grey, ctxs))
+
+
+def test_peak_residual_reads_an_objects_contrast_against_its_surroundings():
+    g = np.full((60, 80), 100.0, np.float32)
+    g[29:32, 39:42] += 30.0                      # a 3 x 3 px object 30 grey levels brighter
+    g[10, 10] -= 12.0                            # a one-pixel dark speck
+    uv = np.array([[40.0, 30.0], [41.0, 31.0], [10.0, 10.0], [70.0, 50.0], [-5.0, 200.0]])
+    p = peak_residual_grey(g, uv)
+    assert p.shape == (5,)
+    np.testing.assert_allclose(p[0], 30.0 * (1 - 9 / 225), rtol=1e-5)      # minus the box mean's share
+    np.testing.assert_allclose(p[1], p[0], rtol=1e-6)                       # anywhere in its 3 x 3
+    np.testing.assert_allclose(p[2], 12.0 * (1 - 1 / 225), rtol=1e-5)      # dark reads as far as bright
+    assert p[3] < 1e-4 and np.isfinite(p[4])                                # flat sky; clipped to the frame
+    assert peak_residual_grey(g, np.zeros((0, 2))).shape == (0,)
+    with pytest.raises(ValueError, match="gray"):
+        peak_residual_grey(np.zeros((4, 4, 3)), uv)
+
+
+def test_faint_options_validated():
+    for bad, match in (({"faint_size_px": 0.0}, "faint_size_px"), ({"faint_size_px": 40.0}, "faint_size_px"),
+                       ({"faint_size_px": "5"}, "faint_size_px"), ({"faint_contrast_grey": 0.0}, "faint_contrast_grey"),
+                       ({"faint_contrast_grey": float("nan")}, "faint_contrast_grey"),
+                       ({"faint_contrast_grey": 300.0}, "faint_contrast_grey")):
+        with pytest.raises(ValueError, match=match):
+            SenseOptions(**bad)
+    assert SenseOptions(faint_size_px=None).faint_size_px is None
+
+
+@pytest.mark.skipif(not (FIXTURES / "encounter" / "metadata.json").is_file(), reason="encounter fixture missing")
+def test_faint_extended_candidates_above_the_line_are_faded_and_the_intruder_is_not():
+    """The tiny FlightGear encounter with the cloud rule on and off: the same candidates at the same places; on
+    the sky side those of faint_size_px and more have their score multiplied by min(1, peak / faint_contrast_grey),
+    every other one is untouched; the Cessna (38-52 px, tens of grey levels off the sky) keeps its score."""
+    from evaluation.detection.base import as_gray
+    from vsaa.dataset import Dataset
+
+    ds = Dataset.open(FIXTURES / "encounter")
+    frames = [ds.read_frame(int(f)) for f in ds.frames]
+    ctxs = [FrameContext(frame=int(f), t_s=float(k), K=ds.K, R_cam_from_world=ds.cam_from_world(int(f)).R,
+                         t_cam_from_world=ds.cam_from_world(int(f)).t) for k, f in enumerate(ds.frames)]
+    o = SenseOptions(faint_size_px=5.0, faint_contrast_grey=200.0)   # strong, so that the test sees a fade
+    on = _run(SenseDetector(o), frames, ctxs)
+    off = _run(SenseDetector(SenseOptions(faint_size_px=None)), frames, ctxs)
+    n_faded = 0
+    for img, a, b in zip(frames, on, off):
+        by = {(c.u, c.v, c.size_px, c.above_horizon): c for c in b.candidates}
+        assert sorted(by) == sorted((c.u, c.v, c.size_px, c.above_horizon) for c in a.candidates)
+        for c in a.candidates:
+            ref = by[(c.u, c.v, c.size_px, c.above_horizon)]
+            k = 1.0
+            if c.above_horizon == 1 and c.size_px >= 5.0:
+                k = min(1.0, float(peak_residual_grey(as_gray(img), [(c.u, c.v)])[0]) / 200.0)
+                n_faded += k < 1.0
+            np.testing.assert_allclose(c.score, k * ref.score, rtol=1e-9)
+            assert c.detected == (c.score >= 1.0)
+    assert n_faded > 0
+    # at the default contrast the intruder's declaration of the last frame stands (it is no cloud)
+    last = _run(SenseDetector(), frames, ctxs)[-1]
+    ref = off[-1]
+    best = max(ref.candidates, key=lambda c: c.score)
+    kept = [c for c in last.candidates if (c.u, c.v) == (best.u, best.v)]
+    assert best.detected and kept and kept[0].score == pytest.approx(best.score)

@@ -26,6 +26,19 @@ tune frames the sky-backed candidates read -39 to 4 grey levels and the terrain-
 nothing between; 20 is the middle of that gap (evaluation/detection/README.md, "Terrain above the line").
 Grey frames carry no colour: the test is skipped there.
 
+**Faint and extended: cloud.** A wisp of cloud scores like an aircraft in the sky part: it is soft, so its
+annulus' spread stays small (the clear-sky check passes), and it sits at infinity, so it persists in the derotated
+frame as a collision-course intruder does (M-of-N passes). What it lacks is contrast for its size. A Cessna more
+than a few pixels across is near, and at the suite's ranges it stands tens of grey levels off the sky; a cloud
+blob of the same size stands a few. So a sky-part candidate above the line whose half-maximum blob (``size_px``)
+is at least ``faint_size_px`` has its score multiplied by ``min(1, peak / faint_contrast_grey)``, ``peak`` its
+peak residual against the local 15 px box mean (:func:`peak_residual_grey`, the residual that ``size_px`` is
+measured on). Chosen on the tune half (2026-12-25; evaluation/detection/README.md, "Clouds in the tune half"): there
+the 1280 cloud false positives of 5 px and more at or above the operating point read 3.5-8.9 grey levels (two on a
+hazy ridge 31 and 35), the intruder's 20 matches of 5 px and more 23-129 but for two (4.7 and 7.4: a far blob
+spread by the render, the last frame of a wing leaving the window); 16 is the middle of the gap 8.9-23.
+A compact cloud fragment (3-4 px, 5-6 grey levels) is not touched: a distant Cessna reads the same.
+
 **Scores.** The parts score on different scales (confirmed blob contrast, noise units of the change), and the
 benchmark tunes one threshold per side of the horizon line (above = ``above_horizon == 1``; on the line and
 below together), so each candidate's score is divided by its part's operating point: ``score / sky_declare``
@@ -43,6 +56,14 @@ render, every dataset checked against today's render code (evaluation/detection/
 one render"): its highest false positive on and below the line came out at 1.0091 of the operating point (none
 had before), so ``line_declare`` and ``terrain_declare`` became 10.64 and 7.07 x 1.0091, rounded up: 10.74 and
 7.14. Above the line no tune false positive remains at any score reported, so ``sky_declare`` stays.
+On 2026-12-25 (later) the tune half gained clouds and haze (two cloudy flyovers, Molokai and the Waianae side, and
+a head-on against clouds) and the cloud rule above; scored again, its highest false positives were at 1.8671 of the
+point above the line (a compact cloud fragment, 3 px, 5.7 grey levels: a distant Cessna reads the same), at
+1.3869 on the line (a bump of Molokai's hazy skyline, the sky part's) and at 0.9992 below it (the terrain part's).
+The line and the terrain parts are tuned apart from here on, each the lowest point with no tune false positive of
+its own part (the benchmark's one threshold for "on and below" would otherwise raise the terrain part's point with
+the skyline's by 39 %): ``sky_declare`` 4.93 x 1.8671 = 9.21 and ``line_declare`` 10.74 x 1.3869 = 14.90, rounded
+up; ``terrain_declare`` stays.
 
 Without an attitude there is no horizon line and no ground warp: every sky-part candidate is "on the
 line" (``above_horizon`` 0) and the terrain part returns nothing (reason of the frame: the sky part's).
@@ -60,7 +81,11 @@ from .base import Candidate, Detector, FrameContext, FrameDetections, as_gray, h
 from .confirm import ConfirmedDetector, ConfirmOptions, _window_grid
 from .terrain_change import TerrainChangeDetector, TerrainChangeOptions
 
-__all__ = ["SenseDetector", "SenseOptions", "ring_warmth_grey"]
+__all__ = ["SenseDetector", "SenseOptions", "peak_residual_grey", "ring_warmth_grey"]
+
+# "Faint and extended" (module docstring): chosen on the tune frames (evaluation/detection/README.md, "Clouds")
+FAINT_SIZE_PX = 5.0
+FAINT_CONTRAST_GREY = 16.0
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -85,15 +110,23 @@ class SenseOptions:
         (grey levels, 0-255 scale) is against terrain and scored as on the line (module docstring); None: off.
     warmth_ring_px : (float, float)
         Inner and outer radius (px) of that annulus (0 <= inner < outer <= 30).
+    faint_size_px : float or None
+        A sky-part candidate above the line whose half-maximum blob (``size_px``) is at least this is *extended*
+        (module docstring, "Faint and extended"); None: off.
+    faint_contrast_grey : float
+        An extended candidate's score is multiplied by ``min(1, peak / faint_contrast_grey)``, ``peak`` its
+        peak residual against the local background (:func:`peak_residual_grey`, grey levels 0-255) (> 0).
     """
 
     sky: dict = field(default_factory=dict)
     terrain: dict = field(default_factory=dict)
-    sky_declare: float = 4.93
-    line_declare: float = 10.74
+    sky_declare: float = 9.21
+    line_declare: float = 14.90
     terrain_declare: float = 7.14
     terrain_warmth_grey: float | None = 20.0
     warmth_ring_px: tuple = (5.0, 9.0)
+    faint_size_px: float | None = FAINT_SIZE_PX
+    faint_contrast_grey: float = FAINT_CONTRAST_GREY
 
     def __post_init__(self):
         for name, cls in (("sky", ConfirmOptions), ("terrain", TerrainChangeOptions)):
@@ -119,6 +152,49 @@ class SenseOptions:
         if not (ok and 0 <= r[0] < r[1] <= 30):
             raise ValueError(f"warmth_ring_px: {r!r} is not allowed; expected (inner, outer) px with "
                              "0 <= inner < outer <= 30")
+        f = self.faint_size_px
+        if f is not None and not (isinstance(f, (int, float, np.floating, np.integer)) and 1 <= f <= 33):
+            raise ValueError(f"faint_size_px: {f!r} is not allowed; expected a number in [1, 33] (px) or None")
+        c = self.faint_contrast_grey
+        if not (isinstance(c, (int, float, np.floating, np.integer)) and np.isfinite(c) and 0 < c <= 255):
+            raise ValueError(f"faint_contrast_grey: {c!r} is not allowed; expected a number in (0, 255] (grey levels)")
+
+
+def peak_residual_grey(gray, uv, background_px=15):
+    """Peak absolute residual of the grey against its local box mean, in the 3 x 3 px around each position.
+
+    The quantity whose half-maximum blob is a candidate's ``size_px`` (:func:`.base.residual_sizes`): how far
+    the object's brightest or darkest pixel stands from the background around it, in grey levels. A
+    Cessna against the sky at the suite's ranges stands tens of grey levels off once it is more than a few
+    pixels across; a wisp of cloud a few.
+
+    Parameters
+    ----------
+    gray : (H, W) ndarray
+        Grey frame, 0-255 (:func:`.base.as_gray`).
+    uv : (M, 2) ndarray
+        Pixel positions (SPEC §2: integer values are pixel centres).
+    background_px : int
+        Side of the box mean (odd, px).
+
+    Returns
+    -------
+    (M,) float64 ndarray
+    """
+    import cv2
+
+    g = np.asarray(gray, np.float32)
+    if g.ndim != 2:
+        raise ValueError(f"gray: shape {g.shape} is not allowed; expected (H, W)")
+    uv = np.asarray(uv, float).reshape(-1, 2)
+    if not len(uv):
+        return np.zeros(0)
+    res = np.abs(g - cv2.blur(g, (background_px, background_px), borderType=cv2.BORDER_REFLECT))
+    peak = cv2.dilate(res, np.ones((3, 3), np.uint8))          # the 3 x 3 maximum at every pixel
+    H, W = g.shape
+    r = np.clip(np.round(uv[:, 1]).astype(np.intp), 0, H - 1)
+    c = np.clip(np.round(uv[:, 0]).astype(np.intp), 0, W - 1)
+    return peak[r, c].astype(np.float64)
 
 
 def ring_warmth_grey(image, uv, ring_px=(5.0, 9.0)):
@@ -215,9 +291,15 @@ class SenseDetector(Detector):
                 for i, w in zip(up, warm):
                     if w >= o.terrain_warmth_grey:
                         side[i] = 0       # terrain rising above the line: the clutter operating point
+        fade = np.ones(len(sky))
+        if o.faint_size_px is not None:
+            ext = [i for i, sd in enumerate(side) if sd == 1 and sky[i].size_px >= o.faint_size_px]
+            if ext:
+                peak = peak_residual_grey(gray, [(sky[i].u, sky[i].v) for i in ext])
+                fade[ext] = np.minimum(1.0, peak / o.faint_contrast_grey)   # faint and extended: cloud
         cands = []
-        for c, sd in zip(sky, side):
-            s = c.score / (o.sky_declare if sd == 1 else o.line_declare)
+        for c, sd, k in zip(sky, side, fade):
+            s = k * c.score / (o.sky_declare if sd == 1 else o.line_declare)
             cands.append(Candidate(c.u, c.v, c.size_px, float(s), sd, bool(s >= 1.0), c.span_px, c.box_px))
         if below:
             line = horizon_line(ctx.K, ctx.R_cam_from_world)
