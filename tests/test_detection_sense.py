@@ -28,6 +28,14 @@ def _dataset_run(method, ds, **options):
     return table, info
 
 
+def _frames_and_contexts(ds):
+    """A dataset's frames and their ground-truth FrameContexts, in order."""
+    frames = [ds.read_frame(int(f)) for f in ds.frames]
+    ctxs = [FrameContext(frame=int(f), t_s=float(k), K=ds.K, R_cam_from_world=ds.cam_from_world(int(f)).R,
+                         t_cam_from_world=ds.cam_from_world(int(f)).t) for k, f in enumerate(ds.frames)]
+    return frames, ctxs
+
+
 def test_registered_and_options_validated():
     assert "sense" in METHODS
     det = make_detector("sense")
@@ -202,9 +210,7 @@ def test_terrain_coloured_surroundings_above_the_line_are_scored_as_on_the_line(
     from vsaa.dataset import Dataset
 
     ds = Dataset.open(FIXTURES / "encounter")
-    frames = [ds.read_frame(int(f)) for f in ds.frames]
-    ctxs = [FrameContext(frame=int(f), t_s=float(k), K=ds.K, R_cam_from_world=ds.cam_from_world(int(f)).R,
-                         t_cam_from_world=ds.cam_from_world(int(f)).t) for k, f in enumerate(ds.frames)]
+    frames, ctxs = _frames_and_contexts(ds)
     warm = [_warm_same_grey(f) for f in frames]
     o = SenseOptions(faint_size_px=None)       # the colour rule alone (the cloud rule fades sky-side candidates only)
 
@@ -271,9 +277,7 @@ def test_faint_extended_candidates_above_the_line_are_faded_and_the_intruder_is_
     from vsaa.dataset import Dataset
 
     ds = Dataset.open(FIXTURES / "encounter")
-    frames = [ds.read_frame(int(f)) for f in ds.frames]
-    ctxs = [FrameContext(frame=int(f), t_s=float(k), K=ds.K, R_cam_from_world=ds.cam_from_world(int(f)).R,
-                         t_cam_from_world=ds.cam_from_world(int(f)).t) for k, f in enumerate(ds.frames)]
+    frames, ctxs = _frames_and_contexts(ds)
     o = SenseOptions(faint_size_px=5.0, faint_contrast_grey=200.0)   # strong, so that the test sees a fade
     on = _run(SenseDetector(o), frames, ctxs)
     off = _run(SenseDetector(SenseOptions(faint_size_px=None)), frames, ctxs)
