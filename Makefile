@@ -17,7 +17,7 @@ DATASET     ?=
 ANNOTATOR   ?= $(USER)
 OUT         ?=
 
-.PHONY: help venv assets test test-fast demo dataset fixtures check label label-export label-report bench bench-label notebooks reproduce clean lint chromium track track-study track-benchmark bench-eval direction-study bench-rotation rotation-study reproduce check-sweep-1km bench-render bench-sampling bench-startup bench-scale bench-fg bench-realism bench-detect detect-benchmark detect-terrain detect-background detect-chain detect-mirror detect-benchmark-hd detect-false-alarms detect-clouds track-benchmark-hd detect-calibrate detect-silhouette
+.PHONY: help venv assets test test-fast demo dataset fixtures check label label-export label-report bench bench-label notebooks reproduce clean lint chromium track track-study track-benchmark bench-eval direction-study bench-rotation rotation-study reproduce check-sweep-1km bench-render bench-sampling bench-startup bench-scale bench-fg bench-realism bench-detect detect-benchmark detect-terrain detect-background detect-chain detect-mirror detect-benchmark-hd detect-false-alarms detect-clouds track-benchmark-hd detect-calibrate detect-spans detect-silhouette
 
 help: ## Show this help
 	@echo "Visual sense-and-avoid workbench. Targets:"
@@ -205,6 +205,10 @@ detect-chain: $(STAMP) ## The automatic chain (issue 13 item 5): sztaki_confirme
 detect-calibrate: $(STAMP) ## Recalibrate the chain's noise per camera on the tune encounters' sense detections (rewrites evaluation/detection/chain_noise*.json; needs reports/suite-fg and reports/suite-hd)
 	$(PY) -m evaluation.detection.chain calibrate reports/suite-fg --method sense --camera wvga_70 --write
 	$(PY) -m evaluation.detection.chain calibrate reports/suite-hd --suite datasets/suite/suite-hd.toml --method sense --camera hd1080_50 --write
+
+detect-spans: $(STAMP) ## The window's span over the truth per encounter and span bin, raw and with the calibrated bias off (needs reports/suite-fg, reports/suite-cloud; never renders) -> span_ratio_by_encounter.csv there
+	$(PY) -m evaluation.detection.chain spans reports/suite-fg --method sense
+	$(PY) -m evaluation.detection.chain spans reports/suite-cloud --suite datasets/suite-cloud/suite.toml --method sense
 
 detect-silhouette: $(STAMP) assets ## The c172p's wing nose-on vs tail-on, one zoomed frame each (why the chain reads ~0.6 of the span from behind) -> reports/silhouette
 	$(VSAA) render datasets/wing-silhouette-nose.toml --out reports/silhouette/nose --no-progress -q

@@ -285,13 +285,15 @@ def test_committed_noise_file_is_todays_calibration():
 
     assert CHAIN_NOISE_FILE.name == "chain_noise.json" and CHAIN_NOISE_FILE.is_file()
     assert load_chain_noise() == ChainNoise() == ChainNoise.from_file() == calibrated_chain_noise()
-    assert ChainNoise() == ChainNoise(sigma_size_floor_px=1.59, sigma_size_rel=0.043, rel_from_px=24.0,
+    assert ChainNoise() == ChainNoise(sigma_size_floor_px=1.8, sigma_size_rel=0.043, rel_from_px=24.0,
                                       sigma_uv_px=0.5, alpha_span_edges_px=(12.0, 24.0, 32.0),
-                                      sigma_alpha_deg=(38.9, 17.4, 17.4, 7.0), span_bias_px=1.0,
-                                      span_bias_slope=0.0193, tail_span_fraction=0.481, tail_cone_deg=(20.0, 45.0))
+                                      sigma_alpha_deg=(42.8, 17.4, 17.4, 7.0), span_bias_px=0.9,
+                                      span_bias_slope=0.0206, tail_span_fraction=0.489, tail_cone_deg=(20.0, 45.0))
     doc = json.loads(CHAIN_NOISE_FILE.read_text(encoding="utf-8"))
-    # 152 frames measured the noise, the tune overtaking's 82 seen from behind the tail fraction
-    assert doc["method"] == "sense" and doc["tune_frames"] == 234 and "82 frames left out" in doc["measured"]
+    # 161 frames measured the noise (the cloudy tune head-on's among them), the tune overtaking's 82 seen from
+    # behind the tail fraction
+    assert doc["method"] == "sense" and doc["tune_frames"] == 243 and "82 frames left out" in doc["measured"]
+    assert "headon-above-clouds-sinusoid-wvga" in doc["measured"]
     assert "tune encounters only" in doc["measured"] and "calibrate" in doc["command"]
     assert doc["camera"] == "wvga_70"   # measured on the 752x480 / 70 deg tune encounters
     # chain.py scores and reports only: the file and the module stay out of the detections' code version
@@ -739,3 +741,56 @@ def test_calibrate_without_a_tune_encounter_says_so(tmp_path, monkeypatch, capsy
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "no tune encounter" in err
     assert (out / "chain_errors.csv").is_file() and not (tmp_path / "noise.json").exists()
+
+
+def test_span_ratio_table_reads_each_encounters_scale_apart():
+    """Two encounters whose window reads 1.12x and 0.8x the truth: each (encounter, span bin) has its own median,
+    the calibrated bias is taken off where a camera's noise is given, frames seen from behind are counted apart and
+    stay out of the medians, and the markdown lists the bins in order."""
+    from evaluation.detection.chain import ChainNoise, span_ratio_summary, span_ratio_table
+
+    rng = np.random.default_rng(11)
+    true = rng.uniform(5, 30, 400)
+    clear = pd.DataFrame({"span_true_px": true, "span_meas_px": 1.12 * true, "scenario": "clear", "role": "tune",
+                          "camera": "wvga_70", "tail_cos": -0.9})
+    cloud = clear.assign(span_meas_px=0.8 * true, scenario="cloud", role="judge")
+    behind = cloud.iloc[:30].assign(span_meas_px=0.3 * true[:30], tail_cos=np.cos(np.radians(10.0)))
+    noise = ChainNoise(span_bias_px=1.0, span_bias_slope=0.0)
+    t = span_ratio_table(pd.concat([clear, cloud, behind], ignore_index=True), noise={"wvga_70": noise})
+    assert list(t["span_bin"].cat.categories) == ["0-8 px", "8-12 px", "12-24 px", ">= 24 px"]
+    med = t.set_index(["scenario", "span_bin"])["median_ratio"]
+    assert np.allclose(med.loc["clear"], 1.12) and np.allclose(med.loc["cloud"], 0.8)   # the behind frames left out
+    assert t.loc[t.scenario == "cloud", "behind_frames"].sum() == 30 and t.loc[t.scenario == "clear", "behind_frames"].sum() == 0
+    assert t.loc[t.scenario == "cloud", "frames"].sum() == 400
+    # the bias taken off: a 1 px bias at 12-24 px brings 0.8 down by about 1 / 18
+    row = t[(t.scenario == "cloud") & (t.span_bin == "12-24 px")].iloc[0]
+    assert row["median_corrected_ratio"] < row["median_ratio"] - 0.03
+    assert span_ratio_table(clear)["median_corrected_ratio"].isna().all()   # no noise given: no corrected column
+    text = span_ratio_summary(t)
+    assert "| encounter | role | camera | 0-8 px | 8-12 px | 12-24 px | >= 24 px | behind |" in text
+    assert "| cloud | judge | wvga_70 | 0.80 / " in text
+    with pytest.raises(ValueError, match="bins_px"):
+        span_ratio_table(clear, bins_px=(10.0, 5.0))
+    with pytest.raises(ValueError, match="errors: missing columns \\['role'\\]"):
+        span_ratio_table(clear.drop(columns="role"))
+
+
+def test_spans_command_writes_the_table_for_every_encounter(tmp_path, monkeypatch, capsys):
+    """``spans OUT``: tune and judge encounters alike (for the record), the table in OUT and its markdown on stdout;
+    a folder without detections is one line, exit 2."""
+    from evaluation.detection import chain, suite
+
+    e = _synthetic_errors(n=100)
+    det = pd.DataFrame({"detected": [True]})
+    monkeypatch.setattr(suite, "load_suite", lambda path: None)
+    monkeypatch.setattr(chain, "_tuned_declarations", lambda out, s, method: {
+        "enc-tune": ("tune", _WVGA, det), "enc-judge": ("judge", _WVGA, det)})
+    monkeypatch.setattr(chain, "measurement_errors", lambda ds, d: e.copy())
+    out = tmp_path / "bench"
+    out.mkdir()
+    assert chain.main(["spans", str(out)]) == 0
+    printed = capsys.readouterr().out
+    t = pd.read_csv(out / "span_ratio_by_encounter.csv")
+    assert set(t["scenario"]) == {"enc-tune", "enc-judge"} and "| enc-judge | judge | wvga_70 |" in printed
+    assert t["median_corrected_ratio"].notna().all()   # the committed wvga_70 calibration's bias taken off
+    assert chain.main(["spans", str(tmp_path / "nope"), "--method", "sense"]) == 2

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import itertools
 import json
 import shlex
 import sys
@@ -43,7 +44,8 @@ from .io import best_detections
 
 __all__ = ["CHAIN_NOISE_FILE", "CHAIN_NOISE_FILES", "ChainNoise", "ChainOptions", "calibrate_noise",
            "calibrated_chain_noise", "chain_noise_file_for_camera", "choose_mirror_reading", "default_chain_tracker", "load_chain_noise", "measurement_errors",
-           "measurements_from_detections", "mirror_comparison", "mirror_summary", "run_chain", "seen_from_behind", "write_chain_noise"]
+           "measurements_from_detections", "mirror_comparison", "mirror_summary", "run_chain", "seen_from_behind",
+           "span_ratio_summary", "span_ratio_table", "write_chain_noise"]
 
 #: The committed calibration of :class:`ChainNoise` (read by :func:`load_chain_noise`, written by
 #: ``python -m evaluation.detection.chain calibrate OUT --write``).
@@ -66,10 +68,13 @@ class ChainNoise:
     """Noise of the automatic (window) measurements, for the tracker.
 
     The defaults are the 752x480 / 70 deg camera's, measured on the tune encounters' frames (``sense`` at its
-    tuned point on ``reports/suite-fg`` as rendered on 2026-12-25, every dataset of one render code and checked
-    by a re-rendered frame: 152 measured frames of the tune encounters and 82 seen from behind;
+    operating point of 2026-12-25 afternoon, the one tuned with clouds in the tune half, on ``reports/suite-fg``:
+    161 measured frames of the seven tune encounters, the cloudy head-on's 13 among them, and 82 seen from behind;
     ``python -m evaluation.detection.chain calibrate reports/suite-fg --method sense --camera wvga_70``);
-    nothing of a judge dataset went in. The 2026-12-24 calibration (floor 1.55 px, 4.1 %, 0.49 px, alpha
+    nothing of a judge dataset went in. The calibration of 2026-12-25 morning, at the point before clouds (floor
+    1.59 px, 4.3 %, alpha 38.9 / 17.4 / 17.4 / 7.0 deg, span bias 1.0 px + 0.0193 per px, tail 0.481; 152 + 82
+    frames of six tune encounters) is what the clouds moved: the cloudy head-on reads its spans 0.73-0.96x the
+    truth where the clear-sky ones read 1.03-1.16x (:func:`span_ratio_table`). The 2026-12-24 calibration (floor 1.55 px, 4.1 %, 0.49 px, alpha
     39.8 / 18.5 / 18.5 / 7.0 deg, span bias 1.12 px + 0.0071 per px, tail 0.483) was measured on tune datasets
     that a fresh render does not reproduce (detection README, "Every tune figure from one render"). Before, the
     span bias was a constant of 1.18 px, and before that they were those of the
@@ -148,15 +153,15 @@ class ChainNoise:
         lose (detection README, "A widened first span sigma").
     """
 
-    sigma_size_floor_px: float = 1.59
+    sigma_size_floor_px: float = 1.8
     sigma_size_rel: float = 0.043
     rel_from_px: float = 24.0
     sigma_uv_px: float = 0.5
     alpha_span_edges_px: tuple = (12.0, 24.0, 32.0)
-    sigma_alpha_deg: tuple = (38.9, 17.4, 17.4, 7.0)
-    span_bias_px: float = 1.0
-    span_bias_slope: float = 0.0193
-    tail_span_fraction: float = 0.481
+    sigma_alpha_deg: tuple = (42.8, 17.4, 17.4, 7.0)
+    span_bias_px: float = 0.9
+    span_bias_slope: float = 0.0206
+    tail_span_fraction: float = 0.489
     tail_cone_deg: tuple = (20.0, 45.0)
     init_span_ratio_max: float | None = None
     init_size_sigma_factor: float = 1.0
@@ -851,6 +856,100 @@ def seen_from_behind(errors: pd.DataFrame, cone_deg=(20.0, 45.0)) -> tuple[np.nd
     return (ok & (c >= np.cos(np.radians(cone_deg[0]))), ok & (c >= np.cos(np.radians(cone_deg[1]))))
 
 
+#: True-span bins (px) of :func:`span_ratio_table`: the far blob (blur), the resolved far wing, mid range, near.
+SPAN_RATIO_BINS_PX = (0.0, 8.0, 12.0, 24.0, np.inf)
+
+
+def span_ratio_table(errors: pd.DataFrame, *, noise: dict | None = None, bins_px=SPAN_RATIO_BINS_PX,
+                     tail_cone_deg=(20.0, 45.0)) -> pd.DataFrame:
+    """The window's span scale per encounter and true-span bin: the median of measured over true span.
+
+    A per-frame sigma cannot hold an error that every frame of an encounter shares; this table shows it. On
+    the 752x480 encounters of 2026-12-25 the spans read 1.03-1.16x the truth against clear sky and 0.73-1.00x
+    against clouds (a faint wing against a bright deck), so the committed bias taken off (``corrected``) helps
+    the one and doubles the error of the other (detection README, "The window's span scale by encounter").
+
+    Parameters
+    ----------
+    errors : DataFrame
+        :func:`measurement_errors`' frames with ``scenario`` and ``role`` (and ``camera``) columns.
+    noise : dict or None
+        ``{camera label: ChainNoise}``: the bias of each camera's calibration taken off the measured span
+        (:meth:`ChainNoise.corrected_span_px`) for the ``median_corrected_ratio`` column (NaN without it).
+    bins_px : sequence of float
+        Increasing bin edges of the true span (px), at least two.
+    tail_cone_deg : (float, float)
+        Frames inside the outer cone about the intruder's track (seen from behind, :func:`seen_from_behind`) are
+        counted in ``behind_frames`` and left out of the medians: their window reads a share of the span, which
+        the calibration measures apart (``tail_span_fraction``).
+
+    Returns
+    -------
+    DataFrame
+        ``scenario, role, camera, span_bin, frames, median_ratio, q25_ratio, q75_ratio, median_corrected_ratio,
+        behind_frames``, one row per (encounter, bin) with frames.
+    """
+    edges = np.asarray(bins_px, dtype=np.float64)
+    if edges.ndim != 1 or len(edges) < 2 or not np.all(np.diff(edges) > 0) or np.isnan(edges).any():
+        raise ValueError(f"bins_px: {bins_px!r} is not allowed; expected two or more increasing edges (px)")
+    missing = sorted({"scenario", "role", "span_meas_px", "span_true_px"} - set(errors.columns))
+    if missing:
+        raise ValueError(f"errors: missing columns {missing} (measurement_errors' frames with scenario and role)")
+    e = errors.copy()
+    if "camera" not in e.columns:
+        e["camera"] = ""
+    _, behind = seen_from_behind(e, tail_cone_deg)
+    e["behind"] = behind
+    e["ratio"] = e["span_meas_px"] / e["span_true_px"]
+    e["corrected"] = np.nan
+    for cam, nz in (noise or {}).items():
+        sel = e["camera"] == cam
+        e.loc[sel, "corrected"] = nz.corrected_span_px(e.loc[sel, "span_meas_px"].to_numpy(np.float64)) / \
+            e.loc[sel, "span_true_px"].to_numpy(np.float64)
+    labels = [f"{a:g}-{b:g} px" if np.isfinite(b) else f">= {a:g} px" for a, b in itertools.pairwise(edges)]
+    e["span_bin"] = pd.cut(e["span_true_px"], edges, labels=labels, right=False)
+    rows = []
+    for (name, role, cam, sb), g in e.groupby(["scenario", "role", "camera", "span_bin"], observed=True, sort=True):
+        front = g[~g["behind"]]
+        r = front["ratio"]
+        rows.append({"scenario": name, "role": role, "camera": cam, "span_bin": sb, "frames": len(front),
+                     "median_ratio": float(r.median()) if len(r) else np.nan,
+                     "q25_ratio": float(r.quantile(0.25)) if len(r) else np.nan,
+                     "q75_ratio": float(r.quantile(0.75)) if len(r) else np.nan,
+                     "median_corrected_ratio": float(front["corrected"].median()) if front["corrected"].notna().any()
+                     else np.nan, "behind_frames": int(g["behind"].sum())})
+    out = pd.DataFrame(rows, columns=["scenario", "role", "camera", "span_bin", "frames", "median_ratio", "q25_ratio",
+                                      "q75_ratio", "median_corrected_ratio", "behind_frames"])
+    out["span_bin"] = pd.Categorical(out["span_bin"].astype(str), categories=labels, ordered=True)
+    return out
+
+
+def span_ratio_summary(table: pd.DataFrame) -> str:
+    """Markdown of :func:`span_ratio_table`: one row per encounter, its bins' medians (raw / bias taken off)."""
+    if table.empty:
+        return "No measured frame.\n"
+    if isinstance(table["span_bin"].dtype, pd.CategoricalDtype):
+        bins = [str(b) for b in table["span_bin"].cat.categories]
+    else:   # read back from the CSV: in the order of each label's first edge
+        bins = sorted(table["span_bin"].astype(str).unique(), key=lambda b: float(b.lstrip(">= ").split("-")[0].split()[0]))
+    lines = ["| encounter | role | camera | " + " | ".join(bins) + " | behind |",
+             "|---|---|---|" + "---|" * len(bins) + "---|"]
+    for (name, role, cam), g in table.groupby(["scenario", "role", "camera"], sort=False):
+        cells = []
+        for b in bins:
+            r = g[g["span_bin"].astype(str) == b]
+            if not len(r) or not r["frames"].iloc[0]:
+                cells.append("")
+                continue
+            x = r.iloc[0]
+            cor = "" if not np.isfinite(x["median_corrected_ratio"]) else f" / {x['median_corrected_ratio']:.2f}"
+            cells.append(f"{x['median_ratio']:.2f}{cor} ({int(x['frames'])})")
+        lines.append(f"| {name} | {role} | {cam} | " + " | ".join(cells) + f" | {int(g['behind_frames'].sum())} |")
+    return ("Measured span over the truth, median per true-span bin: raw / with the camera's calibrated bias taken "
+            "off (frames); frames seen from behind (inside the outer tail cone) are counted apart, not in the "
+            "medians.\n\n" + "\n".join(lines) + "\n")
+
+
 def calibrate_noise(errors: pd.DataFrame, *, rel_from_px: float = 24.0,
                     alpha_span_edges_px=(12.0, 24.0, 32.0), min_bin_frames: int = 5,
                     span_bias: str = "linear", tail_cone_deg=(20.0, 45.0),
@@ -1111,7 +1210,11 @@ def main(argv=None) -> int:
     atomically.
 
     ``python -m evaluation.detection.chain mirror OUT [--suite S] [--method M]``: :func:`mirror_comparison` on
-    the same declarations; ``OUT/mirror.md`` (also on stdout), ``OUT/mirror_frames.csv``, ``OUT/mirror_chain.csv``."""
+    the same declarations; ``OUT/mirror.md`` (also on stdout), ``OUT/mirror_frames.csv``, ``OUT/mirror_chain.csv``.
+
+    ``python -m evaluation.detection.chain spans OUT [--suite S] [--method M]``: :func:`span_ratio_table` of every
+    encounter's measured frames (tune and judge, every camera, each with its committed calibration's bias);
+    ``OUT/span_ratio_by_encounter.csv`` and its markdown (:func:`span_ratio_summary`) on stdout."""
     from .suite import load_suite
 
     ap = argparse.ArgumentParser(prog="python -m evaluation.detection.chain")
@@ -1139,6 +1242,11 @@ def main(argv=None) -> int:
     m.add_argument("out", type=Path, help="a `vsaa benchmark` --out folder (datasets/, detections/)")
     m.add_argument("--suite", type=Path, default=Path("datasets/suite"))
     m.add_argument("--method", default="sztaki_confirmed")
+    sp = sub.add_parser("spans", help="the window's span over the truth per encounter and span bin (tune and judge, "
+                                      "for the record; nothing is measured or chosen from it)")
+    sp.add_argument("out", type=Path, help="a `vsaa benchmark` --out folder (datasets/, detections/)")
+    sp.add_argument("--suite", type=Path, default=Path("datasets/suite"))
+    sp.add_argument("--method", default="sense")
     argv = list(sys.argv[1:] if argv is None else argv)
     a = ap.parse_args(argv)
     try:
@@ -1164,13 +1272,20 @@ def _main(a, argv, load_suite) -> int:
         (a.out / "mirror.md").write_text(text)
         sys.stdout.write(text)
         return 0
-    errs = []
+    errs, cameras = [], {}
     for name, (role, ds, d) in decl.items():
         if d["detected"].any():
-            errs.append(measurement_errors(ds, d).assign(scenario=name, role=role, camera=_camera_label(ds.camera)))
+            cam = _camera_label(ds.camera)
+            errs.append(measurement_errors(ds, d).assign(scenario=name, role=role, camera=cam))
+            cameras.setdefault(cam, ds.camera)
     if not errs:
         raise ValueError(f"out: no encounter in {a.out} has a declared {a.method} detection")
     e = pd.concat(errs, ignore_index=True)
+    if a.cmd == "spans":
+        table = span_ratio_table(e, noise={cam: calibrated_chain_noise(c) for cam, c in cameras.items()})
+        table.to_csv(a.out / "span_ratio_by_encounter.csv", index=False)
+        sys.stdout.write(span_ratio_summary(table))
+        return 0
     e.to_csv(a.out / "chain_errors.csv", index=False)
     tune_names = sorted(e.loc[e["role"] == "tune", "scenario"].unique())
     unknown = [n for n in a.exclude if n not in tune_names]

@@ -388,7 +388,10 @@ TUNED_SETTINGS = {"wingspan_model": "state", "size_noise_model": "attitude", "pr
 #: On 2026-12-25, with every tune figure re-derived on one render (the chain's calibration included), the detection
 #: chain's rule moved from (0.1, 1 s), which scores -1 there (a false alert), to (0.2, 0.5 s): score 0 (the
 #: overtaking NMAC in time, the head-on NMAC late), no false alert, the longest median warning of the ties.
-TUNED_ALERT_RULES = {"gt_tips_wing": (0.2, 0.5), "auto_det": (0.2, 0.5)}
+#: Later on 2026-12-25, with the chain's calibration measured again at `sense`'s new operating point (the cloudy tune
+#: head-on among its encounters), both rules score 0 on tune and (0.1, 1 s) has the longer median warning (22.9 s
+#: against 22.7 s), so the tie-break moves it back (tracking README, "The chain's calibration at the cloud point").
+TUNED_ALERT_RULES = {"gt_tips_wing": (0.2, 0.5), "auto_det": (0.1, 1.0)}
 
 
 def tuned_options(**overrides) -> EncounterEvalOptions:
