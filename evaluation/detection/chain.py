@@ -866,8 +866,9 @@ def span_ratio_table(errors: pd.DataFrame, *, noise: dict | None = None, bins_px
 
     A per-frame sigma cannot hold an error that every frame of an encounter shares; this table shows it. On
     the 752x480 encounters of 2026-12-25 the spans read 1.03-1.16x the truth against clear sky and 0.73-1.00x
-    against clouds (a faint wing against a bright deck), so the committed bias taken off (``corrected``) helps
-    the one and doubles the error of the other (detection README, "The window's span scale by encounter").
+    against clouds (a faint wing against a bright deck), so the one calibrated bias taken off (``corrected``)
+    brings the first to ~1 and makes the second shorter still (detection README, "The chain's calibration at the
+    cloud point").
 
     Parameters
     ----------
