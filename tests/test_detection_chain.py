@@ -402,6 +402,21 @@ def _stub_dataset(camera_name: str):
 _WVGA = _stub_dataset("wvga_70")
 
 
+def _stub_benchmark(monkeypatch, tmp_path, errors):
+    """A faked benchmark folder (no cheap fixture holds one): a tune and a judge encounter whose declarations and
+    per-frame errors (``errors``) are stubbed; the rest of a ``chain`` command is the real one. Returns the folder."""
+    from evaluation.detection import chain, suite
+
+    det = pd.DataFrame({"detected": [True]})
+    monkeypatch.setattr(suite, "load_suite", lambda path: None)
+    monkeypatch.setattr(chain, "_tuned_declarations", lambda out, s, method: {
+        "enc-tune": ("tune", _WVGA, det), "enc-judge": ("judge", _WVGA, det)})
+    monkeypatch.setattr(chain, "measurement_errors", lambda ds, d: errors.copy())
+    out = tmp_path / "bench"
+    out.mkdir()
+    return out
+
+
 def test_calibrate_write(tmp_path, monkeypatch, capsys):
     """``calibrate OUT --write PATH`` writes what it prints, with its provenance; without --write only
     ``chain_errors.csv`` is written. The benchmark folder is faked (no cheap fixture holds one): the
@@ -409,17 +424,12 @@ def test_calibrate_write(tmp_path, monkeypatch, capsys):
     import json
     from dataclasses import asdict
 
-    from evaluation.detection import chain, suite
+    from evaluation.detection import chain
     from evaluation.detection.chain import load_chain_noise
 
     e = _synthetic_errors(n=200)
     det = pd.DataFrame({"detected": [True]})
-    monkeypatch.setattr(suite, "load_suite", lambda path: None)
-    monkeypatch.setattr(chain, "_tuned_declarations", lambda out, s, method: {
-        "enc-tune": ("tune", _WVGA, det), "enc-judge": ("judge", _WVGA, det)})
-    monkeypatch.setattr(chain, "measurement_errors", lambda ds, d: e.copy())
-    out = tmp_path / "bench"
-    out.mkdir()
+    out = _stub_benchmark(monkeypatch, tmp_path, e)
     assert chain.main(["calibrate", str(out)]) == 0
     printed = json.loads(capsys.readouterr().out)
     assert sorted(p.name for p in out.iterdir()) == ["chain_errors.csv"]
@@ -778,16 +788,9 @@ def test_span_ratio_table_reads_each_encounters_scale_apart():
 def test_spans_command_writes_the_table_for_every_encounter(tmp_path, monkeypatch, capsys):
     """``spans OUT``: tune and judge encounters alike (for the record), the table in OUT and its markdown on stdout;
     a folder without detections is one line, exit 2."""
-    from evaluation.detection import chain, suite
+    from evaluation.detection import chain
 
-    e = _synthetic_errors(n=100)
-    det = pd.DataFrame({"detected": [True]})
-    monkeypatch.setattr(suite, "load_suite", lambda path: None)
-    monkeypatch.setattr(chain, "_tuned_declarations", lambda out, s, method: {
-        "enc-tune": ("tune", _WVGA, det), "enc-judge": ("judge", _WVGA, det)})
-    monkeypatch.setattr(chain, "measurement_errors", lambda ds, d: e.copy())
-    out = tmp_path / "bench"
-    out.mkdir()
+    out = _stub_benchmark(monkeypatch, tmp_path, _synthetic_errors(n=100))
     assert chain.main(["spans", str(out)]) == 0
     printed = capsys.readouterr().out
     t = pd.read_csv(out / "span_ratio_by_encounter.csv")
