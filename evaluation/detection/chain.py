@@ -926,13 +926,11 @@ def span_ratio_table(errors: pd.DataFrame, *, noise: dict | None = None, bins_px
 
 
 def span_ratio_summary(table: pd.DataFrame) -> str:
-    """Markdown of :func:`span_ratio_table`: one row per encounter, its bins' medians (raw / bias taken off)."""
+    """Markdown of :func:`span_ratio_table`'s output (its ``span_bin`` categorical): one row per encounter, its
+    bins' medians (raw / bias taken off)."""
     if table.empty:
         return "No measured frame.\n"
-    if isinstance(table["span_bin"].dtype, pd.CategoricalDtype):
-        bins = [str(b) for b in table["span_bin"].cat.categories]
-    else:   # read back from the CSV: in the order of each label's first edge
-        bins = sorted(table["span_bin"].astype(str).unique(), key=lambda b: float(b.lstrip(">= ").split("-")[0].split()[0]))
+    bins = [str(b) for b in table["span_bin"].cat.categories]   # the table's own bins, in order
     lines = ["| encounter | role | camera | " + " | ".join(bins) + " | behind |",
              "|---|---|---|" + "---|" * len(bins) + "---|"]
     for (name, role, cam), g in table.groupby(["scenario", "role", "camera"], sort=False):
