@@ -206,7 +206,7 @@ detect-calibrate: $(STAMP) ## Recalibrate the chain's noise per camera on the tu
 	$(PY) -m evaluation.detection.chain calibrate reports/suite-fg --method sense --camera wvga_70 --write
 	$(PY) -m evaluation.detection.chain calibrate reports/suite-hd --suite datasets/suite/suite-hd.toml --method sense --camera hd1080_50 --write
 
-detect-spans: $(STAMP) ## The window's span over the truth per encounter and span bin, raw and with the calibrated bias off (needs reports/suite-fg, reports/suite-cloud; never renders) -> span_ratio_by_encounter.csv there
+detect-spans: $(STAMP) ## The window's span over the truth per encounter and span bin, raw and with the calibrated bias off, and the wing's level (needs reports/suite-fg, reports/suite-cloud; never renders) -> span_ratio_by_encounter.csv there
 	$(PY) -m evaluation.detection.chain spans reports/suite-fg --method sense
 	$(PY) -m evaluation.detection.chain spans reports/suite-cloud --suite datasets/suite-cloud/suite.toml --method sense
 

@@ -762,8 +762,8 @@ def test_span_ratio_table_reads_each_encounters_scale_apart():
     rng = np.random.default_rng(11)
     true = rng.uniform(5, 30, 400)
     clear = pd.DataFrame({"span_true_px": true, "span_meas_px": 1.12 * true, "scenario": "clear", "role": "tune",
-                          "camera": "wvga_70", "tail_cos": -0.9})
-    cloud = clear.assign(span_meas_px=0.8 * true, scenario="cloud", role="judge")
+                          "camera": "wvga_70", "tail_cos": -0.9, "wing_level": 2.0 * true})
+    cloud = clear.assign(span_meas_px=0.8 * true, scenario="cloud", role="judge", wing_level=0.5 * true)
     behind = cloud.iloc[:30].assign(span_meas_px=0.3 * true[:30], tail_cos=np.cos(np.radians(10.0)))
     noise = ChainNoise(span_bias_px=1.0, span_bias_slope=0.0)
     t = span_ratio_table(pd.concat([clear, cloud, behind], ignore_index=True), noise={"wvga_70": noise})
@@ -776,9 +776,13 @@ def test_span_ratio_table_reads_each_encounters_scale_apart():
     row = t[(t.scenario == "cloud") & (t.span_bin == "12-24 px")].iloc[0]
     assert row["median_corrected_ratio"] < row["median_ratio"] - 0.03
     assert span_ratio_table(clear)["median_corrected_ratio"].isna().all()   # no noise given: no corrected column
+    # the wing's level per bin: the cloud's wing a quarter of the clear one's at every bin
+    lvl = t.set_index(["scenario", "span_bin"])["median_wing_level"]
+    assert np.allclose(lvl.loc["cloud"].to_numpy() / lvl.loc["clear"].to_numpy(), 0.25, rtol=0.15)
+    assert span_ratio_table(clear.drop(columns="wing_level"))["median_wing_level"].isna().all()
     text = span_ratio_summary(t)
     assert "| encounter | role | camera | 0-8 px | 8-12 px | 12-24 px | >= 24 px | behind |" in text
-    assert "| cloud | judge | wvga_70 | 0.80 / " in text
+    assert "| cloud | judge | wvga_70 | 0.80 / " in text and ", wing " in text
     with pytest.raises(ValueError, match="bins_px"):
         span_ratio_table(clear, bins_px=(10.0, 5.0))
     with pytest.raises(ValueError, match="errors: missing columns \\['role'\\]"):

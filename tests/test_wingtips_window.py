@@ -12,7 +12,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from evaluation.direction.window import WindowOptions, extract_wingtips_in_window, wing_line_extent
+from evaluation.direction.window import (
+    WindowOptions,
+    extract_wingtips_in_window,
+    wing_level,
+    wing_line_extent,
+)
 from evaluation.direction.wingtips import FAILURE_REASONS, ExtractOptions, extract_wingtips
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -212,6 +217,42 @@ def test_line_filter_cusum_end_follows_a_wing_with_gaps():
         wing_line_extent(img, (29.5, 20.0), 20.0, end_drift=0.0)
 
 
+def test_wing_level_reads_the_wing_in_noise_units():
+    """A 20-px wing at 4 and at 8 noise units per pixel beside a bright fuselage: its level along the line (the
+    fuselage left out) reads about twice as high for the wing twice as strong (eight noise draws each), not the
+    fuselage's; tips within the fuselage, or no line at all, leave no wing sample: NaN, not a number made up."""
+    lv = {4.0: [], 8.0: []}
+    for a, got in lv.items():
+        for seed in range(8):
+            rng = np.random.default_rng(seed)
+            img = rng.normal(0.0, 1.0, (41, 61))
+            img[20, 20:40] += a            # the wing: ends at the pixel edges 19.5 and 39.5
+            img[20, 29:31] += 40.0         # the fuselage, ten times the strong wing
+            got.append(wing_level(img, (29.5, 20.0), (19.5, 20.0), (39.5, 20.0), 20.0))
+    lo, hi = np.median(lv[4.0]), np.median(lv[8.0])
+    assert 3.0 < lo < 9.0 and 1.6 < hi / lo < 2.4, (lo, hi)
+    assert np.isnan(wing_level(img, (29.5, 20.0), (28.5, 20.0), (30.5, 20.0), 20.0))    # the fuselage alone
+    assert np.isnan(wing_level(img, (29.5, 20.0), (29.5, 20.0), (29.5, 20.0), 20.0))    # no direction
+
+
+def test_window_reports_how_far_the_wing_stands_out():
+    """The window's result carries the wing's level: a dark wing against a grey sky at 12 and at 40 grey levels
+    (noise 2) reads the second higher; a failed extraction carries NaN."""
+    levels = []
+    for depth in (12.0, 40.0):
+        rng = np.random.default_rng(3)
+        img = 180.0 + rng.normal(0.0, 2.0, (200, 200))
+        img[100, 80:121] -= depth          # the wing, 41 px
+        img[99:102, 98:103] -= 60.0        # the fuselage
+        rgb = np.repeat(np.clip(img, 0, 255).astype(np.uint8)[..., None], 3, axis=2)
+        r = extract_wingtips_in_window(rgb, (100.0, 100.0), 40.0)
+        assert r.ok, r.reason
+        levels.append(r.wing_level)
+    assert np.all(np.isfinite(levels)) and levels[1] > 1.5 * levels[0] > 0, levels
+    sky = np.full((200, 200, 3), 180, np.uint8)
+    assert np.isnan(extract_wingtips_in_window(sky, (100.0, 100.0), 40.0).wing_level)
+
+
 def test_window_validation():
     img = np.zeros((50, 50, 3), np.uint8)
     with pytest.raises(ValueError, match="centre_uv"):
@@ -260,3 +301,12 @@ def test_chain_misses_rather_than_guesses():
             assert abs(meas.z[i, 2] - gt.loc[f, "span_px"]) / gt.loc[f, "span_px"] < 0.1
             assert np.hypot(*(meas.z[i, :2] - _centre(gt.loc[f]))) < 3
     assert reasons[:2].count("ok") >= 1
+    # the per-frame errors the calibration reads carry the wing's level of each measured frame, as the window gave it
+    from evaluation.detection.chain import measurement_errors
+    from evaluation.direction.window import extract_wingtips_in_window as window
+
+    e = measurement_errors(ds, det)
+    assert list(e["frame"]) == [f for i, f in enumerate((f0, f1)) if reasons[i] == "ok"]
+    for f, lvl in zip(e["frame"], e["wing_level"]):
+        c = _centre(gt.loc[f])
+        assert np.isfinite(lvl) and lvl == window(ds.read_frame(int(f)), c, 0.8 * gt.loc[f, "span_px"]).wing_level

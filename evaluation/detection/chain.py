@@ -816,11 +816,14 @@ def measurement_errors(ds, detections: pd.DataFrame, *, options=None) -> pd.Data
         ``frame, t_s, span_meas_px, span_true_px, du_px, dv_px, alpha_err_deg`` (the tips' midpoint minus the
         true one; alpha folded to [-90, 90), NaN where either alpha is not estimable) and ``tail_cos``, the
         true aspect: the cosine between the line of sight and the intruder's ground velocity (+1 seen from
-        behind, -1 nose-on; NaN without intruder ground truth).
+        behind, -1 nose-on; NaN without intruder ground truth), and ``wing_level``, the window's measure of how far
+        the wing stands out of the noise (:func:`evaluation.direction.window.wing_level`, noise units).
     """
     from evaluation.tracking.io import alpha_from_tips, dataset_inputs
 
-    meas, _ = measurements_from_detections(ds, detections, options=options)
+    windows = _window_results(ds, detections, options)
+    meas, _ = _measurements_from_windows(windows, 0.0, "window")    # measurements_from_detections' defaults
+    level = np.array([np.nan if isinstance(r, str) else r.wing_level for r in windows[2]], dtype=np.float64)
     inp = dataset_inputs(ds)
     gt = ds.groundtruth.sort_values("frame").reset_index(drop=True)
     tips_true = np.stack([gt[["left_u", "left_v"]].to_numpy(np.float64),
@@ -842,7 +845,7 @@ def measurement_errors(ds, detections: pd.DataFrame, *, options=None) -> pd.Data
     return pd.DataFrame({"frame": meas.frame[ok], "t_s": meas.t_s[ok], "span_meas_px": meas.z[ok, 2],
                          "span_true_px": np.linalg.norm(tips_true[ok, 1] - tips_true[ok, 0], axis=1),
                          "du_px": meas.z[ok, 0] - mid[ok, 0], "dv_px": meas.z[ok, 1] - mid[ok, 1],
-                         "alpha_err_deg": da[ok], "tail_cos": tail_cos[ok]})
+                         "alpha_err_deg": da[ok], "tail_cos": tail_cos[ok], "wing_level": level[ok]})
 
 
 def seen_from_behind(errors: pd.DataFrame, cone_deg=(20.0, 45.0)) -> tuple[np.ndarray, np.ndarray]:
@@ -868,7 +871,8 @@ def span_ratio_table(errors: pd.DataFrame, *, noise: dict | None = None, bins_px
     the 752x480 encounters of 2026-12-25 the spans read 1.03-1.16x the truth against clear sky and 0.73-1.00x
     against clouds (a faint wing against a bright deck), so the one calibrated bias taken off (``corrected``)
     brings the first to ~1 and makes the second shorter still (detection README, "The chain's calibration at the
-    cloud point").
+    cloud point"). Beside it, the median of the wing's own level in noise units (``wing_level``), which orders the
+    ratio within a span bin (detection README, "The wing's own level").
 
     Parameters
     ----------
@@ -888,7 +892,8 @@ def span_ratio_table(errors: pd.DataFrame, *, noise: dict | None = None, bins_px
     -------
     DataFrame
         ``scenario, role, camera, span_bin, frames, median_ratio, q25_ratio, q75_ratio, median_corrected_ratio,
-        behind_frames``, one row per (encounter, bin) with frames.
+        median_wing_level, behind_frames``, one row per (encounter, bin) with frames; ``median_wing_level`` is the
+        median of ``errors``' ``wing_level`` (NaN without that column).
     """
     edges = np.asarray(bins_px, dtype=np.float64)
     if edges.ndim != 1 or len(edges) < 2 or not np.all(np.diff(edges) > 0) or np.isnan(edges).any():
@@ -903,6 +908,8 @@ def span_ratio_table(errors: pd.DataFrame, *, noise: dict | None = None, bins_px
     e["behind"] = behind
     e["ratio"] = e["span_meas_px"] / e["span_true_px"]
     e["corrected"] = np.nan
+    if "wing_level" not in e.columns:
+        e["wing_level"] = np.nan
     for cam, nz in (noise or {}).items():
         sel = e["camera"] == cam
         e.loc[sel, "corrected"] = nz.corrected_span_px(e.loc[sel, "span_meas_px"].to_numpy(np.float64)) / \
@@ -918,9 +925,11 @@ def span_ratio_table(errors: pd.DataFrame, *, noise: dict | None = None, bins_px
                      "q25_ratio": float(r.quantile(0.25)) if len(r) else np.nan,
                      "q75_ratio": float(r.quantile(0.75)) if len(r) else np.nan,
                      "median_corrected_ratio": float(front["corrected"].median()) if front["corrected"].notna().any()
+                     else np.nan,
+                     "median_wing_level": float(front["wing_level"].median()) if front["wing_level"].notna().any()
                      else np.nan, "behind_frames": int(g["behind"].sum())})
     out = pd.DataFrame(rows, columns=["scenario", "role", "camera", "span_bin", "frames", "median_ratio", "q25_ratio",
-                                      "q75_ratio", "median_corrected_ratio", "behind_frames"])
+                                      "q75_ratio", "median_corrected_ratio", "median_wing_level", "behind_frames"])
     out["span_bin"] = pd.Categorical(out["span_bin"].astype(str), categories=labels, ordered=True)
     return out
 
@@ -942,11 +951,12 @@ def span_ratio_summary(table: pd.DataFrame) -> str:
                 continue
             x = r.iloc[0]
             cor = "" if not np.isfinite(x["median_corrected_ratio"]) else f" / {x['median_corrected_ratio']:.2f}"
-            cells.append(f"{x['median_ratio']:.2f}{cor} ({int(x['frames'])})")
+            lvl = "" if not np.isfinite(x.get("median_wing_level", np.nan)) else f", wing {x['median_wing_level']:.0f}"
+            cells.append(f"{x['median_ratio']:.2f}{cor} ({int(x['frames'])}{lvl})")
         lines.append(f"| {name} | {role} | {cam} | " + " | ".join(cells) + f" | {int(g['behind_frames'].sum())} |")
     return ("Measured span over the truth, median per true-span bin: raw / with the camera's calibrated bias taken "
-            "off (frames); frames seen from behind (inside the outer tail cone) are counted apart, not in the "
-            "medians.\n\n" + "\n".join(lines) + "\n")
+            "off (frames, and the wing's median level along the window's line in noise units); frames seen from "
+            "behind (inside the outer tail cone) are counted apart, not in the medians.\n\n" + "\n".join(lines) + "\n")
 
 
 def calibrate_noise(errors: pd.DataFrame, *, rel_from_px: float = 24.0,

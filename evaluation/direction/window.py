@@ -37,7 +37,7 @@ import numpy as np
 
 from .wingtips import WingtipResult, _as_image, _subpixel_end, _tips_from_blob
 
-__all__ = ["WindowOptions", "extract_wingtips_in_window", "window_half_px", "wing_line_extent"]
+__all__ = ["WindowOptions", "extract_wingtips_in_window", "window_half_px", "wing_level", "wing_line_extent"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -170,6 +170,69 @@ def _bilinear(img: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return out
 
 
+def _line_profile(excess, cu, cv_, s, c, sn, t0):
+    """The residual summed across a ~2-px strip (offsets -0.5, 0, 0.5 px) along direction ``(c, sn)`` at the
+    positions ``s`` (px) from ``(cu, cv_)``, the line shifted ``t0`` px across itself: (len(s),) ndarray."""
+    cross = np.array([-0.5, 0.0, 0.5])
+    uu = cu + s[:, None] * c - (t0 + cross[None, :]) * sn
+    vv = cv_ + s[:, None] * sn + (t0 + cross[None, :]) * c
+    return _bilinear(excess, uu, vv).sum(axis=1)
+
+
+def _strip_noise(bgp):
+    """Level (median) and noise (scaled MAD) of background strip profiles."""
+    level = float(np.median(bgp))
+    return level, 1.4826 * float(np.median(np.abs(bgp - level))) + 1e-6
+
+
+def wing_level(excess: np.ndarray, centre_uv, left_uv, right_uv, size_px: float, *, core_px: float = 1.5) -> float:
+    """The wing's own level along the line between two tips, in units of the line's noise.
+
+    The median of :func:`wing_line_extent`'s profile (the residual summed across a ~2-px strip) over the samples
+    between the tips, leaving out the fuselage (``core_px`` either side of the centre) and the last pixel inside
+    each tip (the blurred end), minus the level of two parallel strips clear of the object, over their noise (the
+    same strips as :func:`wing_line_extent`'s). It says how far the wing stands out of the noise, which the
+    window's span follows: a wing at 20-40 noise units reads long (the blurred pixels past each tip clear the
+    threshold), one at 5-10 short (its faint outer part stays under it) (detection README, "The wing's own
+    level").
+
+    Parameters
+    ----------
+    excess : (h, w) ndarray
+        Residual above the background level (window coordinates).
+    centre_uv, left_uv, right_uv : (2,) array_like
+        The blob's centre and the two tips (window coordinates).
+    size_px : float
+        The detection's size (sets the strips' offset, as in :func:`wing_line_extent`).
+    core_px : float
+        Half length (px) about the centre left out (the fuselage).
+
+    Returns
+    -------
+    float
+        NaN where the tips leave no wing sample (tips within ``core_px + 1`` px of the centre on both sides).
+    """
+    c0 = np.asarray(centre_uv, dtype=np.float64)
+    a, b = np.asarray(left_uv, dtype=np.float64), np.asarray(right_uv, dtype=np.float64)
+    d = b - a
+    n = float(np.hypot(*d))
+    if not (np.isfinite(n) and n > 0):
+        return float("nan")
+    c, sn = d / n
+    e0, e1 = float((a - c0) @ d) / n, float((b - c0) @ d) / n
+    lo, hi = min(e0, e1), max(e0, e1)
+    L = int(np.ceil(max(1.5 * max(size_px, 2.0) + 4, abs(lo) + 2, abs(hi) + 2)))
+    s = np.arange(-L, L + 1, dtype=np.float64)
+    wing = ((s >= lo + 1) & (s <= -core_px)) | ((s >= core_px) & (s <= hi - 1))
+    if not wing.any():
+        return float("nan")
+    off = max(size_px / 2.0, 2.0) + 4.0
+    p = _line_profile(excess, c0[0], c0[1], s, c, sn, 0.0)
+    level, noise = _strip_noise(np.concatenate([_line_profile(excess, c0[0], c0[1], s, c, sn, off),
+                                                _line_profile(excess, c0[0], c0[1], s, c, sn, -off)]))
+    return float(np.median((p[wing] - level) / noise))
+
+
 def wing_line_extent(excess: np.ndarray, centre_uv, size_px: float, *, k: float = 3.0, theta_deg=None,
                      max_tilt_deg: float = 45.0, offsets_px=(0.0,), end_drift=None):
     """Ends of the wing along a line through the blob: a matched filter for a wing thinner than a pixel.
@@ -216,7 +279,6 @@ def wing_line_extent(excess: np.ndarray, centre_uv, size_px: float, *, k: float 
     cu, cv_ = float(centre_uv[0]), float(centre_uv[1])
     L = int(np.ceil(1.5 * max(size_px, 2.0) + 4))
     s = np.arange(-L, L + 1, dtype=np.float64)
-    cross = np.array([-0.5, 0.0, 0.5])
     off = max(size_px / 2.0, 2.0) + 4.0
     thetas = [float(theta_deg)] if theta_deg is not None else list(np.arange(-max_tilt_deg, max_tilt_deg + 1e-9, 5.0))
     offsets = [float(x) for x in offsets_px]
@@ -227,9 +289,7 @@ def wing_line_extent(excess: np.ndarray, centre_uv, size_px: float, *, k: float 
         c, sn = np.cos(np.radians(th)), np.sin(np.radians(th))
 
         def prof(t0, c=c, sn=sn):
-            uu = cu + s[:, None] * c - (t0 + cross[None, :]) * sn
-            vv = cv_ + s[:, None] * sn + (t0 + cross[None, :]) * c
-            return _bilinear(excess, uu, vv).sum(axis=1)
+            return _line_profile(excess, cu, cv_, s, c, sn, t0)
 
         for t0 in offsets:
             p = prof(t0)
@@ -238,8 +298,7 @@ def wing_line_extent(excess: np.ndarray, centre_uv, size_px: float, *, k: float 
             if best is None or centre_sum > best[0]:
                 best = (centre_sum, th, t0, p, np.concatenate([prof(t0 + off), prof(t0 - off)]))
     _, th, t0, p, bgp = best
-    level = float(np.median(bgp))
-    noise = 1.4826 * float(np.median(np.abs(bgp - level))) + 1e-6
+    level, noise = _strip_noise(bgp)
     thr = level + k * noise
     if end_drift is not None:
         if not (np.isfinite(end_drift) and end_drift > 0):
@@ -423,6 +482,9 @@ def _window_blob(img, c, size, half, o: WindowOptions, upper: bool = True) -> Wi
             left, right = la, lb
             axis = 0 if abs(lb[0] - la[0]) >= abs(lb[1] - la[1]) else 1
             blob_ends = False
+    # how far the (visible) wing stands out of the noise, before any mirroring: what the span's scale follows
+    centre_w = np.array([np.average(us, weights=wts), np.average(vs, weights=wts)])
+    level = wing_level(excess, centre_w, left, right, max(size, 2.0))
     unmirrored = None
     if o.symmetric_wings:
         # a far aircraft projects affinely: the wing root (the fuselage, the blob's brightest pixel) is the
@@ -470,4 +532,4 @@ def _window_blob(img, c, size, half, o: WindowOptions, upper: bool = True) -> Wi
     return WingtipResult(ok=True, reason="ok", left_uv=left + off, right_uv=right + off,
                          left_subpix_uv=ls + off, right_subpix_uv=rs + off, centroid_uv=cen, span_px=span,
                          area_px=len(us), bbox=(int(us.min() + u0), int(vs.min() + v0), int(us.max() + u0),
-                                                int(vs.max() + v0)), background=kind, **alt)
+                                                int(vs.max() + v0)), background=kind, wing_level=level, **alt)

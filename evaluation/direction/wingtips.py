@@ -136,6 +136,10 @@ class WingtipResult:
         Where the window mirrored a faded wing about the root (:func:`evaluation.direction.window.
         extract_wingtips_in_window`), the ends it had before: the other reading of an asymmetric blob (the
         whole aircraft with a wrong root), itself a valid span; NaN where nothing was mirrored.
+    wing_level : float
+        The window's measure of how far the wing stands out of the noise: the median residual along the line
+        between the (unmirrored) tips, the fuselage left out, in noise units (:func:`evaluation.direction.window.
+        wing_level`). NaN from the full-frame extractor and on failure.
     """
 
     ok: bool
@@ -151,6 +155,7 @@ class WingtipResult:
     background: str = ""
     unmirrored_left_uv: np.ndarray = field(default_factory=lambda: _NAN2.copy())
     unmirrored_right_uv: np.ndarray = field(default_factory=lambda: _NAN2.copy())
+    wing_level: float = float("nan")
 
 
 def _as_image(image):
