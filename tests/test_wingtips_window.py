@@ -233,6 +233,12 @@ def test_wing_level_reads_the_wing_in_noise_units():
     assert 3.0 < lo < 9.0 and 1.6 < hi / lo < 2.4, (lo, hi)
     assert np.isnan(wing_level(img, (29.5, 20.0), (28.5, 20.0), (30.5, 20.0), 20.0))    # the fuselage alone
     assert np.isnan(wing_level(img, (29.5, 20.0), (29.5, 20.0), (29.5, 20.0), 20.0))    # no direction
+    with pytest.raises(ValueError, match="excess: shape"):
+        wing_level(img[0], (29.5, 20.0), (19.5, 20.0), (39.5, 20.0), 20.0)
+    with pytest.raises(ValueError, match="size_px: nan"):
+        wing_level(img, (29.5, 20.0), (19.5, 20.0), (39.5, 20.0), float("nan"))
+    with pytest.raises(ValueError, match="left_uv: 3 values"):
+        wing_level(img, (29.5, 20.0), (19.5, 20.0, 1.0), (39.5, 20.0), 20.0)
 
 
 def test_window_reports_how_far_the_wing_stands_out():

@@ -212,8 +212,18 @@ def wing_level(excess: np.ndarray, centre_uv, left_uv, right_uv, size_px: float,
     float
         NaN where the tips leave no wing sample (tips within ``core_px + 1`` px of the centre on both sides).
     """
-    c0 = np.asarray(centre_uv, dtype=np.float64)
-    a, b = np.asarray(left_uv, dtype=np.float64), np.asarray(right_uv, dtype=np.float64)
+    excess = np.asarray(excess)
+    if excess.ndim != 2:
+        raise ValueError(f"excess: shape {excess.shape} is not allowed; expected (h, w)")
+    for name, v in (("size_px", size_px), ("core_px", core_px)):
+        if not (isinstance(v, (int, float, np.floating, np.integer)) and np.isfinite(v) and v >= 0):
+            raise ValueError(f"{name}: {v!r} is not allowed; expected a finite number >= 0 (px)")
+    c0 = np.asarray(centre_uv, dtype=np.float64).reshape(-1)
+    a = np.asarray(left_uv, dtype=np.float64).reshape(-1)
+    b = np.asarray(right_uv, dtype=np.float64).reshape(-1)
+    for name, x in (("centre_uv", c0), ("left_uv", a), ("right_uv", b)):
+        if x.shape != (2,):
+            raise ValueError(f"{name}: {x.size} values are not allowed; expected (u, v)")
     d = b - a
     n = float(np.hypot(*d))
     if not (np.isfinite(n) and n > 0):
