@@ -427,7 +427,7 @@ def test_suite_renders_the_intruder_against_sky_at_16_spp_and_terrain_in_one_pas
             assert (r.samples, r.region_samples, r.region_denoise, r.denoise) == (2, 16, "none", "none"), it.name
             assert "below" not in it.tags and it.kind == "encounter", it.name
     rendered_sky = {i.name for i in real.items if i.render and "below" not in i.tags and i.kind == "encounter"}
-    assert rendered_sky <= set(sky) and len(rendered_sky) == 11, sorted(rendered_sky - set(sky))
+    assert rendered_sky <= set(sky) and len(rendered_sky) == 12, sorted(rendered_sky - set(sky))
     assert all(real.scenario(i).render.strategy == "single" for i in real.items if "below" in i.tags or i.kind == "flyover")
     hd = load_suite(ROOT / "datasets" / "suite" / "suite-hd.toml")
     assert [i.name for i in hd.items if hd.scenario(i).render.strategy == "two_pass"] == [

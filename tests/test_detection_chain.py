@@ -285,15 +285,16 @@ def test_committed_noise_file_is_todays_calibration():
 
     assert CHAIN_NOISE_FILE.name == "chain_noise.json" and CHAIN_NOISE_FILE.is_file()
     assert load_chain_noise() == ChainNoise() == ChainNoise.from_file() == calibrated_chain_noise()
-    assert ChainNoise() == ChainNoise(sigma_size_floor_px=1.8, sigma_size_rel=0.043, rel_from_px=24.0,
+    assert ChainNoise() == ChainNoise(sigma_size_floor_px=1.89, sigma_size_rel=0.039, rel_from_px=24.0,
                                       sigma_uv_px=0.5, alpha_span_edges_px=(12.0, 24.0, 32.0),
-                                      sigma_alpha_deg=(42.8, 17.4, 17.4, 7.0), span_bias_px=0.9,
-                                      span_bias_slope=0.0206, tail_span_fraction=0.489, tail_cone_deg=(20.0, 45.0))
+                                      sigma_alpha_deg=(45.6, 18.0, 18.0, 7.0), span_bias_px=0.87,
+                                      span_bias_slope=0.0079, tail_span_fraction=0.499, tail_cone_deg=(20.0, 45.0))
     doc = json.loads(CHAIN_NOISE_FILE.read_text(encoding="utf-8"))
-    # 161 frames measured the noise (the cloudy tune head-on's among them), the tune overtaking's 82 seen from
-    # behind the tail fraction
-    assert doc["method"] == "sense" and doc["tune_frames"] == 243 and "82 frames left out" in doc["measured"]
+    # 185 frames measured the noise (the cloudy tune head-on's and converging's among them), the tune overtaking's
+    # 82 seen from behind the tail fraction
+    assert doc["method"] == "sense" and doc["tune_frames"] == 267 and "82 frames left out" in doc["measured"]
     assert "headon-above-clouds-sinusoid-wvga" in doc["measured"]
+    assert "converging-above-clouds-zigzag-wvga" in doc["measured"]
     assert "tune encounters only" in doc["measured"] and "calibrate" in doc["command"]
     assert doc["camera"] == "wvga_70"   # measured on the 752x480 / 70 deg tune encounters
     # chain.py scores and reports only: the file and the module stay out of the detections' code version

@@ -69,9 +69,12 @@ class ChainNoise:
 
     The defaults are the 752x480 / 70 deg camera's, measured on the tune encounters' frames (``sense`` at its
     operating point of 2026-12-25 afternoon, the one tuned with clouds in the tune half, on ``reports/suite-fg``:
-    161 measured frames of the seven tune encounters, the cloudy head-on's 13 among them, and 82 seen from behind;
-    ``python -m evaluation.detection.chain calibrate reports/suite-fg --method sense --camera wvga_70``);
-    nothing of a judge dataset went in. The calibration of 2026-12-25 morning, at the point before clouds (floor
+    185 measured frames of the eight tune encounters, among them the cloudy head-on's 13 and the cloudy converging's
+    24 (the tune half's third encounter whose window reads a faint wing, new on 2026-12-25 evening), and 82 seen
+    from behind; ``python -m evaluation.detection.chain calibrate reports/suite-fg --method sense --camera
+    wvga_70``); nothing of a judge dataset went in. With seven tune encounters (161 + 82 frames, before the cloudy
+    converging) the same point gave floor 1.80 px, 4.3 %, alpha 42.8 / 17.4 / 17.4 / 7.0 deg, span bias 0.9 px +
+    0.0206 per px, tail 0.489. The calibration of 2026-12-25 morning, at the point before clouds (floor
     1.59 px, 4.3 %, alpha 38.9 / 17.4 / 17.4 / 7.0 deg, span bias 1.0 px + 0.0193 per px, tail 0.481; 152 + 82
     frames of six tune encounters) is what the clouds moved: the cloudy head-on reads its spans 0.73-0.96x the
     truth where the clear-sky ones read 1.03-1.16x (:func:`span_ratio_table`). The 2026-12-24 calibration (floor 1.55 px, 4.1 %, 0.49 px, alpha
@@ -113,7 +116,8 @@ class ChainNoise:
         uncorrected span is long by ~1 px and the range short by 11-14 % at 8 px (detection README, "The
         intruder's own samples"): 1.18 px on the tune frames as a constant. A calibration file without it
         (written before it existed) means 0. With ``span_bias_slope`` it is the line's value at a span of 0
-        (1.0 px + 0.0193 per px of span on the 752x480 tune frames of the 2026-12-25 render; 1.12 + 0.0071 before).
+        (0.87 px + 0.0079 per px of span on the 752x480 tune frames of the 2026-12-25 render, eight tune encounters;
+        0.9 + 0.0206 with seven, 1.0 + 0.0193 with six, 1.12 + 0.0071 before).
     span_bias_slope : float
         How the bias grows with the measured span (px per px, dimensionless; default 0: a constant bias): the
         bias at a measured span ``s`` is ``span_bias_px + span_bias_slope * min(s, rel_from_px)``. The window's
@@ -127,7 +131,7 @@ class ChainNoise:
         frames (:func:`calibrate_noise`). Seen from behind and below, a high wing is edge-on and lit like the
         haze, and the window reads the fuselage and the inner wing (detection README, "Seen from behind"). The
         tracker scales its predicted span by it at the state's aspect (:func:`evaluation.tracking.ekf.tail_span_scale`).
-        0.483 on the 752x480 tune overtaking (85 frames, 15-18 deg off its track, from behind and below); 1 where
+        0.499 on the 752x480 tune overtaking (82 frames, 15-18 deg off its track, from behind and below); 1 where
         no such frame was measured (the 1920x1080 calibration, a file written before the field existed): the
         span read whole from every side.
     tail_cone_deg : (2,) tuple of float
@@ -153,15 +157,15 @@ class ChainNoise:
         lose (detection README, "A widened first span sigma").
     """
 
-    sigma_size_floor_px: float = 1.8
-    sigma_size_rel: float = 0.043
+    sigma_size_floor_px: float = 1.89
+    sigma_size_rel: float = 0.039
     rel_from_px: float = 24.0
     sigma_uv_px: float = 0.5
     alpha_span_edges_px: tuple = (12.0, 24.0, 32.0)
-    sigma_alpha_deg: tuple = (42.8, 17.4, 17.4, 7.0)
-    span_bias_px: float = 0.9
-    span_bias_slope: float = 0.0206
-    tail_span_fraction: float = 0.489
+    sigma_alpha_deg: tuple = (45.6, 18.0, 18.0, 7.0)
+    span_bias_px: float = 0.87
+    span_bias_slope: float = 0.0079
+    tail_span_fraction: float = 0.499
     tail_cone_deg: tuple = (20.0, 45.0)
     init_span_ratio_max: float | None = None
     init_size_sigma_factor: float = 1.0

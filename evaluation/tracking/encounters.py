@@ -391,7 +391,11 @@ TUNED_SETTINGS = {"wingspan_model": "state", "size_noise_model": "attitude", "pr
 #: Later on 2026-12-25, with the chain's calibration measured again at `sense`'s new operating point (the cloudy tune
 #: head-on among its encounters), both rules score 0 on tune and (0.1, 1 s) has the longer median warning (22.9 s
 #: against 22.7 s), so the tie-break moves it back (tracking README, "The chain's calibration at the cloud point").
-TUNED_ALERT_RULES = {"gt_tips_wing": (0.2, 0.5), "auto_det": (0.1, 1.0)}
+#: On 2026-12-25 evening the tune half gained a cloudy converging that passes 35.5 m above (5 m outside the NMAC
+#: volume's 100 ft): the wing model's (0.2, 0.5 s) now has 5 bad outcomes on tune (none before; score 7), and the
+#: tune choice is (0.5, 0.5 s): every tune NMAC run in time, no bad outcome, and the longest warning of the rules
+#: that do so (32.1 s) (tracking README, "A near miss 5 m outside the volume"). The chain's rule stays.
+TUNED_ALERT_RULES = {"gt_tips_wing": (0.5, 0.5), "auto_det": (0.1, 1.0)}
 
 
 def tuned_options(**overrides) -> EncounterEvalOptions:
