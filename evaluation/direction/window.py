@@ -476,10 +476,10 @@ def _window_blob(img, c, size, half, o: WindowOptions, upper: bool = True) -> Wi
     wts = excess[sel].astype(np.float64) + 1e-6
     left, right, axis = _tips_from_blob(us.astype(float), vs.astype(float), wts)
     blob_ends = True        # the ends are the blob's extreme pixels (else: line filter / mirrored, sub-pixel)
+    cen_w = np.array([np.average(us, weights=wts), np.average(vs, weights=wts)])    # the blob's centroid
     if o.extend_along_line:
         # the faint outer wing: a matched filter along the wing's line (through the blob's centroid; the
         # blob's own axis when it is long enough to have one)
-        cen_w = np.array([np.average(us, weights=wts), np.average(vs, weights=wts)])
         theta = None
         if np.hypot(*(right - left)) >= 4.0:
             theta = float(np.degrees(np.arctan2(right[1] - left[1], right[0] - left[0])))
@@ -493,8 +493,7 @@ def _window_blob(img, c, size, half, o: WindowOptions, upper: bool = True) -> Wi
             axis = 0 if abs(lb[0] - la[0]) >= abs(lb[1] - la[1]) else 1
             blob_ends = False
     # how far the (visible) wing stands out of the noise, before any mirroring: what the span's scale follows
-    centre_w = np.array([np.average(us, weights=wts), np.average(vs, weights=wts)])
-    level = wing_level(excess, centre_w, left, right, max(size, 2.0))
+    level = wing_level(excess, cen_w, left, right, max(size, 2.0))
     unmirrored = None
     if o.symmetric_wings:
         # a far aircraft projects affinely: the wing root (the fuselage, the blob's brightest pixel) is the
